@@ -1,0 +1,69 @@
+"""Reference solutions: ``physics.derivatives`` integrated by scipy's DOP853 at tight tolerance.
+
+Independent of the FMU's own solver, so the FMU's integration can be checked against it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .physics import STATE_NAMES, TABLE1, Coefficients, Parameters, State, derivatives
+
+Torques = Callable[[float], tuple[float, float]]
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A dense reference trajectory, ending at ``t_end`` or at the fall, whichever is first."""
+
+    solution: object  # scipy OdeSolution
+    t_end: float
+    t_fall: float | None
+
+    def __call__(self, t: float | np.ndarray) -> np.ndarray:
+        return self.solution(t)  # type: ignore[operator]
+
+    def state(self, t: float) -> dict[str, float]:
+        return dict(zip(STATE_NAMES, (float(v) for v in self(t)), strict=True))
+
+
+def initial_state(**values: float) -> State:
+    """A state tuple from keyword values, zero for the rest (``initial_state(phi=1e-4)``)."""
+    unknown = set(values) - set(STATE_NAMES)
+    if unknown:
+        raise KeyError(f"unknown state(s) {sorted(unknown)}; valid: {STATE_NAMES}")
+    return tuple(float(values.get(n, 0.0)) for n in STATE_NAMES)  # type: ignore[return-value]
+
+
+def simulate_reference(
+    y0: State,
+    t_end: float,
+    params: Parameters = TABLE1,
+    torques: tuple[float, float] | Torques = (0.0, 0.0),
+    rtol: float = 1e-12,
+    atol: float = 1e-14,
+) -> Reference:
+    """Integrate from ``y0`` at t = 0 to ``t_end`` or the fall (|phi| = pi/2)."""
+    k = Coefficients.of(params)
+    torque_of: Torques = torques if callable(torques) else (lambda _t, tq=torques: tq)
+
+    def rhs(t: float, y: np.ndarray) -> tuple[float, ...]:
+        tau_L, tau_R = torque_of(t)
+        return derivatives(k, tuple(y), tau_L, tau_R)  # type: ignore[arg-type]
+
+    def fall(_t: float, y: np.ndarray) -> float:
+        return abs(y[2]) - math.pi / 2
+
+    fall.terminal = True  # type: ignore[attr-defined]
+    fall.direction = 1  # type: ignore[attr-defined]
+    sol = solve_ivp(rhs, (0.0, t_end), y0, method="DOP853", rtol=rtol, atol=atol,
+                    events=fall, dense_output=True)
+    if sol.status < 0:
+        raise RuntimeError(f"reference integration failed: {sol.message}")
+    t_fall = float(sol.t_events[0][0]) if len(sol.t_events[0]) else None
+    return Reference(sol.sol, float(sol.t[-1]), t_fall)

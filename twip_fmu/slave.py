@@ -1,0 +1,346 @@
+"""The pythonfmu slave: an FMI 2.0 co-simulation adapter around ``twip_fmu.physics``.
+
+Step contract
+-------------
+* ``doStep(t, h)`` integrates the plant from ``t`` to ``t + h`` with the torque inputs held at the
+  values last set (zero-order hold). Inside the step an adaptive Dormand-Prince 5(4) solver takes
+  its own steps, with the relative and absolute tolerance given to ``setupExperiment`` or, if none
+  is given, ``DEFAULT_TOLERANCE``; its step size carries over from one communication step to the
+  next.
+* The start values of the states (``x``, ``psi``, ``phi``, ``x_dot``, ``psi_dot``, ``phi_dot``,
+  ``X``, ``Y``; ``initial="exact"``) are the initial condition; they can be set until
+  ``exitInitializationMode``. Parameters are ``fixed``: settable until then as well.
+* The fall: when ``|phi|`` reaches pi/2 the body lies on the ground. The step locates that instant,
+  sets ``phi`` to +-pi/2 and every speed to zero, and raises ``fallen``; from then on the states
+  stay where they are (torques are ignored) until ``fmi2Reset``.
+
+Sign conventions: ``phi > 0`` leans forward (+x); ``psi > 0`` turns left (counter-clockwise seen
+from above); positive ``tau_L``/``tau_R`` drive forward; ``tau_R > tau_L`` turns left.
+
+Errors
+------
+pythonfmu turns any Python exception into ``fmi2Fatal`` and discards the Python object, so this
+slave never raises. A rejected value (a parameter out of its range, a non-finite number, a fixed
+parameter or a state set after initialization, an unknown value reference) is not applied: the
+previous value stays, an ``fmi2Error`` message naming the variable and its valid range is logged
+(category ``logStatusError``), and the instance is marked failed, so every following ``doStep``
+returns ``fmi2Discard`` with that message until ``fmi2Reset``. A non-positive or non-finite step
+size, a step before initialization, or a communication point that is not where the last step
+ended fails that ``doStep`` (``fmi2Discard``) with a logged reason and changes nothing. Log
+messages reach the host only when it instantiates with logging on (pythonfmu's rule).
+
+This module is bundled inside the FMU and imports only the standard library, pythonfmu and its
+sibling modules (relative imports: the build gives the bundled package a private name).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable, Iterable, Sequence
+
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
+
+from .integrator import Dopri5
+from .physics import (
+    STATE_NAMES,
+    Coefficients,
+    Parameters,
+    State,
+    derivatives,
+    energy,
+    wheel_angles,
+)
+from .variables import VALUE_REFERENCE, VARIABLES, Variable
+
+#: Relative and absolute tolerance of the internal solver when ``setupExperiment`` gives none.
+#: Chosen so that the paper's tilt test stays within 1e-8 (1 + |reference|) of a DOP853 reference
+#: at communication steps from 1e-4 s to 0.1 s (tests/test_fmu.py measures it).
+DEFAULT_TOLERANCE = 1e-11
+
+#: Written into the FMU by ``build_fmu.py --params``: start values that replace the table's.
+START_VALUES_FILE = "start_values.json"
+
+_STATE_VR = tuple(VALUE_REFERENCE[n] for n in STATE_NAMES)
+_FIRST_STATE, _LAST_STATE = _STATE_VR[0], _STATE_VR[-1]
+# The states are contiguous in the table, so publishing them is one slice assignment.
+assert _STATE_VR == tuple(range(_FIRST_STATE, _LAST_STATE + 1))
+_TAU_L, _TAU_R = VALUE_REFERENCE["tau_L"], VALUE_REFERENCE["tau_R"]
+_THETA_L, _THETA_R = VALUE_REFERENCE["theta_L"], VALUE_REFERENCE["theta_R"]
+_E, _FALLEN = VALUE_REFERENCE["E"], VALUE_REFERENCE["fallen"]
+_PHI = STATE_NAMES.index("phi")
+_HALF_PI = 0.5 * math.pi
+
+_CAUSALITY = {
+    "parameter": Fmi2Causality.parameter,
+    "input": Fmi2Causality.input,
+    "output": Fmi2Causality.output,
+}
+_VARIABILITY = {
+    "fixed": Fmi2Variability.fixed,
+    "continuous": Fmi2Variability.continuous,
+    "discrete": Fmi2Variability.discrete,
+}
+_INITIAL = {"exact": Fmi2Initial.exact, "calculated": Fmi2Initial.calculated, None: None}
+
+# FMI 2.0 co-simulation states of an instance (spec section 4.2.4).
+_INSTANTIATED, _INITIALIZING, _STEPPING, _TERMINATED = range(4)
+_PHASE_NAME = ("instantiated", "initialization mode", "step mode", "terminated")
+
+
+def _fall_event(y: Sequence[float]) -> float:
+    return abs(y[_PHI]) - _HALF_PI
+
+
+def _bind(k: Coefficients, tau_L: float, tau_R: float) -> Callable[[State], State]:
+    """The right-hand side with the parameters and the held torques bound."""
+    return lambda y: derivatives(k, y, tau_L, tau_R)
+
+
+def load_start_values(resources: str | None) -> list[float | bool]:
+    """Start values by value reference: the table's, with the FMU's build-time overrides."""
+    values: list[float | bool] = [v.start for v in VARIABLES]
+    if resources:
+        path = os.path.join(resources, START_VALUES_FILE)
+        if os.path.exists(path):
+            with open(path, encoding="utf-8") as f:
+                for name, value in json.load(f).items():
+                    values[VALUE_REFERENCE[name]] = float(value)
+    return values
+
+
+class TWIP(Fmi2Slave):
+    author = "twip-fmu"
+    description = (
+        "Two-wheeled inverted pendulum robot (Muhammad et al., CIMSim 2011), derived with "
+        "Kane's method; wheel torques in, states out"
+    )
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(**kwargs)
+        self._values = load_start_values(self.resources)
+        self._phase = _INSTANTIATED
+        self._failure: str | None = None
+        self._tolerance = DEFAULT_TOLERANCE
+        self._time = 0.0
+        self._y: State = tuple(self._values[vr] for vr in _STATE_VR)  # type: ignore[assignment]
+        self._params = Parameters()
+        self._k = Coefficients.of(self._params)
+        self._solver = Dopri5(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
+        self._rhs_inputs: tuple[float, float] | None = None
+        self._rhs = _bind(self._k, 0.0, 0.0)
+        self._real_vrs = frozenset(i for i, v in enumerate(VARIABLES) if v.type == "Real")
+        self._boolean_vrs = frozenset(i for i, v in enumerate(VARIABLES) if v.type == "Boolean")
+        for vr, var in enumerate(VARIABLES):
+            kind = Real if var.type == "Real" else Boolean
+            self.register_variable(
+                kind(
+                    var.name,
+                    causality=_CAUSALITY[var.causality],
+                    variability=_VARIABILITY[var.variability],
+                    initial=_INITIAL[var.initial],
+                    description=var.description,
+                    getter=lambda vr=vr: self._values[vr],
+                    setter=lambda value, vr=vr: self._set(vr, value),
+                )
+            )
+
+    # -- values ------------------------------------------------------------------------------
+
+    def _reject(self, message: str) -> None:
+        self._failure = message
+        self.log(message, Fmi2Status.error)
+
+    def _settable(self, var: Variable) -> str | None:
+        """Why ``var`` cannot be set in the current phase, or ``None`` if it can."""
+        if var.causality == "input":
+            return None if self._phase != _TERMINATED else "the instance is terminated"
+        if var.causality == "parameter" or var.initial == "exact":
+            if self._phase in (_INSTANTIATED, _INITIALIZING):
+                return None
+            return (
+                f"{var.name} can only be set before exitInitializationMode "
+                f"(it is {'a fixed parameter' if var.causality == 'parameter' else 'a state'}); "
+                f"the instance is in {_PHASE_NAME[self._phase]}"
+            )
+        return f"{var.name} is a calculated output and cannot be set"
+
+    def _set(self, vr: int, value: float | bool) -> None:
+        var = VARIABLES[vr]
+        why = self._settable(var)
+        if why is None:
+            problem = var.check(value)  # type: ignore[arg-type]
+            if problem is None:
+                self._values[vr] = value
+                return
+            why = problem
+        self._reject(f"setReal rejected: {why}")
+
+    def set_real(self, vrs: Iterable[int], values: Iterable[float]) -> None:
+        inputs_only = self._phase == _STEPPING
+        for vr, value in zip(vrs, values, strict=False):
+            # The hot path of a co-simulation: a finite torque set while stepping.
+            if inputs_only and (vr == _TAU_L or vr == _TAU_R) and math.isfinite(value):
+                self._values[vr] = value
+            elif vr in self._real_vrs:
+                self._set(vr, value)
+            else:
+                self._reject(f"setReal rejected: value reference {vr} is not a Real variable")
+
+    def set_boolean(self, vrs: Iterable[int], values: Iterable[bool]) -> None:
+        for vr in vrs:
+            name = VARIABLES[vr].name if vr in self._boolean_vrs else f"value reference {vr}"
+            self._reject(f"setBoolean rejected: {name} is not settable (only outputs are Boolean)")
+
+    def set_integer(self, vrs: Iterable[int], values: Iterable[int]) -> None:
+        for vr in vrs:
+            self._reject(f"setInteger rejected: value reference {vr}: this FMU has no Integer")
+
+    def set_string(self, vrs: Iterable[int], values: Iterable[str]) -> None:
+        for vr in vrs:
+            self._reject(f"setString rejected: value reference {vr}: this FMU has no String")
+
+    def get_real(self, vrs: Iterable[int]) -> list[float]:
+        values = self._values
+        try:
+            if self._real_vrs.issuperset(vrs):
+                return [values[vr] for vr in vrs]  # type: ignore[misc]
+        except TypeError:
+            pass
+        self.log(f"getReal: value references {list(vrs)} include a non-Real variable",
+                 Fmi2Status.error)
+        return [values[vr] if vr in self._real_vrs else 0.0 for vr in vrs]  # type: ignore[misc]
+
+    def get_boolean(self, vrs: Iterable[int]) -> list[bool]:
+        values = self._values
+        if not self._boolean_vrs.issuperset(vrs):
+            self.log(f"getBoolean: value references {list(vrs)} include no Boolean variable",
+                     Fmi2Status.error)
+        return [bool(values[vr]) if vr in self._boolean_vrs else False for vr in vrs]
+
+    def get_integer(self, vrs: Iterable[int]) -> list[int]:
+        self.log(f"getInteger: value references {list(vrs)}: this FMU has no Integer",
+                 Fmi2Status.error)
+        return [0 for _ in vrs]
+
+    def get_string(self, vrs: Iterable[int]) -> list[str]:
+        self.log(f"getString: value references {list(vrs)}: this FMU has no String",
+                 Fmi2Status.error)
+        return ["" for _ in vrs]
+
+    # -- life cycle --------------------------------------------------------------------------
+
+    def setup_experiment(
+        self, start_time: float, stop_time: float | None, tolerance: float | None
+    ) -> None:
+        if self._phase != _INSTANTIATED:
+            self._reject(f"setupExperiment called in {_PHASE_NAME[self._phase]}")
+            return
+        if not math.isfinite(start_time):
+            self._reject(f"setupExperiment: startTime = {start_time!r} is not finite")
+            return
+        self._time = start_time
+        if tolerance is not None:
+            if math.isfinite(tolerance) and 0.0 < tolerance < 1.0:
+                self._tolerance = tolerance
+            else:
+                self.log(
+                    f"setupExperiment: tolerance = {tolerance!r} ignored (valid: 0 < tolerance "
+                    f"< 1); using {DEFAULT_TOLERANCE:g}",
+                    Fmi2Status.warning,
+                )
+
+    def enter_initialization_mode(self) -> None:
+        if self._phase != _INSTANTIATED:
+            self._reject(f"enterInitializationMode called in {_PHASE_NAME[self._phase]}")
+            return
+        self._phase = _INITIALIZING
+
+    def exit_initialization_mode(self) -> None:
+        if self._phase != _INITIALIZING:
+            self._reject(f"exitInitializationMode called in {_PHASE_NAME[self._phase]}")
+            return
+        values = self._values
+        self._params = Parameters(**{v.name: values[VALUE_REFERENCE[v.name]] for v in VARIABLES
+                                     if v.causality == "parameter"})
+        self._k = Coefficients.of(self._params)
+        self._rhs_inputs = None
+        self._solver = Dopri5(self._tolerance, self._tolerance)
+        y: State = tuple(values[vr] for vr in _STATE_VR)  # type: ignore[assignment]
+        if abs(y[_PHI]) >= _HALF_PI:
+            y = self._rest_on_ground(y)
+        self._solver.start(self._time, y)
+        self._y = y
+        self._phase = _STEPPING
+        self._publish()
+
+    def terminate(self) -> None:
+        self._phase = _TERMINATED
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        if self._phase != _STEPPING:
+            self.log(f"doStep rejected: the instance is in {_PHASE_NAME[self._phase]}, "
+                     "not in step mode (call exitInitializationMode first)", Fmi2Status.error)
+            return False
+        if self._failure is not None:
+            self.log(f"doStep refused: an earlier call failed: {self._failure}", Fmi2Status.error)
+            return False
+        if not (step_size > 0.0 and math.isfinite(step_size)):
+            self.log(f"doStep rejected: communicationStepSize = {step_size!r}; valid: a finite "
+                     "step size > 0", Fmi2Status.error)
+            return False
+        if abs(current_time - self._time) > 1e-9 * max(1.0, abs(self._time)):
+            self.log(f"doStep rejected: currentCommunicationPoint = {current_time!r}, but the "
+                     f"last step ended at {self._time!r}", Fmi2Status.error)
+            return False
+        values = self._values
+        if not values[_FALLEN]:
+            inputs = (values[_TAU_L], values[_TAU_R])
+            if inputs != self._rhs_inputs:
+                self._rhs_inputs = inputs
+                self._rhs = _bind(self._k, *inputs)
+            solver = self._solver
+            try:
+                y: State = solver.advance(  # type: ignore[assignment]
+                    self._rhs,
+                    inputs,
+                    current_time,
+                    current_time + step_size,
+                    _fall_event,
+                )
+            except (ArithmeticError, ValueError) as error:
+                self._reject(f"doStep failed at t = {current_time!r}: {error}")
+                return False
+            if solver.event_time is not None and solver.event_time <= current_time + step_size:
+                y = self._rest_on_ground(y)
+                self.log(f"the body reached the ground at t = {solver.event_time!r} s; "
+                         "the states stay there", Fmi2Status.ok)
+            self._y = y
+            self._publish()
+        self._time = current_time + step_size
+        return True
+
+    def _rest_on_ground(self, y: State) -> State:
+        self._values[_FALLEN] = True
+        x, psi, phi, _, _, _, px, py = y
+        return (x, psi, math.copysign(_HALF_PI, phi), 0.0, 0.0, 0.0, px, py)
+
+    def _publish(self) -> None:
+        """Copy the state into the variables and compute the derived outputs."""
+        y, values, p = self._y, self._values, self._params
+        values[_FIRST_STATE : _LAST_STATE + 1] = y
+        values[_THETA_L], values[_THETA_R] = wheel_angles(p, y[0], y[1])
+        values[_E] = energy(self._k, y)
+
+
+
+
+
+class TWIPFloor(TWIP):
+    """The same interface and bookkeeping with no physics: the benchmarks' do-nothing floor."""
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        self._time = current_time + step_size
+        return True
