@@ -180,6 +180,7 @@ class Dopri5:
         return min(h0, self.h_max)
 
     def _norm(self, err: Vector, y0: Vector, y1: Vector) -> float:
+        """RMS of the error scaled by ``atol + rtol * max(|y0|, |y1|)`` per state."""
         atol, rtol = self.atol, self.rtol
         total = 0.0
         for e, a, b in zip(err, y0, y1):
@@ -191,22 +192,26 @@ class Dopri5:
     def advance(
         self,
         f: Rhs,
-        key: object,
         t_start: float,
         t_end: float,
         event: Event | None = None,
     ) -> Vector:
         """The state at ``t_end``, integrating ``y' = f(y)`` from the state at ``t_start``.
 
-        ``key`` identifies ``f`` (for instance the held inputs). ``t_start`` must lie within the
-        last step taken (it is where the previous call ended). If ``event`` changes sign from
-        negative to non-negative, integration stops at its root, located to ~1e-13 s;
-        ``event_time`` then holds the time and, once ``t_end`` reaches it, the node state (at the
-        root) is returned for every later request.
+        ``f`` is the same object for as long as the right-hand side is unchanged (the caller
+        makes a new one when its held inputs change). ``t_start`` must lie within the last step
+        taken (it is where the previous call ended). If ``event`` changes sign from negative to
+        non-negative, integration stops at its root, located to ~1e-13 s; ``event_time`` then
+        holds the time and, once ``t_end`` reaches it, the node state (at the root) is returned
+        for every later request.
         """
+        segment = self._segment
+        if f is self._key and t_end < self.t and segment is not None:
+            return segment(t_end)  # the hot path: answered by the step already taken
         if self.event_time is not None and t_end >= self.event_time:
             return self.y
-        landing = key != self._key
+        key = f
+        landing = key is not self._key
         if landing:
             if t_start < self.t and self._segment is not None:
                 # The last step ran ahead with the old right-hand side: restart from the state at

@@ -129,7 +129,7 @@ class TWIP(Fmi2Slave):
         self._params = Parameters()
         self._k = Coefficients.of(self._params)
         self._solver = Dopri5(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
-        self._rhs_inputs: tuple[float, float] | None = None
+        self._rhs_inputs = (math.nan, math.nan)  # never equal: the first step binds the inputs
         self._rhs = _bind(self._k, 0.0, 0.0)
         self._real_vrs = frozenset(i for i, v in enumerate(VARIABLES) if v.type == "Real")
         self._boolean_vrs = frozenset(i for i, v in enumerate(VARIABLES) if v.type == "Boolean")
@@ -148,6 +148,10 @@ class TWIP(Fmi2Slave):
             )
 
     # -- values ------------------------------------------------------------------------------
+
+    @property
+    def _ready(self) -> bool:
+        return self._phase == _STEPPING and self._failure is None
 
     def _reject(self, message: str) -> None:
         self._failure = message
@@ -266,7 +270,7 @@ class TWIP(Fmi2Slave):
         self._params = Parameters(**{v.name: values[VALUE_REFERENCE[v.name]] for v in VARIABLES
                                      if v.causality == "parameter"})
         self._k = Coefficients.of(self._params)
-        self._rhs_inputs = None
+        self._rhs_inputs = (math.nan, math.nan)
         self._solver = Dopri5(self._tolerance, self._tolerance)
         y: State = tuple(values[vr] for vr in _STATE_VR)  # type: ignore[assignment]
         if abs(y[_PHI]) >= _HALF_PI:
@@ -280,13 +284,8 @@ class TWIP(Fmi2Slave):
         self._phase = _TERMINATED
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if self._phase != _STEPPING:
-            self.log(f"doStep rejected: the instance is in {_PHASE_NAME[self._phase]}, "
-                     "not in step mode (call exitInitializationMode first)", Fmi2Status.error)
-            return False
-        if self._failure is not None:
-            self.log(f"doStep refused: an earlier call failed: {self._failure}", Fmi2Status.error)
-            return False
+        if not self._ready:
+            return self._refuse_step()
         if not (step_size > 0.0 and math.isfinite(step_size)):
             self.log(f"doStep rejected: communicationStepSize = {step_size!r}; valid: a finite "
                      "step size > 0", Fmi2Status.error)
@@ -296,31 +295,37 @@ class TWIP(Fmi2Slave):
                      f"last step ended at {self._time!r}", Fmi2Status.error)
             return False
         values = self._values
+        t_end = current_time + step_size
         if not values[_FALLEN]:
-            inputs = (values[_TAU_L], values[_TAU_R])
-            if inputs != self._rhs_inputs:
-                self._rhs_inputs = inputs
-                self._rhs = _bind(self._k, *inputs)
+            tau_L, tau_R = values[_TAU_L], values[_TAU_R]
+            if tau_L != self._rhs_inputs[0] or tau_R != self._rhs_inputs[1]:
+                # A new right-hand side object tells the solver that the inputs changed.
+                self._rhs_inputs = (tau_L, tau_R)
+                self._rhs = _bind(self._k, tau_L, tau_R)
             solver = self._solver
             try:
                 y: State = solver.advance(  # type: ignore[assignment]
-                    self._rhs,
-                    inputs,
-                    current_time,
-                    current_time + step_size,
-                    _fall_event,
+                    self._rhs, current_time, t_end, _fall_event
                 )
             except (ArithmeticError, ValueError) as error:
                 self._reject(f"doStep failed at t = {current_time!r}: {error}")
                 return False
-            if solver.event_time is not None and solver.event_time <= current_time + step_size:
+            if solver.event_time is not None and solver.event_time <= t_end:
                 y = self._rest_on_ground(y)
                 self.log(f"the body reached the ground at t = {solver.event_time!r} s; "
                          "the states stay there", Fmi2Status.ok)
             self._y = y
             self._publish()
-        self._time = current_time + step_size
+        self._time = t_end
         return True
+
+    def _refuse_step(self) -> bool:
+        if self._phase != _STEPPING:
+            self.log(f"doStep rejected: the instance is in {_PHASE_NAME[self._phase]}, "
+                     "not in step mode (call exitInitializationMode first)", Fmi2Status.error)
+        else:
+            self.log(f"doStep refused: an earlier call failed: {self._failure}", Fmi2Status.error)
+        return False
 
     def _rest_on_ground(self, y: State) -> State:
         self._values[_FALLEN] = True
