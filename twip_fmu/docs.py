@@ -22,10 +22,10 @@ def variable_table_markdown() -> str:
     ]
     for vr, v in enumerate(VARIABLES):
         rng = v.valid_range() if (v.min is not None or v.max is not None) else ""
-        rows.append(
-            f"| {vr} | `{v.name}` | {v.causality} | {v.unit or ''} | "
-            f"{_start(v.start, v.initial)} | {rng} | {v.description} |"
-        )
+        cells = (f"`{v.name}`", v.causality, v.unit or "", _start(v.start, v.initial), rng,
+                 v.description)
+        # A "|" inside a cell (as in |phi|) would end the cell in Markdown.
+        rows.append(f"| {vr} | " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
     return "\n".join(rows)
 
 
@@ -63,3 +63,38 @@ libpython) with the standard library; numpy and scipy are not needed by the mode
 zero), <code>fallen</code> becomes true and the states stay until fmi2Reset.</p>
 </body></html>
 """
+
+
+#: Generated blocks of the README, between ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->``.
+def readme_blocks() -> dict[str, str]:
+    from .paper import comparison_markdown  # sympy: only when the README is regenerated
+
+    return {"variables": variable_table_markdown(), "paper-comparison": comparison_markdown()}
+
+
+def render_readme(text: str, blocks: dict[str, str]) -> str:
+    """``text`` with every generated block replaced by its current content."""
+    for name, content in blocks.items():
+        begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+        head, sep, rest = text.partition(begin)
+        if not sep or end not in rest:
+            raise ValueError(f"README lacks the markers {begin} ... {end}")
+        _, _, tail = rest.partition(end)
+        text = f"{head}{begin}\n{content.strip()}\n{end}{tail}"
+    return text
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m twip_fmu.docs [README.md]``: regenerate the README's generated blocks."""
+    import sys
+    from pathlib import Path
+
+    path = Path((argv if argv is not None else sys.argv[1:] or ["README.md"])[0])
+    path.write_text(render_readme(path.read_text(encoding="utf-8"), readme_blocks()),
+                    encoding="utf-8")
+    print(f"updated {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
