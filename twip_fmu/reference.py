@@ -26,6 +26,9 @@ class Reference:
     t_fall: float | None
 
     def __call__(self, t: float | np.ndarray) -> np.ndarray:
+        if np.max(t) > self.t_end * (1 + 1e-12):
+            # Dense output would extrapolate silently past the fall.
+            raise ValueError(f"t = {np.max(t)!r} is past the end of the reference, {self.t_end!r}")
         return self.solution(t)  # type: ignore[operator]
 
     def state(self, t: float) -> dict[str, float]:
