@@ -26,7 +26,7 @@ test: lint
 	$(BIN)/python -m pytest
 
 bench: fmu
-	$(BIN)/python benchmarks/bench_fmpy.py
+	$(BIN)/python benchmarks/bench_fmpy.py --callgrind
 
 clean:
 	rm -rf dist out build .pytest_cache

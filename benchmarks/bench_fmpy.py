@@ -5,12 +5,18 @@ empty doStep, built into a second FMU and run through the same fmpy call in the 
 Fixed costs (instantiation, initialization) cancel: each figure is the difference between a run to
 2.05 s and a run to 0.05 s of the paper's tilt test (phi0 = 1e-4 rad, zero torque, no fall),
 divided by the 2000 steps between them; the minimum over interleaved repetitions is reported.
-Run with `make bench`; it prints figures, it asserts nothing.
+With ``--callgrind`` the same difference is also counted in CPU instructions under valgrind
+(repeatable on a shared, noisy machine; slower). Run with `make bench`; it prints figures, it
+asserts nothing.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
+import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Sequence
@@ -37,9 +43,38 @@ def per_step(unzipped: str, repeats: int) -> float:
     return (long - short) / round((LONG - SHORT) / STEP)
 
 
+_RUN = (
+    "import sys; from fmpy import simulate_fmu; simulate_fmu(sys.argv[1], "
+    "start_values={'phi': 1e-4}, stop_time=float(sys.argv[2]), output_interval=1e-3)"
+)
+
+
+def instructions(unzipped: str, stop: float) -> int:
+    """CPU instructions of a whole run under callgrind."""
+    out = subprocess.run(
+        ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
+         sys.executable, "-c", _RUN, unzipped, str(stop)],
+        capture_output=True, text=True, check=True,
+    ).stderr
+    match = re.search(r"refs:\s+([\d,]+)", out)
+    assert match, out
+    return int(match.group(1).replace(",", ""))
+
+
+def instructions_per_step(unzipped: str, repeats: int = 3) -> float:
+    # A process's start-up varies by tens of millions of instructions from run to run (imports,
+    # allocation patterns), so each end takes the minimum of a few runs.
+    steps = round((LONG - SHORT) / STEP)
+    long = min(instructions(unzipped, LONG) for _ in range(repeats))
+    short = min(instructions(unzipped, SHORT) for _ in range(repeats))
+    return (long - short) / steps
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--callgrind", action="store_true",
+                        help="also count instructions per step under valgrind")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         plant = extract(str(build_fmu(Path(tmp) / "TWIP.fmu")), str(Path(tmp) / "plant"))
@@ -50,12 +85,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         for _ in range(3):  # interleave so that machine noise hits both alike
             results["floor"].append(per_step(floor, args.repeats))
             results["plant"].append(per_step(plant, args.repeats))
+        counted = None
+        if args.callgrind and shutil.which("valgrind"):
+            counted = (instructions_per_step(floor), instructions_per_step(plant))
     floor_us = min(results["floor"]) * 1e6
     plant_us = min(results["plant"]) * 1e6
     print("fmpy.simulate_fmu, 1 ms communication step, tilt test (phi0 = 1e-4 rad), all outputs")
     print(f"  do-nothing floor : {floor_us:7.2f} us/step")
     print(f"  TWIP plant       : {plant_us:7.2f} us/step")
     print(f"  ratio plant/floor: {plant_us / floor_us:7.3f}   (target <= 1.5)")
+    if counted is not None:
+        print("instructions per step (valgrind callgrind, same runs)")
+        print(f"  do-nothing floor : {counted[0]:9.0f}")
+        print(f"  TWIP plant       : {counted[1]:9.0f}")
+        print(f"  ratio plant/floor: {counted[1] / counted[0]:9.3f}")
     return 0
 
 

@@ -9,7 +9,7 @@ import pytest
 import sympy as sp
 
 from twip_fmu import derivation as dv
-from twip_fmu.integrator import Dopri5
+from twip_fmu.integrator import Dop853
 from twip_fmu.physics import STATE_NAMES, TABLE1, Coefficients, derivatives
 from twip_fmu.reference import initial_state, simulate_reference
 
@@ -58,7 +58,7 @@ def test_solver_restarts_when_inputs_change() -> None:
     """The integrator alone: a torque change mid-run restarts from the communicated state."""
     k = Coefficients.of(TABLE1)
     y0 = initial_state(phi=0.05)
-    solver = Dopri5(1e-11, 1e-11)
+    solver = Dop853(1e-11, 1e-11)
     solver.start(0.0, y0)
     f0 = lambda y: derivatives(k, y, 0.0, 0.0)  # noqa: E731
     f1 = lambda y: derivatives(k, y, 0.3, 0.3)  # noqa: E731

@@ -26,7 +26,7 @@ class Experiment:
     start_time: float = 0.0
     stop_time: float = 2.5
     step_size: float = 1e-3
-    tolerance: float = 1e-11
+    tolerance: float = 1e-10
 
 
 def _number(value: float) -> str:

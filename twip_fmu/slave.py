@@ -43,7 +43,7 @@ from collections.abc import Callable, Iterable, Sequence
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
-from .integrator import Dopri5
+from .integrator import Dop853
 from .physics import (
     STATE_NAMES,
     Coefficients,
@@ -58,7 +58,7 @@ from .variables import VALUE_REFERENCE, VARIABLES, Variable
 #: Relative and absolute tolerance of the internal solver when ``setupExperiment`` gives none.
 #: Chosen so that the paper's tilt test stays within 1e-8 (1 + |reference|) of a DOP853 reference
 #: at communication steps from 1e-4 s to 0.1 s (tests/test_fmu.py measures it).
-DEFAULT_TOLERANCE = 1e-11
+DEFAULT_TOLERANCE = 1e-10
 
 #: Written into the FMU by ``build_fmu.py --params``: start values that replace the table's.
 START_VALUES_FILE = "start_values.json"
@@ -72,6 +72,7 @@ _THETA_L, _THETA_R = VALUE_REFERENCE["theta_L"], VALUE_REFERENCE["theta_R"]
 _E, _FALLEN = VALUE_REFERENCE["E"], VALUE_REFERENCE["fallen"]
 _PHI = STATE_NAMES.index("phi")
 _HALF_PI = 0.5 * math.pi
+_INF = math.inf
 
 _CAUSALITY = {
     "parameter": Fmi2Causality.parameter,
@@ -124,11 +125,11 @@ class TWIP(Fmi2Slave):
         self._phase = _INSTANTIATED
         self._failure: str | None = None
         self._tolerance = DEFAULT_TOLERANCE
-        self._time = 0.0
+        self._set_time(0.0)
         self._y: State = tuple(self._values[vr] for vr in _STATE_VR)  # type: ignore[assignment]
         self._params = Parameters()
         self._k = Coefficients.of(self._params)
-        self._solver = Dopri5(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
+        self._solver = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
         self._rhs_inputs = (math.nan, math.nan)  # never equal: the first step binds the inputs
         self._rhs = _bind(self._k, 0.0, 0.0)
         self._real_vrs = frozenset(i for i, v in enumerate(VARIABLES) if v.type == "Real")
@@ -148,10 +149,6 @@ class TWIP(Fmi2Slave):
             )
 
     # -- values ------------------------------------------------------------------------------
-
-    @property
-    def _ready(self) -> bool:
-        return self._phase == _STEPPING and self._failure is None
 
     def _reject(self, message: str) -> None:
         self._failure = message
@@ -245,7 +242,7 @@ class TWIP(Fmi2Slave):
         if not math.isfinite(start_time):
             self._reject(f"setupExperiment: startTime = {start_time!r} is not finite")
             return
-        self._time = start_time
+        self._set_time(start_time)
         if tolerance is not None:
             if math.isfinite(tolerance) and 0.0 < tolerance < 1.0:
                 self._tolerance = tolerance
@@ -271,7 +268,7 @@ class TWIP(Fmi2Slave):
                                      if v.causality == "parameter"})
         self._k = Coefficients.of(self._params)
         self._rhs_inputs = (math.nan, math.nan)
-        self._solver = Dopri5(self._tolerance, self._tolerance)
+        self._solver = Dop853(self._tolerance, self._tolerance)
         y: State = tuple(values[vr] for vr in _STATE_VR)  # type: ignore[assignment]
         if abs(y[_PHI]) >= _HALF_PI:
             y = self._rest_on_ground(y)
@@ -284,13 +281,16 @@ class TWIP(Fmi2Slave):
         self._phase = _TERMINATED
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        if not self._ready:
+        # The checks are written out (no property, no abs/max/isfinite calls): this is the hot
+        # path of every co-simulation, and each call costs about as much as a comparison.
+        if self._phase != _STEPPING or self._failure is not None:
             return self._refuse_step()
-        if not (step_size > 0.0 and math.isfinite(step_size)):
+        if not 0.0 < step_size < _INF:  # NaN fails both comparisons
             self.log(f"doStep rejected: communicationStepSize = {step_size!r}; valid: a finite "
                      "step size > 0", Fmi2Status.error)
             return False
-        if abs(current_time - self._time) > 1e-9 * max(1.0, abs(self._time)):
+        lag = current_time - self._time
+        if lag > self._time_slack or lag < -self._time_slack:
             self.log(f"doStep rejected: currentCommunicationPoint = {current_time!r}, but the "
                      f"last step ended at {self._time!r}", Fmi2Status.error)
             return False
@@ -316,8 +316,13 @@ class TWIP(Fmi2Slave):
                          "the states stay there", Fmi2Status.ok)
             self._y = y
             self._publish()
-        self._time = t_end
+        self._set_time(t_end)
         return True
+
+    def _set_time(self, t: float) -> None:
+        self._time = t
+        # Masters compute communication points in their own arithmetic: accept round-off.
+        self._time_slack = 1e-9 * (t if t > 1.0 else (-t if t < -1.0 else 1.0))
 
     def _refuse_step(self) -> bool:
         if self._phase != _STEPPING:
@@ -347,5 +352,5 @@ class TWIPFloor(TWIP):
     """The same interface and bookkeeping with no physics: the benchmarks' do-nothing floor."""
 
     def do_step(self, current_time: float, step_size: float) -> bool:
-        self._time = current_time + step_size
+        self._set_time(current_time + step_size)
         return True
