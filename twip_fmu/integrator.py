@@ -5,9 +5,10 @@ communication step. The method is Dormand & Prince's DOP853 (order 8, embedded e
 orders 5 and 3, a dense output of order 7; Hairer, Norsett & Wanner, "Solving Ordinary
 Differential Equations I", 2nd ed., sec. II.10), unrolled into ``_dop853.py`` by
 ``codegen_dop853.py``. Written over tuples of floats, not numpy arrays: with 8 states, array
-overhead would cost more than the arithmetic. The high order matters here: at the tolerance the
-FMU needs (1e-11), DOP853 takes about 30 steps for the paper's tilt test where a 5th-order pair
-takes about 260, and a step costs the FMU far more than evaluating the dense output between steps.
+overhead would cost more than the arithmetic. The high order matters here: for the accuracy the
+FMU promises (1e-8 relative), DOP853 takes about 33 steps for the paper's tilt test where a
+5th-order pair (Dormand-Prince 5(4)) took about 260, and a step costs far more than evaluating the
+dense output between steps.
 """
 
 from __future__ import annotations

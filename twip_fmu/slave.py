@@ -3,7 +3,7 @@
 Step contract
 -------------
 * ``doStep(t, h)`` integrates the plant from ``t`` to ``t + h`` with the torque inputs held at the
-  values last set (zero-order hold). Inside the step an adaptive Dormand-Prince 5(4) solver takes
+  values last set (zero-order hold). Inside the step an adaptive DOP853 solver takes
   its own steps, with the relative and absolute tolerance given to ``setupExperiment`` or, if none
   is given, ``DEFAULT_TOLERANCE``; its step size carries over from one communication step to the
   next.
