@@ -76,7 +76,14 @@ import numpy as np
 
 from .paper import REPORTED, ReportedResult
 from .physics import STATE_NAMES, Coefficients, Parameters, accelerations
-from .reference import initial_state, simulate_reference
+from .reference import (
+    Accelerations,
+    Reference,
+    initial_state,
+    integrate,
+    physics_accelerations,
+    simulate_reference,
+)
 from .ssv import SETTABLE, SsvError, read_ssv
 from .variables import BY_NAME, INPUTS, OUTPUTS, PARAMETERS
 
@@ -600,12 +607,6 @@ def input_schedule(scenario: Scenario) -> InputSchedule:
 # ---------------------------------------------------------------------------------------------
 # Models compared with the FMU, and hypotheses
 
-#: ``(psi, phi, (x_dot, psi_dot, phi_dot), (tau_L, tau_R)) -> (x_ddot, psi_ddot, phi_ddot)``
-Accelerations = Callable[
-    [float, float, tuple[float, float, float], tuple[float, float]], tuple[float, float, float]
-]
-
-
 def _lagrange(p: Parameters) -> Accelerations:
     from . import derivation
 
@@ -699,37 +700,6 @@ def _hypothesis_model(h: Hypothesis, p: Parameters) -> Accelerations:
     return acc
 
 
-@dataclass(frozen=True)
-class Trajectory:
-    """A model integrated (scipy DOP853, rtol 1e-12) from the scenario's initial state."""
-
-    solution: Any  # scipy OdeSolution over [0, t_end]
-    t_end: float
-    t_fall: float | None
-
-    def state(self, t: float | np.ndarray) -> np.ndarray:
-        return np.asarray(self.solution(np.minimum(t, self.t_end)))
-
-
-def _integrate(acc: Accelerations, y0: Sequence[float], t_end: float,
-               torques: Callable[[float], tuple[float, float]]) -> Trajectory:
-    from scipy.integrate import solve_ivp
-
-    def rhs(t: float, y: np.ndarray) -> tuple[float, ...]:
-        a = acc(y[1], y[2], (y[3], y[4], y[5]), torques(t))
-        return (y[3], y[4], y[5], *a, y[3] * math.cos(y[1]), y[3] * math.sin(y[1]))
-
-    def fall(_t: float, y: np.ndarray) -> float:
-        return abs(y[2]) - math.pi / 2
-
-    fall.terminal = True  # type: ignore[attr-defined]
-    fall.direction = 1  # type: ignore[attr-defined]
-    sol = solve_ivp(rhs, (0.0, t_end), list(y0), method="DOP853", rtol=1e-12, atol=1e-14,
-                    events=fall, dense_output=True)
-    if sol.status < 0:
-        raise RuntimeError(f"integration failed: {sol.message}")
-    t_fall = float(sol.t_events[0][0]) if len(sol.t_events[0]) else None
-    return Trajectory(sol.sol, float(sol.t[-1]), t_fall)
 
 
 @dataclass(frozen=True)
@@ -770,7 +740,7 @@ class ModelRun:
 
     name: str
     label: str
-    trajectory: Trajectory
+    trajectory: Reference
     distance: float | None  # x (or the encoder reading) at the fall
     paper: tuple[PaperCheck, ...]
     #: Largest |FMU - model| per state over the FMU's rows before its fall (compared models).
@@ -784,7 +754,7 @@ class ModelRun:
 
     def distance_curve(self, t: np.ndarray) -> np.ndarray:
         """x, or the encoder reading x - R phi if the hypothesis reads the distance so."""
-        y = self.trajectory.state(t)
+        y = self.trajectory.held(t)
         if self.hypothesis is not None and self.hypothesis.distance == "encoder":
             assert self.radius is not None
             return np.asarray(y[0] - self.radius * y[2])
@@ -981,10 +951,10 @@ def _fall(result: np.ndarray, messages: Sequence[tuple[int, str]],
     return Fall(i, step, logged[0] if logged else None, reference_time, state)
 
 
-def _distance(trajectory: Trajectory, p: Parameters, kind: str) -> float | None:
+def _distance(trajectory: Reference, p: Parameters, kind: str) -> float | None:
     if trajectory.t_fall is None:
         return None
-    y = trajectory.state(trajectory.t_fall)
+    y = trajectory.held(trajectory.t_fall)
     # The encoder of a wheel turns by theta - phi; for straight rolling R theta = x.
     return float(y[0] - p.R * y[2]) if kind == "encoder" else float(y[0])
 
@@ -993,12 +963,12 @@ def _compare(name: str, acc: Accelerations, p: Parameters, y0: tuple[float, ...]
              scenario: Scenario, torques: Callable[[float], tuple[float, float]],
              result: np.ndarray, reported: Sequence[ReportedResult]) -> ModelRun:
     label = COMPARE_MODELS[name][0]
-    trajectory = _integrate(acc, y0, scenario.stop_time, torques)
+    trajectory = integrate(acc, y0, scenario.stop_time, torques)
     upright = result["fallen"] == 0.0
     if trajectory.t_fall is not None:
         upright &= result["time"] < trajectory.t_fall
     times = result["time"][upright]
-    states = trajectory.state(times)
+    states = trajectory.held(times)
     differences = {
         n: float(np.max(np.abs(result[n][upright] - states[i]))) if len(times) else 0.0
         for i, n in enumerate(STATE_NAMES)
@@ -1027,16 +997,10 @@ def _hypothesis(h: Hypothesis, changed_model: Accelerations | None, p: Parameter
     changed = p.replace(**h.params)
     horizon = max(scenario.stop_time, HYPOTHESIS_HORIZON)
     if changed_model is not None:
-        trajectory = _integrate(changed_model, y0, horizon, torques)
+        trajectory = integrate(changed_model, y0, horizon, torques)
     else:
         # Only parameters (or the reading) change: the FMU's own equations, integrated alike.
-        k = Coefficients.of(changed)
-
-        def acc(psi: float, phi: float, u: tuple[float, float, float],
-                tau: tuple[float, float]) -> tuple[float, float, float]:
-            return accelerations(k, phi, *u, *tau)
-
-        trajectory = _integrate(acc, y0, horizon, torques)
+        trajectory = integrate(physics_accelerations(changed), y0, horizon, torques)
     distance = _distance(trajectory, changed, h.distance)
     return ModelRun(
         "hypothesis", h.label, trajectory, distance,
@@ -1155,7 +1119,7 @@ def _plot(r: ScenarioResult, show: bool) -> None:
                 for c, style in zip(r.comparisons, styles):
                     end = c.trajectory.t_fall or c.trajectory.t_end
                     tc = t[t <= end]
-                    ax.plot(tc, c.trajectory.state(tc)[i], style, label=f"{name} ({c.label})")
+                    ax.plot(tc, c.trajectory.held(tc)[i], style, label=f"{name} ({c.label})")
             for number, h in drawn:
                 assert h.hypothesis is not None and h.fall_time is not None
                 th = np.linspace(0.0, h.fall_time, 400)
@@ -1163,7 +1127,7 @@ def _plot(r: ScenarioResult, show: bool) -> None:
                     curve, what = h.distance_curve(th), (
                         "x - R phi" if h.hypothesis.distance == "encoder" else "x")
                 elif name == "phi" and (h.hypothesis.changes or h.hypothesis.params):
-                    curve, what = h.trajectory.state(th)[2], "phi"
+                    curve, what = h.trajectory.held(th)[2], "phi"
                 else:
                     continue
                 hits = " and ".join(c.reported.model for c in h.paper if c.reproduces)
@@ -1191,7 +1155,7 @@ def _plot(r: ScenarioResult, show: bool) -> None:
         for c, style in zip(r.comparisons, styles):
             end = c.trajectory.t_fall or c.trajectory.t_end
             mask = upright & (t <= end)
-            states = c.trajectory.state(t[mask])
+            states = c.trajectory.held(t[mask])
             for name in dict.fromkeys(names):
                 diff = np.abs(r.result[name][mask] - states[STATE_NAMES.index(name)])
                 # A log axis cannot show exact zeros; they are drawn at the axis floor.
