@@ -298,3 +298,17 @@ def test_documentation_is_inside_the_fmu(fmu_path: Path) -> None:
     for var in VARIABLES:
         assert f"<td>{var.name}</td>" in page
     assert md.get("fmiVersion") == "2.0"
+
+
+def test_parameter_override_via_start_values(fmu_path: Path) -> None:
+    """fmpy start_values on parameters change the fall exactly as the reference predicts."""
+    heavy = TABLE1.replace(m_B=25.0, d=0.3, I_3=2.0)
+    result = simulate(fmu_path, 3.0, 1e-3, phi=1e-4, m_B=25.0, d=0.3, I_3=2.0)
+    fall = first_fall(result)
+    ref = simulate_reference(initial_state(phi=1e-4), 3.0, heavy)
+    table1 = simulate_reference(initial_state(phi=1e-4), 3.0)
+    assert ref.t_fall is not None and table1.t_fall is not None
+    assert result["time"][fall - 1] < ref.t_fall <= result["time"][fall]
+    assert abs(ref.t_fall - table1.t_fall) > 0.05  # the override really changes the fall
+    k = Coefficients.of(heavy)
+    assert result["x"][fall] == pytest.approx(-k.m_d / k.m_t * (1 - math.sin(1e-4)), abs=1e-9)
