@@ -20,7 +20,7 @@ from pathlib import Path
 from . import __version__
 from .model_description import Experiment, build_model_description, to_bytes
 from .slave import DEFAULT_TOLERANCE, START_VALUES_FILE
-from .variables import BY_NAME
+from .variables import VARIABLES, Variable
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 #: The modules the FMU runs; nothing here imports numpy, scipy, sympy or fmpy.
@@ -35,23 +35,24 @@ DEFAULT_OUTPUT = Path("dist") / f"{MODEL_NAME}.fmu"
 # namespace is freed after a few instantiations and the next one fails or reads freed memory.
 # So each execution stores one more reference to its own namespace: 8 bytes per instantiation.
 _ENTRY_SCRIPT = """\
-from {package}.slave import {slave_class}  # noqa: F401
+from {package}.{module} import {slave_class}  # noqa: F401
 
 globals().setdefault("_pythonfmu_refcount_balance", []).append(globals())
 """
 
 
-def runtime_package_name(extra: bytes = b"") -> str:
+def runtime_package_name(extra: bytes = b"", modules: Sequence[str] = RUNTIME_MODULES) -> str:
     digest = hashlib.sha256(extra)
-    for name in RUNTIME_MODULES:
+    for name in modules:
         digest.update((PACKAGE_DIR / name).read_bytes())
     return f"twip_runtime_{digest.hexdigest()[:12]}"
 
 
-def _validated(starts: Mapping[str, float]) -> dict[str, float]:
+def _validated(starts: Mapping[str, float], variables: Sequence[Variable]) -> dict[str, float]:
+    by_name = {v.name: v for v in variables}
     problems = []
     for name, value in starts.items():
-        var = BY_NAME.get(name)
+        var = by_name.get(name)
         if var is None or not (var.causality in ("parameter", "input") or var.initial == "exact"):
             problems.append(f"{name}: not a parameter, input or state of the FMU")
         elif (why := var.check(value)) is not None:
@@ -61,11 +62,11 @@ def _validated(starts: Mapping[str, float]) -> dict[str, float]:
     return {name: float(value) for name, value in starts.items()}
 
 
-def _write_documentation(folder: Path) -> None:
+def _write_documentation(folder: Path, page: str | None) -> None:
     from .docs import documentation_html
 
     folder.mkdir(parents=True, exist_ok=True)
-    (folder / "index.html").write_text(documentation_html(), encoding="utf-8")
+    (folder / "index.html").write_text(page or documentation_html(), encoding="utf-8")
 
 
 def build_fmu(
@@ -74,33 +75,43 @@ def build_fmu(
     *,
     slave_class: str = "TWIP",
     experiment: Experiment | None = None,
+    variables: Sequence[Variable] = VARIABLES,
+    modules: Sequence[str] = RUNTIME_MODULES,
+    slave_module: str = "slave",
+    documentation: str | None = None,
 ) -> Path:
     """Write the FMU to ``output``; ``starts`` replace start values in the XML and in the slave.
 
-    ``slave_class`` names a class in ``twip_fmu.slave`` (the benchmark builds a do-nothing twin).
+    By default the plant: ``slave_class`` names a class in ``twip_fmu.slave`` (the benchmark
+    builds a do-nothing twin). Another FMU of this project (the controller) passes its own
+    variable table, the modules of ``twip_fmu`` it bundles and the module of its slave class;
+    its slave must register ``variables`` in order and read ``start_values.json`` the same way;
+    ``documentation`` is the HTML of its ``documentation/index.html`` (default: the plant's).
     """
     from pythonfmu import FmuBuilder
 
-    starts = _validated(starts or {})
+    starts = _validated(starts or {}, variables)
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
-    package = runtime_package_name(slave_class.encode())
+    package = runtime_package_name(slave_class.encode(), modules)
     with tempfile.TemporaryDirectory(prefix="twip_fmu_build_") as tmp:
         stage = Path(tmp)
         runtime = stage / package
         runtime.mkdir()
         (runtime / "__init__.py").write_text('"""Bundled twip-fmu runtime."""\n')
-        for name in RUNTIME_MODULES:
+        for name in modules:
             shutil.copy2(PACKAGE_DIR / name, runtime / name)
         script = stage / f"{package}_main.py"
-        script.write_text(_ENTRY_SCRIPT.format(package=package, slave_class=slave_class))
+        script.write_text(
+            _ENTRY_SCRIPT.format(package=package, module=slave_module, slave_class=slave_class)
+        )
         project_files: list[Path] = [runtime]
         if starts:
             values = stage / START_VALUES_FILE
             values.write_text(json.dumps(starts, indent=1))
             project_files.append(values)
         docs = stage / "documentation"
-        _write_documentation(docs)
+        _write_documentation(docs, documentation)
         raw = Path(
             FmuBuilder.build_FMU(
                 script,
@@ -109,12 +120,16 @@ def build_fmu(
                 documentation_folder=docs,
             )
         )
-        _rewrite_model_description(raw, output, starts, experiment)
+        _rewrite_model_description(raw, output, starts, experiment, variables)
     return output
 
 
 def _rewrite_model_description(
-    raw: Path, output: Path, starts: Mapping[str, float], experiment: Experiment | None
+    raw: Path,
+    output: Path,
+    starts: Mapping[str, float],
+    experiment: Experiment | None,
+    variables: Sequence[Variable],
 ) -> None:
     with zipfile.ZipFile(raw) as src:
         theirs = ET.fromstring(src.read("modelDescription.xml"))
@@ -132,6 +147,7 @@ def _rewrite_model_description(
             experiment=experiment or Experiment(tolerance=DEFAULT_TOLERANCE),
             description=theirs.get("description", ""),
             generation_tool=f"twip-fmu {__version__} with {theirs.get('generationTool')}",
+            variables=variables,
         )
         tmp = output.with_suffix(".fmu.part")
         with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:

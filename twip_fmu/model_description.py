@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 
@@ -73,10 +73,12 @@ def build_model_description(
     experiment: Experiment | None = None,
     description: str = "",
     generation_tool: str = "",
+    variables: Sequence[Variable] = VARIABLES,
 ) -> ET.Element:
-    """The ``fmiModelDescription`` for the table, ``starts`` overriding its start values."""
+    """The ``fmiModelDescription`` for a variable table (the plant's by default), ``starts``
+    overriding its start values. Every unit in the table must be in ``BASE_UNITS``."""
     starts = dict(starts or {})
-    unknown = set(starts) - {v.name for v in VARIABLES}
+    unknown = set(starts) - {v.name for v in variables}
     if unknown:
         raise KeyError(f"start values for unknown variables: {sorted(unknown)}")
     experiment = experiment or Experiment()
@@ -96,7 +98,7 @@ def build_model_description(
     ET.SubElement(root, "CoSimulation", dict(co_simulation))
 
     units = ET.SubElement(root, "UnitDefinitions")
-    for name in sorted({v.unit for v in VARIABLES if v.unit}):
+    for name in sorted({v.unit for v in variables if v.unit}):
         unit = ET.SubElement(units, "Unit", {"name": name})
         ET.SubElement(unit, "BaseUnit", {k: str(e) for k, e in BASE_UNITS[name].items()})
         if name in _DISPLAY_UNITS:
@@ -118,16 +120,16 @@ def build_model_description(
         },
     )
 
-    variables = ET.SubElement(root, "ModelVariables")
-    for vr, var in enumerate(VARIABLES):
-        variables.append(_scalar_variable(vr, var, starts.get(var.name, var.start)))
+    model_variables = ET.SubElement(root, "ModelVariables")
+    for vr, var in enumerate(variables):
+        model_variables.append(_scalar_variable(vr, var, starts.get(var.name, var.start)))
 
     # Indices are 1-based positions in ModelVariables. No output depends directly on an input
     # (the torques act through the accelerations), hence dependencies="" for every output.
     structure = ET.SubElement(root, "ModelStructure")
     outputs = ET.SubElement(structure, "Outputs")
     initial_unknowns = ET.SubElement(structure, "InitialUnknowns")
-    for index, var in enumerate(VARIABLES, start=1):
+    for index, var in enumerate(variables, start=1):
         if var.causality == "output":
             ET.SubElement(outputs, "Unknown", {"index": str(index), "dependencies": ""})
             if var.initial == "calculated":
