@@ -11,51 +11,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from fmpy import read_model_description
-from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from harness import FMI2_DISCARD, VR, Harness
 
 from twip_fmu.physics import TABLE1
-from twip_fmu.variables import VALUE_REFERENCE
-
-VR = VALUE_REFERENCE
-FMI2_ERROR, FMI2_DISCARD = 3, 2
-
-
-class Harness:
-    """One FMU instance through fmpy's low-level API, recording its log messages."""
-
-    def __init__(self, unzipped: Path) -> None:
-        md = read_model_description(str(unzipped))
-        self.messages: list[tuple[int, str]] = []
-
-        def log(_env: object, _name: bytes, status: int, _cat: bytes, message: bytes) -> None:
-            self.messages.append((status, message.decode()))
-
-        self._logger = fmi2CallbackLoggerTYPE(log)  # kept alive: C holds a pointer to it
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = self._logger
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzipped),
-                             modelIdentifier="TWIP", instanceName="harness")
-        self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
-
-    def initialize(self) -> None:
-        self.fmu.setupExperiment(startTime=0.0)
-        self.fmu.enterInitializationMode()
-        self.fmu.exitInitializationMode()
-
-    def errors(self) -> list[str]:
-        return [m for status, m in self.messages if status == FMI2_ERROR]
-
-    def step_status(self, t: float, h: float) -> int:
-        try:
-            self.fmu.doStep(t, h)
-        except FMICallException as error:
-            return int(error.status)
-        return 0
-
-    def get(self, name: str) -> float:
-        return self.fmu.getReal([VR[name]])[0]
 
 
 @pytest.fixture
@@ -118,13 +76,13 @@ def test_tilt_beyond_the_ground_is_rejected(harness: Harness) -> None:
     assert "phi" in harness.errors()[0] and "1.5708" in harness.errors()[0]
 
 
-@pytest.mark.parametrize("step", [0.0, -1e-3, math.nan, math.inf])
+@pytest.mark.parametrize("step", [0.0, -1e-3, math.nan, math.inf, 1e300])
 def test_non_positive_step_is_refused_and_changes_nothing(harness: Harness, step: float) -> None:
     harness.fmu.setReal([VR["phi"]], [0.1])
     harness.initialize()
     assert harness.step_status(0.0, step) == FMI2_DISCARD
     assert "communicationStepSize" in harness.errors()[-1]
-    assert "> 0" in harness.errors()[-1]
+    assert "0 < step size <= 10000 s" in harness.errors()[-1]
     assert harness.get("phi") == 0.1
     assert harness.step_status(0.0, 1e-3) == 0  # a valid step still works afterwards
     assert harness.get("phi") > 0.1

@@ -118,6 +118,9 @@ def build_fmu(
                 dest=stage / "raw.fmu",
                 project_files=project_files,
                 documentation_folder=docs,
+                # The slave implements _get_fmu_state/_set_fmu_state with the solver included.
+                canGetAndSetFMUstate=True,
+                canSerializeFMUstate=True,
             )
         )
         _rewrite_model_description(raw, output, starts, experiment, variables)
@@ -176,4 +179,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.exit(2, f"error: {error}\n")
     path = build_fmu(args.output, starts)
     print(f"wrote {path}")
+    from .ssp import build_ssp
+
+    # The SSP package binds the same parameter file (Table 1 when none is given).
+    ssp = build_ssp(path, path.with_suffix(".ssp"), args.params)
+    print(f"wrote {ssp}")
     return 0

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from . import _dop853
 
@@ -81,6 +81,37 @@ class Dop853:
         self._key = _NO_KEY
         self._k = None
         self._segment = None
+
+    def snapshot(self) -> dict[str, Any]:
+        """Everything the integration depends on, as plain JSON-able data (for FMU states).
+
+        ``current_key`` records whether the right-hand side in use was the caller's current one;
+        ``restore`` needs that object again, since functions are not data.
+        """
+        segment = self._segment
+        return {
+            "rtol": self.rtol, "atol": self.atol, "h_max": self.h_max, "h": self.h,
+            "t": self.t, "y": list(self.y), "steps": self.steps, "rejected": self.rejected,
+            "event_time": self.event_time, "err_prev": self._err_prev,
+            "just_rejected": self._just_rejected, "current_key": self._key is not _NO_KEY,
+            "k": None if self._k is None else list(self._k),
+            "segment": None if segment is None else
+            [segment.t0, segment.h, [list(row) for row in segment.rows]],
+        }
+
+    def restore(self, snap: dict[str, Any], key: object) -> None:
+        """Go back to ``snap``; ``key`` now stands for the right-hand side that was in use."""
+        self.rtol, self.atol, self.h_max = snap["rtol"], snap["atol"], snap["h_max"]
+        self.h, self.t, self.y = snap["h"], snap["t"], tuple(snap["y"])
+        self.steps, self.rejected = snap["steps"], snap["rejected"]
+        self.event_time, self._err_prev = snap["event_time"], snap["err_prev"]
+        self._just_rejected = bool(snap["just_rejected"])
+        self._key = key if snap["current_key"] else _NO_KEY
+        self._k = None if snap["k"] is None else tuple(snap["k"])
+        seg = snap["segment"]
+        self._segment = (
+            None if seg is None else Segment(seg[0], seg[1], tuple(tuple(r) for r in seg[2]))
+        )
 
     def _initial_step(self, y: Vector, k1: Vector) -> float:
         # Hairer's starting-step heuristic: h ~ 0.01 |y| / |y'| in the error norm.

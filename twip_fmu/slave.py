@@ -39,6 +39,7 @@ import json
 import math
 import os
 from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
@@ -60,6 +61,11 @@ from .variables import VALUE_REFERENCE, VARIABLES, Variable
 #: at communication steps from 1e-4 s to 0.1 s (tests/test_fmu.py measures it).
 DEFAULT_TOLERANCE = 1e-10
 
+#: The longest communication step accepted [s]. The solver's own step is at most 0.25 s, so this
+#: bounds the work of one doStep (about 40,000 solver steps, a few seconds): an absurd step size
+#: gets an error instead of hanging the host.
+MAX_STEP_SIZE = 1e4
+
 #: Written into the FMU by ``build_fmu.py --params``: start values that replace the table's.
 START_VALUES_FILE = "start_values.json"
 
@@ -72,7 +78,8 @@ _THETA_L, _THETA_R = VALUE_REFERENCE["theta_L"], VALUE_REFERENCE["theta_R"]
 _E, _FALLEN = VALUE_REFERENCE["E"], VALUE_REFERENCE["fallen"]
 _PHI = STATE_NAMES.index("phi")
 _HALF_PI = 0.5 * math.pi
-_INF = math.inf
+#: Version of the FMU state layout, checked when a state (or serialized bytes) comes back.
+_STATE_FORMAT = "twip-fmu-state-1"
 
 _CAUSALITY = {
     "parameter": Fmi2Causality.parameter,
@@ -151,13 +158,21 @@ class TWIP(Fmi2Slave):
     # -- values ------------------------------------------------------------------------------
 
     def _reject(self, message: str) -> None:
-        self._failure = message
+        # The first failure is the cause; later refusals follow from it.
+        if self._failure is None:
+            self._failure = message
         self.log(message, Fmi2Status.error)
+
+    def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category: str | None = None,
+            debug: object = None) -> None:
+        # FMI 2.0 defines the logger's message as a printf format string, and native hosts
+        # (libcosim, Ecos) format it: a "%" from a value or a state would read stray arguments.
+        super().log(msg.replace("%", "%%"), status, category)
 
     def _settable(self, var: Variable) -> str | None:
         """Why ``var`` cannot be set in the current phase, or ``None`` if it can."""
         if var.causality == "input":
-            return None if self._phase != _TERMINATED else "the instance is terminated"
+            return None if self._phase != _TERMINATED else f"{var.name}: the instance is terminated"
         if var.causality == "parameter" or var.initial == "exact":
             if self._phase in (_INSTANTIATED, _INITIALIZING):
                 return None
@@ -285,12 +300,12 @@ class TWIP(Fmi2Slave):
         # path of every co-simulation, and each call costs about as much as a comparison.
         if self._phase != _STEPPING or self._failure is not None:
             return self._refuse_step()
-        if not 0.0 < step_size < _INF:  # NaN fails both comparisons
-            self.log(f"doStep rejected: communicationStepSize = {step_size!r}; valid: a finite "
-                     "step size > 0", Fmi2Status.error)
+        if not 0.0 < step_size <= MAX_STEP_SIZE:  # NaN fails both comparisons
+            self.log(f"doStep rejected: communicationStepSize = {step_size!r}; valid: "
+                     f"0 < step size <= {MAX_STEP_SIZE:g} s", Fmi2Status.error)
             return False
         lag = current_time - self._time
-        if lag > self._time_slack or lag < -self._time_slack:
+        if not -self._time_slack <= lag <= self._time_slack:  # NaN fails too
             self.log(f"doStep rejected: currentCommunicationPoint = {current_time!r}, but the "
                      f"last step ended at {self._time!r}", Fmi2Status.error)
             return False
@@ -325,12 +340,80 @@ class TWIP(Fmi2Slave):
         self._time_slack = 1e-9 * (t if t > 1.0 else (-t if t < -1.0 else 1.0))
 
     def _refuse_step(self) -> bool:
-        if self._phase != _STEPPING:
+        if self._phase == _TERMINATED:
+            self.log("doStep rejected: the instance is terminated (fmi2Reset starts it anew)",
+                     Fmi2Status.error)
+        elif self._phase != _STEPPING:
             self.log(f"doStep rejected: the instance is in {_PHASE_NAME[self._phase]}, "
                      "not in step mode (call exitInitializationMode first)", Fmi2Status.error)
         else:
             self.log(f"doStep refused: an earlier call failed: {self._failure}", Fmi2Status.error)
         return False
+
+    # -- FMU state: fmi2Get/SetFMUstate and their serialization ----------------------------------
+
+    def _get_fmu_state(self) -> dict[str, Any]:
+        """A copy of everything a later step depends on, the solver's internals included.
+
+        Plain JSON-able data, so that pythonfmu's serialization (JSON) round-trips it exactly:
+        floats are written with repr. pythonfmu hands this object back to ``_set_fmu_state``.
+        """
+        return {
+            "format": _STATE_FORMAT,
+            "values": list(self._values),
+            "phase": self._phase,
+            "failure": self._failure,
+            "tolerance": self._tolerance,
+            "time": self._time,
+            "y": list(self._y),
+            "rhs_inputs": list(self._rhs_inputs),
+            "solver": self._solver.snapshot(),
+        }
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        problem = state.get("invalid") if isinstance(state, dict) else "not a state of this FMU"
+        if problem is None and state.get("format") != _STATE_FORMAT:
+            problem = f"format {state.get('format')!r}, expected {_STATE_FORMAT!r}"
+        if problem is not None:
+            self._reject(f"setFMUstate rejected: {problem}")
+            return
+        try:
+            values = list(state["values"])
+            if len(values) != len(VARIABLES):
+                raise ValueError(f"{len(values)} values for {len(VARIABLES)} variables")
+            params = Parameters(**{v.name: values[i] for i, v in enumerate(VARIABLES)
+                                   if v.causality == "parameter"})
+            k = Coefficients.of(params)
+            solver = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
+            rhs_inputs = (float(state["rhs_inputs"][0]), float(state["rhs_inputs"][1]))
+            rhs = _bind(k, *rhs_inputs)
+            solver.restore(state["solver"], rhs)
+            y = tuple(float(v) for v in state["y"])
+            phase, failure = int(state["phase"]), state["failure"]
+            tolerance, time = float(state["tolerance"]), float(state["time"])
+        except (KeyError, TypeError, ValueError, IndexError, ZeroDivisionError) as error:
+            self._reject(f"setFMUstate rejected: a malformed state ({error!r})")
+            return
+        # Only now that every piece parsed: apply all of it, so a bad state changes nothing.
+        self._values, self._params, self._k = values, params, k
+        self._solver, self._rhs_inputs, self._rhs = solver, rhs_inputs, rhs
+        self._y = y  # type: ignore[assignment]
+        self._phase, self._failure, self._tolerance = phase, failure, tolerance
+        self._set_time(time)
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
+        return json.dumps(state).encode("utf-8")
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
+        # Must not raise (pythonfmu would turn it into fmi2Fatal): bad bytes become a state that
+        # _set_fmu_state rejects with the reason.
+        try:
+            state = json.loads(data.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError) as error:
+            return {"invalid": f"the serialized state does not decode ({error})"}
+        return state if isinstance(state, dict) else {"invalid": "not a state of this FMU"}
 
     def _rest_on_ground(self, y: State) -> State:
         self._values[_FALLEN] = True

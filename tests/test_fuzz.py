@@ -1,0 +1,197 @@
+"""Property-based abuse of the FMU through fmpy's FMU2Slave (hypothesis).
+
+A small model of the FMI 2.0 co-simulation state machine says, for every call, whether it is
+legal; the properties: the host never crashes (the test process survives), every illegal call or
+value is refused with a logged error, legal values are applied, after fmi2Reset the instance
+behaves as a new one, and valid zero-torque runs conserve energy.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from harness import FMI2_OK, VR, Harness
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from twip_fmu.physics import Parameters
+from twip_fmu.variables import BY_NAME, VARIABLES
+
+SPECIAL = [0.0, -0.0, -1.0, 1e-300, 1e300, -1e300, math.nan, math.inf, -math.inf]
+REAL_NAMES = [v.name for v in VARIABLES if v.type == "Real"]
+FUZZ = settings(max_examples=400, deadline=None, suppress_health_check=list(HealthCheck))
+
+values = st.one_of(
+    st.sampled_from(SPECIAL),
+    st.floats(min_value=1e-3, max_value=1e3),
+    st.floats(min_value=-2.0, max_value=2.0),
+)
+steps = st.one_of(
+    st.sampled_from([0.0, -1e-3, math.nan, math.inf, 1e5, 1e-9]),
+    st.floats(min_value=1e-6, max_value=0.2),
+)
+operations = st.lists(
+    st.one_of(
+        st.tuples(st.just("set"), st.sampled_from(REAL_NAMES), values),
+        st.tuples(st.just("step"), steps),
+        st.sampled_from([("setup",), ("enter",), ("exit",), ("terminate",), ("reset",),
+                         ("get",)]),
+    ),
+    max_size=25,
+)
+
+
+@dataclass
+class Model:
+    """What the FMU should do, by the FMI 2.0 state machine and the variable table."""
+
+    phase: str = "instantiated"
+    failed: bool = False
+    time: float = 0.0
+    values: dict[str, float] = field(default_factory=lambda: {
+        v.name: float(v.start) for v in VARIABLES if v.type == "Real"})
+
+    def settable(self, name: str) -> bool:
+        var = BY_NAME[name]
+        if var.causality == "input":
+            return self.phase != "terminated"
+        if var.causality == "parameter" or var.initial == "exact":
+            return self.phase in ("instantiated", "initializing")
+        return False
+
+
+def apply(h: Harness, model: Model, op: tuple) -> None:  # type: ignore[type-arg]
+    """Perform ``op`` on the FMU and check it against the model."""
+    errors_before = len(h.errors())
+    kind = op[0]
+    if kind == "set":
+        _, name, value = op
+        legal = model.settable(name) and BY_NAME[name].check(value) is None
+        h.fmu.setReal([VR[name]], [value])
+        if legal:
+            model.values[name] = value
+            assert len(h.errors()) == errors_before, h.errors()[errors_before:]
+        else:
+            model.failed = True
+            assert len(h.errors()) == errors_before + 1
+            assert name in h.errors()[-1] or "calculated output" in h.errors()[-1]
+        if BY_NAME[name].causality != "output" or BY_NAME[name].initial == "exact":
+            got = h.get(name)
+            if model.phase in ("instantiated", "initializing"):
+                assert got == model.values[name] or (math.isnan(got) and math.isnan(
+                    model.values[name]))
+    elif kind == "step":
+        h_step = op[1]
+        status = h.step_status(model.time, h_step)
+        legal = (model.phase == "stepping" and not model.failed
+                 and 0.0 < h_step <= 1e4)
+        if legal:
+            if status == FMI2_OK:
+                model.time += h_step
+            else:  # a legal step may still fail on its own (a solver failure): said and latched
+                assert len(h.errors()) > errors_before
+                model.failed = True
+        else:
+            assert status != FMI2_OK
+            assert len(h.errors()) > errors_before
+    elif kind == "setup":
+        status = h.status(h.fmu.setupExperiment, None, model.time)
+        if model.phase != "instantiated":
+            model.failed = True
+            assert len(h.errors()) > errors_before
+        assert status == FMI2_OK  # pythonfmu's setupExperiment cannot return an error
+    elif kind == "enter":
+        h.status(h.fmu.enterInitializationMode)
+        if model.phase == "instantiated":
+            model.phase = "initializing"
+        else:
+            model.failed = True
+            assert len(h.errors()) > errors_before
+    elif kind == "exit":
+        h.status(h.fmu.exitInitializationMode)
+        if model.phase == "initializing":
+            model.phase = "stepping"
+        else:
+            model.failed = True
+            assert len(h.errors()) > errors_before
+    elif kind == "terminate":
+        h.status(h.fmu.terminate)
+        model.phase = "terminated"
+    elif kind == "reset":
+        assert h.status(h.fmu.reset) == FMI2_OK
+        model.__init__()  # type: ignore[misc]
+    elif kind == "get":
+        got = h.fmu.getReal([VR[n] for n in REAL_NAMES])
+        assert len(got) == len(REAL_NAMES)
+
+
+@FUZZ
+@given(ops=operations)
+def test_random_call_sequences_follow_the_state_machine(unzipped: Path, ops: list) -> None:  # type: ignore[type-arg]
+    h = Harness(unzipped, "fuzz")
+    try:
+        model = Model()
+        for op in ops:
+            apply(h, model, op)
+    finally:
+        h.fmu.freeInstance()
+
+
+def reference_run(h: Harness) -> list[list[float]]:
+    h.fmu.setReal([VR["phi"], VR["psi_dot"]], [0.1, 0.4])
+    h.initialize()
+    rows = []
+    for i in range(60):
+        h.fmu.setReal([VR["tau_L"]], [0.05 * (i % 2)])
+        h.fmu.doStep(i * 1e-3, 1e-3)
+        rows.append(h.fmu.getReal([VR[n] for n in REAL_NAMES]))
+    return rows
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
+@given(ops=operations)
+def test_after_reset_the_fmu_behaves_as_new(unzipped: Path, ops: list) -> None:  # type: ignore[type-arg]
+    fresh = Harness(unzipped, "fresh")
+    try:
+        expected = reference_run(fresh)
+    finally:
+        fresh.fmu.freeInstance()
+    h = Harness(unzipped, "abused")
+    try:
+        model = Model()
+        for op in ops:
+            apply(h, model, op)
+        h.fmu.reset()
+        assert reference_run(h) == expected
+    finally:
+        h.fmu.freeInstance()
+
+
+positive = st.floats(min_value=0.05, max_value=5.0)
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
+@given(
+    m_B=st.floats(1.0, 100.0), m_W=st.floats(0.05, 5.0), L=st.floats(0.05, 1.0),
+    R=st.floats(0.02, 0.5), I_1=positive, I_2=positive, I_3=positive, g=st.floats(0.0, 20.0),
+    d=st.floats(0.02, 1.0), phi=st.floats(-1.0, 1.0), x_dot=st.floats(-2.0, 2.0),
+    psi_dot=st.floats(-2.0, 2.0), phi_dot=st.floats(-2.0, 2.0),
+)
+def test_valid_zero_torque_runs_conserve_energy(unzipped: Path, **starts: float) -> None:
+    h = Harness(unzipped, "energy")
+    try:
+        h.fmu.setReal([VR[n] for n in starts], list(starts.values()))
+        h.initialize()
+        e0 = h.get("E")
+        p = Parameters(**{k: v for k, v in starts.items() if k in Parameters.__annotations__})
+        scale = abs(e0) + p.m_B * p.g * p.d + 1.0  # energies move between kinetic and potential
+        for i in range(50):
+            assert h.step_status(i * 0.01, 0.01) == FMI2_OK
+            if h.fmu.getBoolean([VR["fallen"]])[0]:
+                break  # the impact with the ground takes energy out, by design
+            assert abs(h.get("E") - e0) <= 1e-7 * scale
+        assert h.errors() == []
+    finally:
+        h.fmu.freeInstance()
