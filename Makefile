@@ -1,16 +1,22 @@
 # The two README commands: `make run` (set up, build the FMU, run the tilt scenarios) and
 # `make test` (set up, lint, run the tests). Both create the virtual environment when needed.
+# Ecos (ecospy) needs Debian's libtbb12, installed here when missing, and its bundled runner
+# binaries may come without the execute bit.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test fmu bench lint clean
+.PHONY: run test fmu bench soak lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -c 'import ctypes.util, sys; sys.exit(ctypes.util.find_library("tbb") is None)' \
+	    || { apt-get update -qq && apt-get install -y -qq libtbb12; }
+	ECOS_BIN=$$($(BIN)/python -c 'import importlib.util, pathlib; print(pathlib.Path(importlib.util.find_spec("ecospy").origin).parent / "binaries")') \
+	    && chmod +x "$$ECOS_BIN/ecos" "$$ECOS_BIN/proxyfmu"
 	touch $(STAMP)
 
 fmu: $(STAMP)
@@ -27,6 +33,10 @@ test: lint
 
 bench: fmu
 	$(BIN)/python benchmarks/bench_fmpy.py --callgrind
+	$(BIN)/python benchmarks/bench_importers.py
+
+soak: fmu
+	$(BIN)/python -m twip_fmu.soak --steps 1000000 --cycles 1000
 
 clean:
 	rm -rf dist out build .pytest_cache
