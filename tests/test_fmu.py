@@ -297,6 +297,7 @@ def test_documentation_is_inside_the_fmu(fmu_path: Path) -> None:
         md = ET.fromstring(z.read("modelDescription.xml"))
     for var in VARIABLES:
         assert f"<td>{var.name}</td>" in page
+    assert "Importing this FMU" in page and "LD_PRELOAD" in page
     assert md.get("fmiVersion") == "2.0"
 
 

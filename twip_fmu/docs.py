@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import html
+from pathlib import Path
 
 from .variables import VARIABLES
 
@@ -29,6 +30,11 @@ def variable_table_markdown() -> str:
     return "\n".join(rows)
 
 
+#: How to import the FMU in other tools; kept in docs/ of the source tree and embedded in the
+#: FMU's documentation/index.html, which importers show to their users.
+IMPORTING = Path(__file__).resolve().parents[1] / "docs" / "importing.md"
+
+
 def documentation_html() -> str:
     rows = "\n".join(
         "<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in (
@@ -51,8 +57,9 @@ torques; outputs are the states and derived quantities below.</p>
 turns left. Each torque reacts on the body.</li>
 </ul>
 <h2>Requirements</h2>
-<p>This FMU was built with pythonfmu: the host needs a Python 3 (the one the FMU finds through
-libpython) with the standard library; numpy and scipy are not needed by the model itself.</p>
+<p>This FMU was built with pythonfmu: the process that loads it must contain a Python 3 with its
+standard library (Python hosts such as fmpy do; native hosts need libpython preloaded, see below).
+numpy and scipy are not needed by the model itself.</p>
 <h2>Variables</h2>
 <table border="1" cellspacing="0" cellpadding="3">
 <tr><th>vr</th><th>name</th><th>causality</th><th>unit</th><th>start</th><th>description</th></tr>
@@ -61,6 +68,8 @@ libpython) with the standard library; numpy and scipy are not needed by the mode
 <h2>After a fall</h2>
 <p>When |phi| reaches pi/2 the step locates the instant, the body rests on the ground (all speeds
 zero), <code>fallen</code> becomes true and the states stay until fmi2Reset.</p>
+<h2>Importing this FMU</h2>
+<pre>{html.escape(IMPORTING.read_text(encoding="utf-8"))}</pre>
 </body></html>
 """
 
