@@ -107,6 +107,12 @@ def _bind(k: Coefficients, tau_L: float, tau_R: float) -> Callable[[State], Stat
     return lambda y: derivatives(k, y, tau_L, tau_R)
 
 
+def _parameters_of(values: Sequence[float | bool]) -> Parameters:
+    """The physical parameters among the variables' values (indexed by value reference)."""
+    return Parameters(**{v.name: float(values[i]) for i, v in enumerate(VARIABLES)
+                         if v.causality == "parameter"})
+
+
 def load_start_values(resources: str | None) -> list[float | bool]:
     """Start values by value reference: the table's, with the FMU's build-time overrides."""
     values: list[float | bool] = [v.start for v in VARIABLES]
@@ -279,8 +285,7 @@ class TWIP(Fmi2Slave):
             self._reject(f"exitInitializationMode called in {_PHASE_NAME[self._phase]}")
             return
         values = self._values
-        self._params = Parameters(**{v.name: values[VALUE_REFERENCE[v.name]] for v in VARIABLES
-                                     if v.causality == "parameter"})
+        self._params = _parameters_of(values)
         self._k = Coefficients.of(self._params)
         self._rhs_inputs = (math.nan, math.nan)
         self._solver = Dop853(self._tolerance, self._tolerance)
@@ -381,8 +386,7 @@ class TWIP(Fmi2Slave):
             values = list(state["values"])
             if len(values) != len(VARIABLES):
                 raise ValueError(f"{len(values)} values for {len(VARIABLES)} variables")
-            params = Parameters(**{v.name: values[i] for i, v in enumerate(VARIABLES)
-                                   if v.causality == "parameter"})
+            params = _parameters_of(values)
             k = Coefficients.of(params)
             solver = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
             rhs_inputs = (float(state["rhs_inputs"][0]), float(state["rhs_inputs"][1]))
