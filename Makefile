@@ -21,9 +21,11 @@ $(STAMP): pyproject.toml
 
 fmu: $(STAMP)
 	$(BIN)/python build_fmu.py
+	$(BIN)/twip-fmu build-controller -o dist/TWIP_LQR.fmu
 
 run: fmu
 	$(BIN)/twip-fmu run-all --out out
+	$(BIN)/twip-fmu closed-loop scenarios/closed_loop --out out/closed_loop
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -19,8 +19,8 @@ from pathlib import Path
 
 from . import __version__
 from .model_description import Experiment, build_model_description, to_bytes
-from .slave import DEFAULT_TOLERANCE, START_VALUES_FILE
-from .variables import VARIABLES, Variable
+from .slave import DEFAULT_TOLERANCE
+from .variables import START_VALUES_FILE, VARIABLES, Variable
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 #: The modules the FMU runs; nothing here imports numpy, scipy, sympy or fmpy.

@@ -4,6 +4,10 @@
     twip-fmu simulate SCENARIO.toml [--fmu dist/TWIP.fmu] [--params FILE.ssv] [--out out/]
     twip-fmu run-all [--fmu dist/TWIP.fmu] [--params FILE.ssv] [--out out/] [--scenarios DIR]
     twip-fmu ssv-write OUT.ssv
+    twip-fmu linearize [--params FILE.ssv] [--out FILE.json|FILE.npz]
+    twip-fmu build-controller [-o dist/TWIP_LQR.fmu] [--params FILE.ssv] [--mode] [--tau-max]
+    twip-fmu closed-loop [SCENARIO.toml|DIR ...] [--plant] [--controller] [--out] [--show]
+    twip-fmu recovery-limit [...]
 
 Every subcommand is a thin layer over a library function (``build.main``,
 ``scenario.run_scenario``, ``ssv.write_ssv``). A bad scenario or parameter file is reported with
@@ -59,11 +63,20 @@ def _parser() -> argparse.ArgumentParser:
 
     ssv_write = sub.add_parser("ssv-write", help="write the paper's Table 1 as an SSP .ssv file")
     ssv_write.add_argument("output", type=Path, metavar="OUT.ssv")
+
+    # Subcommands that live with their library code: each registers itself with a `run`.
+    from . import control, cosim, linearize
+
+    linearize.add_parser(sub)
+    control.add_parser(sub)
+    cosim.add_parser(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if hasattr(args, "run"):
+        return int(args.run(args))
     if args.command == "build":
         from .build import main as build_main
 

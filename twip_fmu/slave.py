@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
@@ -54,7 +53,7 @@ from .physics import (
     energy,
     wheel_angles,
 )
-from .variables import VALUE_REFERENCE, VARIABLES, Variable
+from .variables import VALUE_REFERENCE, VARIABLES, Variable, load_start_values
 
 #: Relative and absolute tolerance of the internal solver when ``setupExperiment`` gives none.
 #: Chosen so that the paper's tilt test stays within 1e-8 (1 + |reference|) of a DOP853 reference
@@ -65,9 +64,6 @@ DEFAULT_TOLERANCE = 1e-10
 #: bounds the work of one doStep (about 40,000 solver steps, a few seconds): an absurd step size
 #: gets an error instead of hanging the host.
 MAX_STEP_SIZE = 1e4
-
-#: Written into the FMU by ``build_fmu.py --params``: start values that replace the table's.
-START_VALUES_FILE = "start_values.json"
 
 _STATE_VR = tuple(VALUE_REFERENCE[n] for n in STATE_NAMES)
 _FIRST_STATE, _LAST_STATE = _STATE_VR[0], _STATE_VR[-1]
@@ -111,18 +107,6 @@ def _parameters_of(values: Sequence[float | bool]) -> Parameters:
     """The physical parameters among the variables' values (indexed by value reference)."""
     return Parameters(**{v.name: float(values[i]) for i, v in enumerate(VARIABLES)
                          if v.causality == "parameter"})
-
-
-def load_start_values(resources: str | None) -> list[float | bool]:
-    """Start values by value reference: the table's, with the FMU's build-time overrides."""
-    values: list[float | bool] = [v.start for v in VARIABLES]
-    if resources:
-        path = os.path.join(resources, START_VALUES_FILE)
-        if os.path.exists(path):
-            with open(path, encoding="utf-8") as f:
-                for name, value in json.load(f).items():
-                    values[VALUE_REFERENCE[name]] = float(value)
-    return values
 
 
 class TWIP(Fmi2Slave):

@@ -11,7 +11,10 @@ This module is bundled inside the FMU: it imports nothing outside the standard l
 
 from __future__ import annotations
 
+import json
 import math
+import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -142,3 +145,24 @@ BASE_UNITS: dict[str, dict[str, int]] = {
     "rad/s": {"rad": 1, "s": -1},
     "J": {"kg": 1, "m": 2, "s": -2},
 }
+
+
+#: Written into an FMU by ``build_fmu.py --params`` (and the controller's build): start values
+#: that replace the table's, read by the slave at instantiation.
+START_VALUES_FILE = "start_values.json"
+
+
+def load_start_values(
+    resources: str | None, variables: Sequence[Variable] = VARIABLES
+) -> list[float | bool]:
+    """Start values by value reference: the table's, with the FMU's build-time overrides."""
+    values: list[float | bool] = [v.start for v in variables]
+    if resources:
+        path = os.path.join(resources, START_VALUES_FILE)
+        if os.path.exists(path):
+            index = {v.name: i for i, v in enumerate(variables)}
+            with open(path, encoding="utf-8") as f:
+                for name, value in json.load(f).items():
+                    vr = index[name]
+                    values[vr] = bool(value) if variables[vr].type == "Boolean" else float(value)
+    return values

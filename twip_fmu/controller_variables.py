@@ -1,0 +1,99 @@
+"""The one table of the LQR controller FMU's variables (``dist/TWIP_LQR.fmu``).
+
+Like ``variables.VARIABLES`` for the plant, everything about the controller's interface is
+generated from ``CONTROLLER_VARIABLES``: the slave's registration (``controller_slave``), the
+``modelDescription.xml`` (``build.build_fmu(variables=...)``) and the documentation. The position
+of a variable in the tuple is its value reference.
+
+The measured inputs carry the names, units and ranges of the plant's state outputs, so connecting
+plant to controller is by equal names: ``x -> x``, ..., and back ``tau_L -> tau_L``,
+``tau_R -> tau_R``.
+
+The gains' table start values are placeholders: ``control.build_controller_fmu`` writes the
+gains of an LQR design (by default the default design for Table 1) as the FMU's start values,
+in the XML and in ``resources/start_values.json``, the same way ``build_fmu.py --params`` writes
+plant parameters.
+
+This module is bundled inside the controller FMU: it imports only the standard library and
+``variables`` (and, through it, ``physics``).
+"""
+
+from __future__ import annotations
+
+from .variables import BY_NAME, Variable
+
+#: The plant's states the controller measures, in the plant's order; its inputs of these names.
+MEASURED = ("x", "psi", "phi", "x_dot", "psi_dot", "phi_dot")
+REFERENCES = ("x_ref", "v_ref", "psi_ref")
+#: Gains of ``tau_sum = tau_L + tau_R`` (the first four) and ``tau_diff = tau_R - tau_L``.
+GAINS = ("K_x", "K_phi", "K_x_dot", "K_phi_dot", "K_psi", "K_psi_dot")
+COMMANDS = ("tau_L", "tau_R")
+
+#: Torque limit of each wheel [N.m] unless a design or the importer sets another.
+DEFAULT_TAU_MAX = 15.0
+
+_GAIN_TEXT = {
+    "K_x": ("tau_sum", "x - x_ref", "N.m/m"),
+    "K_phi": ("tau_sum", "phi", "N.m/rad"),
+    "K_x_dot": ("tau_sum", "x_dot - v_ref", "N.m/(m/s)"),
+    "K_phi_dot": ("tau_sum", "phi_dot", "N.m/(rad/s)"),
+    "K_psi": ("tau_diff", "psi - psi_ref", "N.m/rad"),
+    "K_psi_dot": ("tau_diff", "psi_dot", "N.m/(rad/s)"),
+}
+
+
+def _gain(name: str) -> Variable:
+    command, error, unit = _GAIN_TEXT[name]
+    term = f"{name} ({error})" if " - " in error else f"{name} {error}"
+    # The gains' units are products the FMI unit table does not define; the description gives it.
+    return Variable(
+        name, "parameter", "fixed", 0.0,
+        f"State-feedback gain [{unit}]: {command} = -(... + {term} + ...); the default is the "
+        "build's LQR design",
+    )
+
+
+def _measured(name: str) -> Variable:
+    plant = BY_NAME[name]
+    return Variable(
+        name, "input", "continuous", 0.0,
+        f"Measured {name}, from the plant output of that name: {plant.description}",
+        plant.unit, min=plant.min, max=plant.max,
+    )
+
+
+CONTROLLER_VARIABLES: tuple[Variable, ...] = (
+    Variable("tau_max", "parameter", "fixed", DEFAULT_TAU_MAX,
+             "Torque limit of each wheel (> 0): the commands are saturated to +-tau_max; the yaw "
+             "part yields first, so balance keeps the torque it needs", "N.m",
+             min=0.0, min_exclusive=True),
+    Variable("track_speed", "parameter", "fixed", False,
+             "false: track the position x_ref (with v_ref as its rate, 0 for a set point); "
+             "true: track the speed v_ref, x and x_ref are ignored (use a speed design, K_x = 0)",
+             type="Boolean"),
+    *(_gain(name) for name in GAINS),
+    *(_measured(name) for name in MEASURED),
+    Variable("x_ref", "input", "continuous", 0.0,
+             "Position reference along the heading (used when track_speed is false)", "m"),
+    Variable("v_ref", "input", "continuous", 0.0,
+             "Forward speed reference: tracked when track_speed is true, else the rate of x_ref",
+             "m/s"),
+    Variable("psi_ref", "input", "continuous", 0.0,
+             "Yaw reference; > 0 is to the left", "rad"),
+    Variable("tau_L", "output", "discrete", 0.0,
+             "Torque command for the left wheel (connect to the plant's tau_L), "
+             "|tau_L| <= tau_max; held over each communication step", "N.m",
+             initial="calculated"),
+    Variable("tau_R", "output", "discrete", 0.0,
+             "Torque command for the right wheel (connect to the plant's tau_R), "
+             "|tau_R| <= tau_max; held over each communication step", "N.m",
+             initial="calculated"),
+    Variable("saturated", "output", "discrete", False,
+             "True when the last command was limited by tau_max", type="Boolean",
+             initial="calculated"),
+)
+
+CONTROLLER_BY_NAME: dict[str, Variable] = {v.name: v for v in CONTROLLER_VARIABLES}
+CONTROLLER_VALUE_REFERENCE: dict[str, int] = {
+    v.name: i for i, v in enumerate(CONTROLLER_VARIABLES)
+}
