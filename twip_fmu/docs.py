@@ -76,9 +76,14 @@ zero), <code>fallen</code> becomes true and the states stay until fmi2Reset.</p>
 
 #: Generated blocks of the README, between ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->``.
 def readme_blocks() -> dict[str, str]:
+    from .control import controller_variable_table_markdown
     from .paper import comparison_markdown  # sympy: only when the README is regenerated
 
-    return {"variables": variable_table_markdown(), "paper-comparison": comparison_markdown()}
+    return {
+        "variables": variable_table_markdown(),
+        "paper-comparison": comparison_markdown(),
+        "controller-variables": controller_variable_table_markdown(),
+    }
 
 
 def render_readme(text: str, blocks: dict[str, str]) -> str:
