@@ -1,6 +1,13 @@
-"""Build dist/TWIP.fmu (see ``python build_fmu.py --help``)."""
+"""Build dist/TWIP.fmu, or with --native dist/TWIP_native.fmu (see --help)."""
 
-from twip_fmu.build import main
+import sys
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    argv = sys.argv[1:]
+    if "--native" in argv:
+        from twip_fmu.native.build import main as native_main
+
+        raise SystemExit(native_main([a for a in argv if a != "--native"]))
+    from twip_fmu.build import main
+
+    raise SystemExit(main(argv))

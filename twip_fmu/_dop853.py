@@ -108,7 +108,7 @@ def step(f, y, k0, h, atol, rtol):  # type: ignore[no-untyped-def]
         scale = atol + rtol * (a if a > b else b)
         n5 += (u / scale) ** 2
         n3 += (v / scale) ** 2
-    if n5 == 0.0 and n3 == 0.0:
+    if n5 == 0.0:
         norm = 0.0
     else:
         norm = abs(h) * n5 / math.sqrt((n5 + 0.01 * n3) * len(y))

@@ -77,7 +77,8 @@ def generate() -> str:
         "        scale = atol + rtol * (a if a > b else b)",
         "        n5 += (u / scale) ** 2",
         "        n3 += (v / scale) ** 2",
-        "    if n5 == 0.0 and n3 == 0.0:",
+        # n5 = 0 means the 5th-order estimate vanishes; 0.01 n3 may underflow to 0 beside it.
+        "    if n5 == 0.0:",
         "        norm = 0.0",
         "    else:",
         "        norm = abs(h) * n5 / math.sqrt((n5 + 0.01 * n3) * len(y))",
