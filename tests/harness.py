@@ -6,7 +6,12 @@ from pathlib import Path
 
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+from fmpy.fmi2 import (
+    FMU2Slave,
+    defaultCallbacks,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
 
 from twip_fmu.variables import VALUE_REFERENCE
 
@@ -27,8 +32,11 @@ class Harness:
         self._logger = fmi2CallbackLoggerTYPE(log)  # kept alive: C holds a pointer to it
         self.callbacks = fmi2CallbackFunctions()
         self.callbacks.logger = self._logger
+        # FMI 2.0 makes the memory callbacks mandatory (the native FMU uses them).
+        self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        self.callbacks.freeMemory = defaultCallbacks.freeMemory
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzipped),
-                             modelIdentifier="TWIP", instanceName=name)
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
 
     def initialize(self) -> None:

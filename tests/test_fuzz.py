@@ -12,7 +12,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from harness import FMI2_OK, VR, Harness
+import pytest
+from harness import FMI2_ERROR, FMI2_OK, VR, Harness
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -62,19 +63,25 @@ class Model:
         return False
 
 
-def apply(h: Harness, model: Model, op: tuple) -> None:  # type: ignore[type-arg]
-    """Perform ``op`` on the FMU and check it against the model."""
+def apply(h: Harness, model: Model, op: tuple, native: bool = False) -> None:  # type: ignore[type-arg]
+    """Perform ``op`` on the FMU and check it against the model.
+
+    The native FMU returns fmi2Error from the refused call itself; the pythonfmu FMU can only
+    log the error and refuse the next step (see twip_fmu/slave.py).
+    """
     errors_before = len(h.errors())
     kind = op[0]
     if kind == "set":
         _, name, value = op
         legal = model.settable(name) and BY_NAME[name].check(value) is None
-        h.fmu.setReal([VR[name]], [value])
+        status = h.status(h.fmu.setReal, [VR[name]], [value])
         if legal:
             model.values[name] = value
+            assert status == FMI2_OK
             assert len(h.errors()) == errors_before, h.errors()[errors_before:]
         else:
             model.failed = True
+            assert status == (FMI2_ERROR if native else FMI2_OK)
             assert len(h.errors()) == errors_before + 1
             assert name in h.errors()[-1] or "calculated output" in h.errors()[-1]
         if BY_NAME[name].causality != "output" or BY_NAME[name].initial == "exact":
@@ -101,21 +108,21 @@ def apply(h: Harness, model: Model, op: tuple) -> None:  # type: ignore[type-arg
         if model.phase != "instantiated":
             model.failed = True
             assert len(h.errors()) > errors_before
-        assert status == FMI2_OK  # pythonfmu's setupExperiment cannot return an error
-    elif kind == "enter":
-        h.status(h.fmu.enterInitializationMode)
-        if model.phase == "instantiated":
-            model.phase = "initializing"
+            # pythonfmu's setupExperiment cannot return an error; the native FMU's does.
+            assert status == (FMI2_ERROR if native else FMI2_OK)
+        else:
+            assert status == FMI2_OK
+    elif kind in ("enter", "exit"):
+        call = h.fmu.enterInitializationMode if kind == "enter" else h.fmu.exitInitializationMode
+        before, after = ("instantiated", "initializing") if kind == "enter" else (
+            "initializing", "stepping")
+        status = h.status(call)
+        if model.phase == before:
+            model.phase = after
         else:
             model.failed = True
             assert len(h.errors()) > errors_before
-    elif kind == "exit":
-        h.status(h.fmu.exitInitializationMode)
-        if model.phase == "initializing":
-            model.phase = "stepping"
-        else:
-            model.failed = True
-            assert len(h.errors()) > errors_before
+            assert status == (FMI2_ERROR if native else FMI2_OK)
     elif kind == "terminate":
         h.status(h.fmu.terminate)
         model.phase = "terminated"
@@ -127,14 +134,23 @@ def apply(h: Harness, model: Model, op: tuple) -> None:  # type: ignore[type-arg
         assert len(got) == len(REAL_NAMES)
 
 
+@pytest.fixture(params=["pythonfmu", "native"])
+def fmu_under_test(request: pytest.FixtureRequest) -> tuple[Path, bool]:
+    native = request.param == "native"
+    return request.getfixturevalue("native_unzipped" if native else "unzipped"), native
+
+
 @FUZZ
 @given(ops=operations)
-def test_random_call_sequences_follow_the_state_machine(unzipped: Path, ops: list) -> None:  # type: ignore[type-arg]
+def test_random_call_sequences_follow_the_state_machine(
+    fmu_under_test: tuple[Path, bool], ops: list  # type: ignore[type-arg]
+) -> None:
+    unzipped, native = fmu_under_test
     h = Harness(unzipped, "fuzz")
     try:
         model = Model()
         for op in ops:
-            apply(h, model, op)
+            apply(h, model, op, native)
     finally:
         h.fmu.freeInstance()
 
@@ -152,7 +168,10 @@ def reference_run(h: Harness) -> list[list[float]]:
 
 @settings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
 @given(ops=operations)
-def test_after_reset_the_fmu_behaves_as_new(unzipped: Path, ops: list) -> None:  # type: ignore[type-arg]
+def test_after_reset_the_fmu_behaves_as_new(
+    fmu_under_test: tuple[Path, bool], ops: list  # type: ignore[type-arg]
+) -> None:
+    unzipped, native = fmu_under_test
     fresh = Harness(unzipped, "fresh")
     try:
         expected = reference_run(fresh)
@@ -162,7 +181,7 @@ def test_after_reset_the_fmu_behaves_as_new(unzipped: Path, ops: list) -> None: 
     try:
         model = Model()
         for op in ops:
-            apply(h, model, op)
+            apply(h, model, op, native)
         h.fmu.reset()
         assert reference_run(h) == expected
     finally:

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import SANITIZED
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
@@ -59,19 +60,6 @@ CVODE_RTOL = 1e-15
 #: is within 1.8e-9 of the reference (README), not 1e-9.
 CS_RTOL = 1e-12
 REAL_OUTPUTS = [v.name for v in VARIABLES if v.causality == "output" and v.type == "Real"]
-SANITIZED = os.environ.get("TWIP_NATIVE_FMU")
-
-
-@pytest.fixture(scope="session")
-def native_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    if SANITIZED:
-        return Path(SANITIZED)
-    return build_native_fmu(tmp_path_factory.mktemp("native") / f"{MODEL_IDENTIFIER}.fmu")
-
-
-@pytest.fixture(scope="session")
-def native_unzipped(native_fmu: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return Path(extract(str(native_fmu), str(tmp_path_factory.mktemp("native_unzipped"))))
 
 
 # -- cases: start values, held inputs, stop time -----------------------------------------------
