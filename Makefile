@@ -26,6 +26,7 @@ $(STAMP): pyproject.toml
 fmu: $(STAMP)
 	$(BIN)/python build_fmu.py
 	$(BIN)/twip-fmu build-controller -o dist/TWIP_LQR.fmu
+	$(BIN)/python -m twip_fmu.ssp --controller dist/TWIP_LQR.fmu
 
 native: $(STAMP)
 	$(BIN)/python build_fmu.py --native

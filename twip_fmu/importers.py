@@ -14,6 +14,10 @@ step, ``t = h, 2h, ..., stop_time``, for the requested Real variables. Time is t
 clock (libcosim counts integer nanoseconds, Ecos adds ``h`` up in floating point), so samples
 are compared by index, not by time.
 
+The closed loop (plant and controller in one SSP, ``ssp.build_closed_loop_ssp``) runs through
+:func:`run_libcosim_closed_loop` and :func:`run_ecos_closed_loop`, which return the same
+samples plus the controller's commands.
+
 Set-up these hosts need on Linux (see docs/importing.md): ``pip install libcosimpy ecospy``;
 Debian's ``libtbb12`` for both ``libecosc.so`` and the ``ecos`` binary; the ``ecos`` binary
 marked executable (the wheel ships it without the execute bit).
@@ -39,7 +43,8 @@ from pathlib import Path
 import defusedxml.ElementTree as SafeET
 import numpy as np
 
-from .ssp import COMPONENT, SSD_FILE, SSD_NS, build_ssp
+from .controller_variables import COMMANDS, CONTROLLER_VALUE_REFERENCE
+from .ssp import COMPONENT, CONTROLLER_COMPONENT, SSD_FILE, SSD_NS, build_ssp
 from .ssv import SSV_NS, read_ssv, write_ssv
 from .variables import BY_NAME, VALUE_REFERENCE, VARIABLES
 
@@ -383,3 +388,89 @@ def printed_like_ecos(values: np.ndarray) -> np.ndarray:
     """``values`` as the Ecos runner's CSV gives them back: printed with ``%f``, parsed again."""
     return np.array([float(f"{v:f}") if math.isfinite(v) else v for v in values.ravel()]
                     ).reshape(values.shape)
+
+
+# -- the closed loop (plant and controller in one SSP) ----------------------------------------
+
+
+def _closed_loop_run(run: Run) -> None:
+    if run.inputs:
+        raise ValueError(f"in the closed loop the controller drives the torques; inputs "
+                         f"{sorted(run.inputs)} cannot be set")
+
+
+def run_libcosim_closed_loop(ssp: Path, run: Run, outputs: Sequence[str] = REAL_OUTPUTS) -> Result:
+    """The closed-loop SSP (``ssp.build_closed_loop_ssp``) in libcosim.
+
+    ``run.starts`` are the plant's initial values (set after its parameter set); ``run.inputs``
+    must be empty. Returns the plant's ``outputs`` and the controller's commands ``tau_L``,
+    ``tau_R`` after each step, ``t = h, ..., stop_time``, recorded by a time-series observer in
+    libcosim. The commands are read from the controller: libcosim samples a component after its
+    step and before the connections are transferred, so the plant's own ``tau_L`` would show
+    the torque of the step before.
+
+    libcosim keeps a pythonfmu library it loaded mapped until the process exits; see
+    tests/test_closed_loop_ssp.py for why a test runs this in a child process.
+    """
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    _closed_loop_run(run)
+    log_output_level(CosimLogLevel.WARNING)
+    execution = CosimExecution.from_ssp_file(str(ssp),
+                                             step_size=round(run.step_size * _NS_PER_S))
+    plant = execution.slave_index_from_instance_name(COMPONENT)
+    controller = execution.slave_index_from_instance_name(CONTROLLER_COMPONENT)
+    if plant < 0 or controller < 0:
+        raise ImporterError(f"libcosim could not load {ssp}")
+    # Step 0 (after initialization) is recorded too: room for steps + 1 samples.
+    observer = CosimObserver.create_time_series(buffer_size=run.steps + 1)
+    execution.add_observer(observer)
+    observed = [(name, plant, VALUE_REFERENCE[name]) for name in outputs] + [
+        (name, controller, CONTROLLER_VALUE_REFERENCE[name]) for name in COMMANDS]
+    for _, index, vr in observed:
+        observer.start_time_series(index, vr, CosimVariableType.REAL)
+    for name, value in run.starts.items():
+        if not execution.real_initial_value(plant, VALUE_REFERENCE[name], value):
+            raise ImporterError(f"libcosim refused the initial value {name} = {value!r}")
+    if not execution.step(run.steps):
+        raise ImporterError(f"libcosim failed a step: {execution.status()}")
+    times: list[float] | None = None
+    columns = []
+    for name, index, vr in observed:
+        # From step 1: libcosimpy drops samples whose step number is 0 when it trims its arrays,
+        # so a read from step 0 would lose the last sample.
+        points, steps, values = observer.time_series_real_samples(index, vr, 1, run.steps)
+        if list(steps) != list(range(1, run.steps + 1)):
+            raise ImporterError(f"libcosim recorded {len(steps)} samples of {name}, "
+                                f"expected steps 1 to {run.steps}")
+        if times is None:
+            times = [point / _NS_PER_S for point in points]
+        columns.append(values)
+    return _result(times or [], list(zip(*columns, strict=True)), [*outputs, *COMMANDS])
+
+
+def run_ecos_closed_loop(ssp: Path, run: Run, outputs: Sequence[str] = REAL_OUTPUTS) -> Result:
+    """The closed-loop SSP in Ecos, in this process, as :func:`run_libcosim_closed_loop` returns
+    it. ``run.starts`` are set before initialization; the bound parameter sets are applied by
+    name (``build_closed_loop_ssp`` gives both components' sets the plant's set name)."""
+    from ecospy import EcosLib, EcosSimulation
+
+    _closed_loop_run(run)
+    ids = [f"{COMPONENT}::{n}" for n in outputs] + [
+        f"{CONTROLLER_COMPONENT}::{n}" for n in COMMANDS]
+    with _private_tmpdir():
+        sim = EcosSimulation(ssp_path=str(ssp), step_size=run.step_size)
+        with sim:
+            for name, value in run.starts.items():
+                sim.set_real(f"{COMPONENT}::{name}", value)
+            if not sim.init(parameter_set=bound_parameter_set(ssp)):
+                raise ImporterError(f"Ecos failed to initialize {ssp}: {EcosLib.get_last_error()}")
+            times, rows = [], []
+            for _ in range(run.steps):
+                times.append(sim.step())
+                rows.append([sim.get_real(i) for i in ids])
+            sim.terminate()
+    return _result(times, rows, [*outputs, *COMMANDS])
