@@ -17,8 +17,6 @@ finalizer. Ecos unloads its FMUs and runs in-process.
 
 from __future__ import annotations
 
-import subprocess
-import sys
 import zipfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -42,7 +40,13 @@ from twip_fmu.controller_variables import (
     MEASURED,
 )
 from twip_fmu.cosim import CLOSED_LOOP_DIR, ClosedLoop, ClosedLoopScenario, load_closed_loop
-from twip_fmu.importers import Result, Run, run_ecos_closed_loop
+from twip_fmu.importers import (
+    Result,
+    Run,
+    in_child,
+    run_ecos_closed_loop,
+    run_libcosim_closed_loop,
+)
 from twip_fmu.linearize import parameters_from
 from twip_fmu.ssp import (
     COMPONENT,
@@ -66,39 +70,13 @@ SAME_AS_FMPY = 1e-9
 #: that a bound set that was not applied could not go unnoticed.
 HEAVY_TAU_MAX = 12.0
 
-_CHILD = """
-import os, sys, traceback
-from pathlib import Path
-import numpy as np
-from twip_fmu.importers import Run, run_libcosim_closed_loop
-try:
-    ssp, out, stop_time, step, *starts = sys.argv[1:]
-    run = Run(float(stop_time), float(step),
-              starts={k: float(v) for k, v in (s.split("=") for s in starts)})
-    np.savez(out, **run_libcosim_closed_loop(Path(ssp), run))
-    code = 0
-except Exception:
-    traceback.print_exc()
-    code = 1
-sys.stdout.flush()
-sys.stderr.flush()
-os._exit(code)  # no exit handlers, no library finalizers: see the module docstring
-"""
-
-
 def _run(scenario: ClosedLoopScenario) -> Run:
     return Run(scenario.stop_time, scenario.step, starts=dict(scenario.start))
 
 
-def libcosim_in_child(ssp: Path, run: Run, out: Path) -> Result:
+def libcosim_in_child(ssp: Path, run: Run, out: Path | None = None) -> Result:
     """``importers.run_libcosim_closed_loop(ssp, run)`` in a child Python process."""
-    starts = [f"{name}={value!r}" for name, value in run.starts.items()]
-    done = subprocess.run([sys.executable, "-c", _CHILD, str(ssp), str(out),
-                           repr(run.stop_time), repr(run.step_size), *starts],
-                          capture_output=True, text=True, timeout=120, check=False)
-    assert done.returncode == 0, done.stdout + done.stderr
-    with np.load(out) as data:
-        return {name: data[name] for name in data.files}
+    return in_child(run_libcosim_closed_loop, ssp, run)
 
 
 def fmpy_reference(loop: ClosedLoop, run: Run,
