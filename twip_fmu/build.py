@@ -33,11 +33,16 @@ DEFAULT_OUTPUT = Path("dist") / f"{MODEL_NAME}.fmu"
 # and then drops one reference to that namespace that it never took (PySlaveInstance.cpp,
 # findClass: Py_DECREF on the borrowed PyModule_GetDict). Without a compensating reference the
 # namespace is freed after a few instantiations and the next one fails or reads freed memory.
-# So each execution stores one more reference to its own namespace: 8 bytes per instantiation.
+# So each execution adds one reference that nothing owns (Py_IncRef): pythonfmu's decrements
+# consume them, and the namespace stays alive (one dict, never freed, per FMU and process).
+# Owned references (a list holding the namespace) would not do: at interpreter exit they would be
+# released a second time and corrupt the heap.
 _ENTRY_SCRIPT = """\
+import ctypes
+
 from {package}.{module} import {slave_class}  # noqa: F401
 
-globals().setdefault("_pythonfmu_refcount_balance", []).append(globals())
+ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
 """
 
 
