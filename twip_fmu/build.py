@@ -24,7 +24,9 @@ from .variables import START_VALUES_FILE, VARIABLES, Variable
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 #: The modules the FMU runs; nothing here imports numpy, scipy, sympy or fmpy.
-RUNTIME_MODULES = ("physics.py", "variables.py", "integrator.py", "_dop853.py", "slave.py")
+RUNTIME_MODULES = (
+    "physics.py", "variables.py", "integrator.py", "_dop853.py", "table_slave.py", "slave.py",
+)
 MODEL_NAME = "TWIP"
 DEFAULT_OUTPUT = Path("dist") / f"{MODEL_NAME}.fmu"
 

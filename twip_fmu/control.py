@@ -61,7 +61,8 @@ PHI_SETTLED = 0.002
 DEFAULT_CONTROLLER_FMU = Path("dist") / "TWIP_LQR.fmu"
 #: The modules the controller FMU runs (``physics.py`` because ``variables.py`` reads Table 1).
 CONTROLLER_MODULES = (
-    "physics.py", "variables.py", "controller_variables.py", "controller_slave.py",
+    "physics.py", "variables.py", "table_slave.py", "controller_variables.py",
+    "controller_slave.py",
 )
 #: A time function of a reference or disturbance: value at the communication point ``t``.
 Signal = Callable[[float], float]

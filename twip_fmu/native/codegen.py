@@ -263,7 +263,8 @@ class Identity:
 
 def model_sources(identity: Identity, starts: Mapping[str, float] | None = None) -> dict[str, str]:
     """``twip_model.h`` and ``twip_model.c``; ``starts`` replace the table's start values."""
-    from ..slave import DEFAULT_TOLERANCE, MAX_STEP_SIZE
+    from ..slave import DEFAULT_TOLERANCE
+    from ..table_slave import MAX_STEP_SIZE
 
     starts = dict(starts or {})
     plant = plant_expressions()

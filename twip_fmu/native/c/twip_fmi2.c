@@ -631,13 +631,16 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
     (void)value;
     if (m == NULL || (nvr > 0 && vr == NULL)) return fmi2Error;
     for (i = 0; i < nvr; ++i) {
+        /* The same reasons as the Python FMU's (twip_fmu/table_slave.py): the only Boolean,
+           fallen, is a calculated output. */
         if (vr[i] == TWIP_VR_FALLEN) {
             format(name, sizeof name, "%s", twip_variables[TWIP_VR_FALLEN].name);
+            format(message, sizeof message,
+                   "setBoolean rejected: %s is a calculated output and cannot be set", name);
         } else {
-            format(name, sizeof name, "value reference %u", vr[i]);
+            format(message, sizeof message,
+                   "setBoolean rejected: value reference %u is not a Boolean variable", vr[i]);
         }
-        format(message, sizeof message, "setBoolean rejected: %s is not settable (only outputs "
-               "are Boolean)", name);
         reject(m, message);
     }
     return nvr > 0 ? fmi2Error : fmi2OK;
