@@ -8,7 +8,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: run test fmu native bench soak lint clean
+.PHONY: run test fmu native bench soak sweep bench-sweep lint clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -45,6 +45,13 @@ bench: fmu
 	$(BIN)/python benchmarks/bench_fmpy.py --callgrind
 	$(BIN)/python benchmarks/bench_importers.py
 	$(BIN)/python benchmarks/bench_native.py --callgrind
+
+sweep: fmu
+	$(BIN)/twip-fmu sweep scenarios/sweeps/fall_time_grid.toml --out out/sweeps
+	$(BIN)/twip-fmu sweep scenarios/sweeps/tilt_monte_carlo.toml --out out/sweeps
+
+bench-sweep: fmu
+	$(BIN)/python benchmarks/bench_sweep.py
 
 soak: fmu
 	$(BIN)/python -m twip_fmu.soak --steps 1000000 --cycles 1000

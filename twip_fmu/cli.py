@@ -8,6 +8,8 @@
     twip-fmu build-controller [-o dist/TWIP_LQR.fmu] [--params FILE.ssv] [--mode] [--tau-max]
     twip-fmu closed-loop [SCENARIO.toml|DIR ...] [--plant] [--controller] [--out] [--show]
     twip-fmu recovery-limit [...]
+    twip-fmu sweep SPEC.toml [--fmu dist/TWIP.fmu] [--scheduler tcp://HOST:PORT] [--workers N]
+                   [--out out/] [--no-progress]
 
 Every subcommand is a thin layer over a library function (``build.main``,
 ``scenario.run_scenario``, ``ssv.write_ssv``). A bad scenario or parameter file is reported with
@@ -65,11 +67,12 @@ def _parser() -> argparse.ArgumentParser:
     ssv_write.add_argument("output", type=Path, metavar="OUT.ssv")
 
     # Subcommands that live with their library code: each registers itself with a `run`.
-    from . import control, cosim, linearize
+    from . import control, cosim, linearize, sweep
 
     linearize.add_parser(sub)
     control.add_parser(sub)
     cosim.add_parser(sub)
+    sweep.add_parser(sub)
     return parser
 
 

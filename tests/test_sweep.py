@@ -1,0 +1,397 @@
+"""Sweeps and Monte Carlo on Dask: the same metrics as one run at a time, reproducible draws,
+failed runs reported with the FMU's message, the fall time against the reference model.
+
+One real ``LocalCluster`` of two worker processes serves the module (fixture ``client``). The
+specs here run the paper's tilt test at 10 ms communication steps, so each run takes a few ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib.util
+import math
+import os
+from collections.abc import Iterator, Mapping
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from distributed import Client
+
+from twip_fmu import sweep as sw
+from twip_fmu.physics import TABLE1
+from twip_fmu.reference import initial_state, simulate_reference
+from twip_fmu.scenario import SCENARIO_DIR, run_scenario
+from twip_fmu.sweep import (
+    METRICS,
+    SWEEP_DIR,
+    RunOutput,
+    SweepError,
+    load_sweep,
+    local_cluster,
+    open_loop,
+    run_serial,
+    run_sweep,
+    write_outputs,
+)
+
+TILT = (SCENARIO_DIR / "positive_tilt.toml").as_posix()
+STEP = 0.01
+METRIC_NAMES = ["fall_time", "distance_to_fall", "fallen", "peak_phi_dot", "peak_torque",
+                "final_x", "final_E"]
+
+
+@pytest.fixture(scope="module")
+def client() -> Iterator[Client]:
+    with local_cluster(2) as cluster, Client(cluster) as c:
+        c.wait_for_workers(2)
+        yield c
+
+
+def spec(tmp_path: Path, body: str, name: str = "spec", scenario: str = TILT,
+         stop_time: float = 2.5) -> Path:
+    path = tmp_path / f"{name}.toml"
+    path.write_text(
+        f'scenario = "{scenario}"\nstop_time = {stop_time}\nstep = {STEP}\n'
+        f"metrics = {METRIC_NAMES!r}\n{body}",
+        encoding="utf-8",
+    )
+    return path
+
+
+GRID = """
+[grid]
+m_B = [10.0, 20.0]
+d = [0.15, 0.3]
+"""
+
+MONTE_CARLO = """
+runs = 6
+seed = 7
+
+[random]
+m_B = { distribution = "normal", mean = 15.0, std = 1.0 }
+d = { distribution = "uniform", low = 0.19, high = 0.235 }
+R = { distribution = "lognormal", median = 0.106, sigma = 0.02 }
+"""
+
+
+def metrics_of(result: sw.SweepResult) -> list[dict[str, float]]:
+    return [dict(r.metrics) for r in result.rows]
+
+
+def same(a: Mapping[str, float], b: Mapping[str, float]) -> bool:
+    """Equal, bit for bit, with NaN (no value) equal to NaN."""
+    return a.keys() == b.keys() and all(
+        a[k] == b[k] or (math.isnan(a[k]) and math.isnan(b[k])) for k in a)
+
+
+def test_cluster_sweep_equals_runs_one_by_one(client: Client, fmu_path: Path,
+                                              tmp_path: Path) -> None:
+    sweep = load_sweep(spec(tmp_path, GRID))
+    result = run_sweep(sweep, fmu_path, client=client, progress=False)
+    assert [r.run for r in result.rows] == [0, 1, 2, 3]
+    assert [dict(r.values) for r in result.rows] == [
+        {"m_B": 10.0, "d": 0.15}, {"m_B": 10.0, "d": 0.3},
+        {"m_B": 20.0, "d": 0.15}, {"m_B": 20.0, "d": 0.3},
+    ]
+    assert all(r.status == "ok" for r in result.rows), result.summary()
+    assert result.workers == 2
+    # One by one: the scenario runner itself, a fresh FMU instance (fmpy's simulate_fmu) each.
+    for row in result.rows:
+        alone = run_scenario(sweep.scenario, fmu=fmu_path, out_dir=tmp_path / "alone",
+                             params=row.values)
+        expected = {name: METRICS[name].function(RunOutput(alone.result))
+                    for name in sweep.metrics}
+        # The runner's located fall (from the FMU's log), where there is one.
+        expected["fall_time"] = alone.fall.time if alone.fall else math.nan
+        assert same(row.metrics, expected)
+    # The light, low robot stays up for the 2.5 s: no fall time, no distance to the fall.
+    assert math.isnan(result.rows[0].metrics["fall_time"])
+    assert result.rows[0].metrics["fallen"] == 0.0
+    # The reused instances give bit-identical numbers to the in-process loop too.
+    assert all(same(a, b) for a, b in zip(metrics_of(run_serial(sweep, fmu_path)),
+                                          metrics_of(result)))
+    # Each worker extracted and instantiated the FMU once, and reset it between its runs.
+    for counts in client.run(sw.cache_info).values():
+        if counts["runs"]:
+            assert counts["extractions"] == 1 and counts["instantiations"] == 1
+            assert counts["resets"] == counts["runs"] - 1
+
+
+def test_seeded_monte_carlo_is_reproducible(client: Client, fmu_path: Path,
+                                            tmp_path: Path) -> None:
+    path = spec(tmp_path, MONTE_CARLO)
+    sweep = load_sweep(path)
+    cases = sweep.cases()
+    assert len(cases) == 6 and cases == load_sweep(path).cases()
+    m_b, d, r = (np.array([c.values[n] for c in cases]) for n in ("m_B", "d", "R"))
+    assert len(set(m_b)) == 6 and np.all((0.19 <= d) & (d <= 0.235)) and np.all(r > 0)
+    # Another seed draws other values; one more variable leaves the others' draws alone.
+    assert replace(sweep, seed=8).cases()[0].values["m_B"] != cases[0].values["m_B"]
+    wider = replace(sweep, random={**sweep.random, "I_3": sw.Normal(1.12, 0.05)})
+    assert [{k: c.values[k] for k in ("m_B", "d", "R")} for c in wider.cases()] == \
+        [dict(c.values) for c in cases]
+
+    first = run_sweep(sweep, fmu_path, client=client, progress=False)
+    again = run_sweep(load_sweep(path), fmu_path, client=client, progress=False, batch=4)
+    assert all(row.status == "ok" for row in first.rows)
+    assert first.rows == again.rows
+    assert metrics_of(run_serial(sweep, fmu_path)) == metrics_of(first)
+
+
+def test_a_run_the_fmu_rejects_is_a_row_with_its_message(client: Client, fmu_path: Path,
+                                                         tmp_path: Path) -> None:
+    # A body mass of 1 +- 2 kg: about one draw in three is negative, which the FMU refuses.
+    sweep = load_sweep(spec(tmp_path, """
+runs = 8
+seed = 3
+
+[random]
+m_B = { distribution = "normal", mean = 1.0, std = 2.0 }
+"""))
+    negative = {c.run for c in sweep.cases() if c.values["m_B"] <= 0}
+    assert 0 < len(negative) < 8  # the seed draws both kinds
+    result = run_sweep(sweep, fmu_path, client=client, progress=False)
+    assert len(result.rows) == 8  # nothing dropped, and the sweep went on
+    for row in result.rows:
+        if row.run in negative:
+            assert row.status == "error" and row.metrics == {}
+            assert f"m_B = {row.values['m_B']!r} [kg] is out of range" in row.error
+            assert "0 < m_B kg" in row.error and "doStep refused" in row.error
+        else:
+            assert row.status == "ok" and row.error == "" and set(row.metrics) == set(METRIC_NAMES)
+    assert "failed: run" in result.summary()
+
+    written = write_outputs(result, tmp_path / "out")
+    with written.files["CSV"].open(encoding="utf-8") as file:
+        table = list(csv.DictReader(file))
+    assert [int(r["run"]) for r in table] == list(range(8))
+    for r in table:
+        assert (r["status"] == "error") == (int(r["run"]) in negative)
+        assert (r["fallen"] == "") == (int(r["run"]) in negative)
+        assert ("out of range" in r["error"]) == (int(r["run"]) in negative)
+
+
+def test_an_exception_in_a_run_is_a_row_and_the_sweep_goes_on(fmu_path: Path,
+                                                              tmp_path: Path) -> None:
+    def flaky(plant: sw.FmuInstance, plan: sw.RunPlan, starts: Mapping[str, float]) -> RunOutput:
+        if starts["d"] > 0.2:
+            raise RuntimeError("no such robot")
+        return open_loop(plant, plan, starts)
+
+    sweep = load_sweep(spec(tmp_path, GRID))
+    result = run_serial(sweep, fmu_path, runner=flaky)
+    assert [r.status for r in result.rows] == ["ok", "error", "ok", "error"]
+    assert result.rows[1].error == "RuntimeError: no such robot"
+    # The run after a failed one, on the same (reset) instance, is as if nothing had happened.
+    assert same(result.rows[2].metrics, run_serial(sweep, fmu_path).rows[2].metrics)
+
+
+def dies_for_the_heavy_tall_robot(plant: sw.FmuInstance, plan: sw.RunPlan,
+                                   starts: Mapping[str, float]) -> RunOutput:
+    """A runner that takes its worker process down, as a crash inside an FMU would."""
+    if starts["m_B"] > 15.0 and starts["d"] > 0.2:
+        os._exit(3)
+    return open_loop(plant, plan, starts)
+
+
+def test_a_worker_that_dies_fails_only_the_run_that_killed_it(fmu_path: Path,
+                                                             tmp_path: Path) -> None:
+    sweep = load_sweep(spec(tmp_path, GRID))
+    # One batch of all four runs on one worker: the death loses the batch, the plan the worker
+    # held and the results it had; the split batch runs again on the restarted worker.
+    with local_cluster(1) as cluster, Client(cluster) as own:
+        result = run_sweep(sweep, fmu_path, client=own, progress=False, batch=4,
+                           runner=dies_for_the_heavy_tall_robot)
+    assert [r.status for r in result.rows] == ["ok", "ok", "ok", "error"]
+    assert result.rows[3].error.startswith("KilledWorker")
+    alone = run_serial(sweep, fmu_path)
+    assert all(same(a.metrics, b.metrics) for a, b in zip(result.rows[:3], alone.rows))
+
+
+def test_fall_time_agrees_with_the_reference_model(fmu_path: Path, tmp_path: Path) -> None:
+    sweep = load_sweep(spec(tmp_path, """
+[grid]
+m_B = [8.0, 15.0, 30.0]
+d = [0.15, 0.25]
+""", stop_time=4.0))
+    result = run_serial(sweep, fmu_path)
+    for row in result.rows:
+        p = TABLE1.replace(**row.values)
+        reference = simulate_reference(initial_state(phi=1e-4), 4.0, p)
+        assert reference.t_fall is not None
+        fall_time = row.metrics["fall_time"]
+        assert abs(fall_time - reference.t_fall) <= STEP  # the stated bound ...
+        assert fall_time == pytest.approx(reference.t_fall, abs=1e-6)  # ... and what it does
+        assert row.metrics["distance_to_fall"] == pytest.approx(
+            reference.state(reference.t_fall)["x"], abs=1e-6)
+
+
+def test_torque_and_final_metrics_read_the_applied_inputs(fmu_path: Path,
+                                                          tmp_path: Path) -> None:
+    # drive_forward: 0.5 N.m on both wheels for 0.2 s, then nothing.
+    sweep = load_sweep(spec(tmp_path, "[grid]\nm_B = [12.0, 15.0]\n",
+                            scenario=(SCENARIO_DIR / "drive_forward.toml").as_posix(),
+                            stop_time=1.5))
+    result = run_serial(sweep, fmu_path)
+    assert list(result.column("peak_torque")) == [0.5, 0.5]
+    assert np.all(result.column("fallen") == 1.0)
+    assert np.all(result.column("distance_to_fall") == result.column("final_x"))
+
+
+def test_spec_problems_are_reported_together_with_the_names(tmp_path: Path) -> None:
+    path = spec(tmp_path, """
+runs = 5
+
+[start]
+d = 0.2
+tau_L = 1.0
+
+[grid]
+mB = [10.0]
+m_W = [-0.1, 0.42]
+d = [0.1, 0.2]
+phi = { start = 0.0, stop = 2.0, num = 3 }
+
+[plot]
+metric = "peak_x"
+""")
+    path.write_text(path.read_text(encoding="utf-8").replace("'fall_time'", "'fall_tim'"),
+                    encoding="utf-8")
+    with pytest.raises(SweepError) as raised:
+        load_sweep(path)
+    message = str(raised.value)
+    for expected in (
+        "'mB' is not a parameter or state of the FMU; did you mean m_B?",
+        "m_W = -0.1 [kg] is out of range; valid: 0 < m_W kg",
+        "phi = 2.0 [rad] is out of range",
+        "'tau_L' is an input",
+        "'fall_tim' is not a metric; did you mean fall_time?",
+        "d is in both [start] and [grid]",
+        "runs applies to Monte Carlo draws",
+        "[plot] metric 'peak_x' is not one of the sweep's metrics",
+    ):
+        assert expected in message
+
+
+@pytest.mark.parametrize(("body", "expected"), [
+    ("runs = 3\n[random]\nm_B = { distribution = 'normal', mean = 15.0, std = 1.0 }\n",
+     "seed must be an integer >= 0"),
+    ("seed = 1\n[random]\nm_B = { distribution = 'normal', mean = 15.0, std = 1.0 }\n",
+     "runs (Monte Carlo draws per grid point) must be an integer >= 1"),
+    ("runs = 2\nseed = 1\n[random]\nm_B = { distribution = 'normal', mean = -1.0, std = 1.0 }\n",
+     "m_B = -1.0 [kg] is out of range"),
+    ("runs = 2\nseed = 1\n[random]\nd = { distribution = 'uniform', low = 0.3, high = 0.2 }\n",
+     "low must be < high"),
+    ("runs = 2\nseed = 1\n[random]\nR = { distribution = 'gamma', shape = 2.0 }\n",
+     "distribution of normal, uniform, lognormal"),
+    ("[start]\nphi = 0.1\n", "nothing to vary"),
+    ("[grid]\nm_B = [15.0, 15.0]\n", "repeated values"),
+])
+def test_bad_specs_are_rejected(tmp_path: Path, body: str, expected: str) -> None:
+    with pytest.raises(SweepError) as raised:
+        load_sweep(spec(tmp_path, body))
+    assert expected in str(raised.value)
+
+
+def test_stop_time_must_be_a_multiple_of_the_step(tmp_path: Path) -> None:
+    with pytest.raises(SweepError, match="integer multiple"):
+        load_sweep(spec(tmp_path, GRID, stop_time=2.505))
+
+
+def test_the_shipped_specs_load() -> None:
+    grid = load_sweep(SWEEP_DIR / "fall_time_grid.toml")
+    assert grid.swept == ("m_B", "d") and len(grid.cases()) == 42
+    assert grid.scenario.stop_time == 6.0 and grid.scenario.start == {"phi": 1e-4}
+    monte_carlo = load_sweep(SWEEP_DIR / "tilt_monte_carlo.toml")
+    assert monte_carlo.swept == ("m_B", "d", "R") and len(monte_carlo.cases()) == 500
+    assert {f.stem for f in SWEEP_DIR.glob("*.toml")} == {"fall_time_grid", "tilt_monte_carlo"}
+
+
+def test_the_spec_format_in_the_docstring_is_a_valid_spec(tmp_path: Path) -> None:
+    assert sw.__doc__ is not None
+    lines = []
+    for line in sw.__doc__.split("::\n\n", 1)[1].splitlines():
+        if line and not line.startswith("    "):
+            break  # the end of the indented block
+        lines.append(line[4:])
+    text = "\n".join(lines)
+    path = tmp_path / "documented.toml"
+    path.write_text(text.replace('"../positive_tilt.toml"', f'"{TILT}"'), encoding="utf-8")
+    documented = load_sweep(path)
+    assert documented.swept == ("m_B", "d", "I_3", "R", "L")
+    assert len(documented.cases()) == 6 * 7 * 200
+
+
+def test_outputs_table_parquet_and_plots(fmu_path: Path, tmp_path: Path,
+                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    import pyarrow.parquet as pq  # optional for twip_fmu, required by its tests
+
+    grid = run_serial(load_sweep(spec(tmp_path, GRID)), fmu_path)
+    written = write_outputs(grid, tmp_path / "out")
+    assert list(written.files) == ["CSV", "Parquet", "PNG"] and not written.skipped
+    with written.files["CSV"].open(encoding="utf-8") as file:
+        header = next(csv.reader(file))
+    assert header == ["run", "m_B", "d", *METRIC_NAMES, "status", "error"]
+    table = pq.read_table(written.files["Parquet"])
+    assert table.column_names == header and table.num_rows == 4
+    assert table.schema.field("fall_time").metadata[b"unit"] == b"s"
+    assert table.schema.field("m_B").metadata[b"description"].startswith(b"Mass of the body")
+    # Null where the CSV cell is empty: no fall for the light, low robot.
+    assert table.column("fall_time").to_pylist() == [
+        None if math.isnan(v) else v for v in grid.column("fall_time")]
+    assert written.files["PNG"].stat().st_size > 10_000
+
+    # Without pyarrow: CSV and plot, and the output says why there is no Parquet.
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "pyarrow" else real(name, *a))
+    line = run_serial(load_sweep(spec(tmp_path, "[grid]\nd = [0.15, 0.2, 0.3]\n", "line")),
+                      fmu_path)
+    written = write_outputs(line, tmp_path / "out")
+    assert list(written.files) == ["CSV", "PNG"]
+    assert "no Parquet: pyarrow is not installed" in written.describe()
+    scatter = run_serial(load_sweep(spec(tmp_path, MONTE_CARLO, "scatter")), fmu_path)
+    assert write_outputs(scatter, tmp_path / "out").files["PNG"].is_file()
+
+
+def test_command_line_on_an_existing_cluster(client: Client, fmu_path: Path, tmp_path: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    parser = argparse.ArgumentParser(prog="twip-fmu")
+    sw.add_parser(parser.add_subparsers(dest="command", required=True))
+    path = spec(tmp_path, GRID, name="cli")
+    out = tmp_path / "cli-out"
+
+    def run(*extra: str) -> int:
+        args = parser.parse_args(["sweep", str(path), "--fmu", str(fmu_path), *extra])
+        return int(args.run(args))  # how twip-fmu's main dispatches a self-registered command
+
+    assert run("--scheduler", client.scheduler.address, "--out", str(out), "--no-progress") == 0
+    printed = capsys.readouterr().out
+    assert "4 runs of positive_tilt on 2 workers" in printed and "4 ok, 0 failed" in printed
+    assert f"wrote Parquet: {out / 'cli.parquet'}" in printed
+    assert (out / "cli.csv").is_file() and (out / "cli.png").is_file()
+
+    assert run("--scheduler", client.scheduler.address, "--workers", "2") == 2
+    assert "--workers sizes the local cluster" in capsys.readouterr().err
+    path.write_text("scenario = 3\n", encoding="utf-8")
+    assert run() == 2
+    assert "scenario must be the path" in capsys.readouterr().err
+
+
+def test_metrics_registry_follows_the_variable_table() -> None:
+    from twip_fmu.variables import INPUTS, OUTPUTS
+
+    for v in (*INPUTS, *OUTPUTS):
+        if v.type == "Real":
+            assert METRICS[f"peak_{v.name}"].unit == (v.unit or "")
+            assert f"final_{v.name}" in METRICS
+    run = RunOutput(np.array([(0.0, 0.0, -0.7, 0.0), (1.0, 0.3, 0.2, 1.0)],
+                             dtype=[("time", float), ("tau_L", float), ("tau_R", float),
+                                    ("fallen", float)]))
+    assert METRICS["peak_torque"].function(run) == 0.7
+    assert METRICS["fall_time"].function(run) == 1.0  # no log: the first fallen row
+    assert math.isnan(METRICS["fall_time"].function(RunOutput(run.result[:1])))

@@ -1,0 +1,1341 @@
+"""Parameter sweeps and Monte Carlo runs of a scenario on Dask, one table row per run.
+
+A sweep SPEC is a small TOML file (see ``scenarios/sweeps/*.toml``); top-level keys first, since
+TOML puts every key after a ``[table]`` header into that table::
+
+    name = "fall_time_grid"          # output files <out>/<name>.csv, .parquet, .png; default: stem
+    title = "Fall time over body mass and CoG height"    # default: the scenario's title
+    scenario = "../positive_tilt.toml"   # the scenario every run executes, relative to this file
+    stop_time = 6.0                  # optional: override the scenario's stop time [s] ...
+    step = 0.005                     # ... and communication step [s] (stop_time = k * step)
+    runner = "open_loop"             # optional: how one run executes, a name in RUNNERS
+    metrics = ["fall_time", "distance_to_fall", "fallen", "peak_phi_dot"]   # names in METRICS
+    runs = 200                       # with [random]: draws per grid point (required)
+    seed = 2011                      # with [random]: the seed (required)
+
+    [start]                          # optional: start values for every run, over the scenario's
+    phi = 1e-4
+
+    [grid]                           # every combination of these values (the last varies fastest)
+    m_B = [5, 10, 15, 20, 25, 30]                   # a list of values [table unit]
+    d = { start = 0.1, stop = 0.4, num = 7 }        # or evenly spaced; spacing = "log" for a
+                                                    # geometric series
+    [random]                         # Monte Carlo: ``runs`` draws (at each grid point, if any)
+    I_3 = { distribution = "normal", mean = 1.12, std = 0.05 }
+    R = { distribution = "uniform", low = 0.1, high = 0.11 }
+    L = { distribution = "lognormal", median = 0.2, sigma = 0.05 }   # sigma of ln(L)
+
+    [plot]                           # optional
+    metric = "fall_time"             # default: the first metric
+
+Swept and ``[start]`` names are the parameters and states of ``twip_fmu.variables`` (torques are
+signals of the scenario's ``[inputs]``). Every grid value, every ``[start]`` value and the
+centre and bounds of each distribution (normal ``mean``; uniform ``low`` and ``high``; lognormal
+``median``) are checked with the variable's ``Variable.check`` when the spec is read; a problem
+names the variable, and all problems of a spec are reported together. A distribution may still
+draw a value outside the variable's range (a normal mass below zero): the FMU rejects it, that
+run fails and its row says why.
+
+Precedence of start values: the FMU's own, the scenario's parameter file, the scenario's
+``[start]``, the sweep's ``[start]``, then the run's swept values. Of the scenario the sweep uses
+the start values, inputs, stop time and step; its plots, summary, comparisons and hypotheses
+belong to ``twip-fmu simulate`` and are not run.
+
+Monte Carlo draws are made before anything runs, on the submitting process, from one NumPy
+generator per variable seeded with ``(seed, crc32(name))``: the same spec gives the same cases
+whatever the cluster, and adding a variable leaves the draws of the others unchanged. Run ids
+count grid points in order, with the ``runs`` draws of a point consecutive.
+
+Execution contract:
+
+* Runs execute on ``dask.distributed`` (:func:`run_sweep`): a ``LocalCluster`` of one worker
+  process per core, one thread each, by default (:func:`local_cluster`), or any cluster by its
+  scheduler address. Worker processes, not threads: a pythonfmu FMU runs its slave in the
+  interpreter of the process that loads it, so threads of one process share one GIL. Workers
+  need ``twip_fmu`` (and fmpy) installed; the FMU file itself travels to them with the plan,
+  which each worker receives once. Runs go to workers in small batches, one task each.
+* Each process extracts an FMU (keyed by the SHA-256 of its bytes) once, and each worker thread
+  instantiates it once and calls ``fmi2Reset`` between runs, as fmpy's parameter-variation
+  example does (:func:`cache_info` counts this).
+* A run that fails (the FMU rejects a value and refuses its ``doStep``, an exception, a worker
+  that died) is a row with ``status = "error"`` and the message; it never stops the sweep and is
+  never dropped. :func:`run_serial` runs the same cases in this process without Dask.
+* Results (:class:`SweepResult`) have one row per run, in run order: ``run``, the swept values,
+  the metrics, ``status`` and ``error``; :func:`write_outputs` writes them as CSV (an empty cell
+  is no value: a failed run, or a metric that does not apply, such as the fall time of a robot
+  that stays up), as Parquet if pyarrow is installed (null for no value, each column's unit and
+  description in its metadata) and plots them. The same spec and FMU give the same table.
+
+Extension points, for closed-loop runs: a runner is any importable function ``(plant, plan,
+starts) -> RunOutput`` (see :func:`open_loop`); add it to ``RUNNERS`` to name it in a spec, and
+load a further FMU per worker with :func:`fmu_instance`. A metric is a :class:`Metric` over
+:class:`RunOutput` (the result table and the plant's log); add it to ``METRICS``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import atexit
+import csv
+import difflib
+import hashlib
+import importlib.util
+import itertools
+import math
+import os
+import re
+import shutil
+import sys
+import tempfile
+import threading
+import tomllib
+import zlib
+from collections import OrderedDict
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from contextlib import ExitStack
+from dataclasses import dataclass, field, fields, replace
+from functools import partial
+from pathlib import Path
+from time import perf_counter
+from typing import TYPE_CHECKING, Any, Literal
+
+import numpy as np
+
+from .scenario import (
+    DEFAULT_FMU,
+    DEFAULT_OUT,
+    SCENARIO_DIR,
+    InputSchedule,
+    Scenario,
+    ScenarioError,
+    input_schedule,
+    load_scenario,
+)
+from .ssv import SETTABLE, SsvError
+from .variables import BY_NAME, INPUTS, OUTPUTS, Variable
+
+if TYPE_CHECKING:
+    from distributed import Client, LocalCluster
+
+SWEEP_DIR = SCENARIO_DIR / "sweeps"
+
+#: Variables a sweep may vary or start: the parameters and the states.
+SWEEPABLE: dict[str, Variable] = {n: v for n, v in SETTABLE.items() if v.causality != "input"}
+
+_INPUT_NAMES = tuple(v.name for v in INPUTS)
+_OUTPUT_NAMES = tuple(v.name for v in OUTPUTS)
+#: fmi2Discard: the first status that means the FMU did not do what it was asked.
+_FMI2_DISCARD, _FMI2_FATAL = 2, 4
+#: The plant's log line at the fall (twip_fmu.slave.TWIP.do_step), with its located instant.
+_FALL_LOG = re.compile(r"reached the ground at t = ([-+0-9.eE]+) s")
+#: Relative closeness under which stop_time counts as a multiple of step (as in scenarios).
+_TIME_TOL = 1e-9
+
+
+class SweepError(ValueError):
+    """A sweep spec (or a value given to the runner) is invalid; nothing has run."""
+
+
+# ---------------------------------------------------------------------------------------------
+# What one run gives, and the metrics over it
+
+
+@dataclass(frozen=True)
+class RunOutput:
+    """One run: its result table and the plant's log.
+
+    ``result`` has float columns ``time``, the applied inputs (``tau_L``, ``tau_R``) and the
+    recorded outputs (``fallen`` as 0.0 / 1.0), one row per communication point, as the CSV of
+    ``twip-fmu simulate`` has them. ``log`` is ``(status, message)`` per message the plant logged.
+    """
+
+    result: np.ndarray
+    log: tuple[tuple[int, str], ...] = ()
+
+
+@dataclass(frozen=True)
+class Metric:
+    """A number extracted from each run; NaN where it does not apply (no fall, no fall time)."""
+
+    name: str
+    unit: str
+    description: str
+    function: Callable[[RunOutput], float]
+    #: The FMU outputs the function reads; they are recorded in each run.
+    needs: tuple[str, ...] = ()
+
+
+def _first_fallen(run: RunOutput) -> int | None:
+    rows = np.flatnonzero(run.result["fallen"])
+    return int(rows[0]) if len(rows) else None
+
+
+def _fall_time(run: RunOutput) -> float:
+    # The FMU locates the instant to ~1e-13 s and logs it; the first fallen row only bounds it
+    # to a communication step.
+    for _status, message in run.log:
+        if (match := _FALL_LOG.search(message)) is not None:
+            return float(match.group(1))
+    i = _first_fallen(run)
+    return math.nan if i is None else float(run.result["time"][i])
+
+
+def _distance_to_fall(run: RunOutput) -> float:
+    i = _first_fallen(run)
+    # The states freeze at the fall, so the first fallen row holds x at the fall itself.
+    return math.nan if i is None else float(run.result["x"][i])
+
+
+def _fallen(run: RunOutput) -> float:
+    return float(run.result["fallen"][-1])
+
+
+def _peak_torque(run: RunOutput) -> float:
+    return float(max(np.max(np.abs(run.result[n])) for n in _INPUT_NAMES))
+
+
+def _peak(name: str, run: RunOutput) -> float:
+    return float(np.max(np.abs(run.result[name])))
+
+
+def _final(name: str, run: RunOutput) -> float:
+    return float(run.result[name][-1])
+
+
+def _registry() -> dict[str, Metric]:
+    metrics = [
+        Metric("fall_time", "s", "when the body reached the ground (the FMU's located instant); "
+               "NaN: no fall before the stop time", _fall_time, ("fallen",)),
+        Metric("distance_to_fall", "m", "x at the fall; NaN: no fall", _distance_to_fall,
+               ("fallen", "x")),
+        Metric("fallen", "", "1 if the body lies on the ground at the stop time, else 0",
+               _fallen, ("fallen",)),
+        Metric("peak_torque", "N.m", "largest |tau_L| or |tau_R| applied", _peak_torque),
+    ]
+    # The families follow the variable table, so a variable added there is a metric here.
+    for v in (*INPUTS, *OUTPUTS):
+        if v.type != "Real":
+            continue
+        needs = (v.name,) if v.causality == "output" else ()
+        metrics.append(Metric(f"peak_{v.name}", v.unit or "", f"largest |{v.name}|",
+                              partial(_peak, v.name), needs))
+        metrics.append(Metric(f"final_{v.name}", v.unit or "", f"{v.name} at the stop time",
+                              partial(_final, v.name), needs))
+    return {m.name: m for m in metrics}
+
+
+#: The metrics a spec can name.
+METRICS: dict[str, Metric] = _registry()
+
+
+# ---------------------------------------------------------------------------------------------
+# The FMU in each process: extracted once, instantiated once per thread, reset between runs
+
+
+@dataclass(frozen=True)
+class FmuFile:
+    """An FMU's bytes, so that it reaches workers without a shared file system."""
+
+    name: str
+    data: bytes = field(repr=False)
+    digest: str
+
+    @classmethod
+    def read(cls, path: str | Path) -> FmuFile:
+        path = Path(path)
+        data = path.read_bytes()
+        return cls(path.name, data, hashlib.sha256(data).hexdigest())
+
+
+class FmuError(RuntimeError):
+    """The FMU reported an error (fmi2Discard or worse) during a run: its messages."""
+
+
+class FmuInstance:
+    """One instance of an FMU, owned by one thread of one process and reused across runs.
+
+    :meth:`begin` readies it for a run: ``fmi2Reset`` if it has run before, and an empty log.
+    It is instantiated with logging on because pythonfmu forwards the slave's messages (the
+    rejected value, the located fall) only then.
+    """
+
+    def __init__(self, unzipdir: str, model_description: Any) -> None:
+        from fmpy import instantiate_fmu
+
+        self.unzipdir = unzipdir
+        self.model_description = model_description
+        self.log: list[tuple[int, str]] = []
+        self.fmu = instantiate_fmu(unzipdir, model_description, "CoSimulation",
+                                   debug_logging=True, logger=self._logger)
+        self._used = False
+        _COUNTS["instantiations"] += 1
+
+    def _logger(self, _component: object, _instance: object, status: int, _category: object,
+                message: bytes) -> None:
+        self.log.append((int(status), message.decode(errors="replace")))
+
+    def begin(self) -> None:
+        if self._used:
+            self.fmu.reset()
+            _COUNTS["resets"] += 1
+        self._used = True
+        self.log.clear()
+
+    def errors(self) -> list[str]:
+        return [message for status, message in self.log if status >= _FMI2_DISCARD]
+
+    def check(self) -> None:
+        """Raise :class:`FmuError` with the logged messages if the FMU reported an error."""
+        errors = self.errors()
+        # The slave repeats the first failure in each refusal that follows it; once is enough.
+        kept = [m for i, m in enumerate(errors) if not any(m in later for later in errors[i + 1:])]
+        if kept:
+            raise FmuError(" | ".join(kept))
+
+    def free(self) -> None:
+        self.fmu.freeInstance()
+
+
+_COUNTS = {"extractions": 0, "instantiations": 0, "resets": 0, "runs": 0}
+_EXTRACTED: dict[str, tuple[str, Any]] = {}
+_EXTRACT_LOCK = threading.Lock()
+_THREAD = threading.local()
+#: Instances kept per thread; a long-lived worker that sees many rebuilt FMUs frees the oldest.
+_MAX_INSTANCES = 4
+
+
+def _extracted(fmu: FmuFile) -> tuple[str, Any]:
+    from fmpy import extract, read_model_description
+
+    with _EXTRACT_LOCK:
+        if fmu.digest not in _EXTRACTED:
+            folder = tempfile.mkdtemp(prefix=f"twip-sweep-{fmu.digest[:12]}-", dir=_scratch())
+            archive = Path(folder) / fmu.name
+            archive.write_bytes(fmu.data)
+            unzipdir = extract(str(archive), str(Path(folder) / "unzipped"))
+            _EXTRACTED[fmu.digest] = (unzipdir, read_model_description(unzipdir))
+            _COUNTS["extractions"] += 1
+        return _EXTRACTED[fmu.digest]
+
+
+def _scratch() -> str | None:
+    """Where this process may unpack an FMU: a Dask worker's own directory, which Dask removes
+    with the worker (even one that was killed, at the next start-up), else the system's
+    temporary directory, cleaned when this process exits."""
+    from distributed import get_worker
+
+    try:
+        return get_worker().local_directory
+    except ValueError:  # not in a worker: atexit runs when this process ends normally
+        folder = tempfile.mkdtemp(prefix="twip-sweep-")
+        atexit.register(shutil.rmtree, folder, ignore_errors=True)
+        return folder
+
+
+def fmu_instance(fmu: FmuFile) -> FmuInstance:
+    """This thread's instance of ``fmu``, created on first use."""
+    instances: OrderedDict[str, FmuInstance] = getattr(_THREAD, "instances", None) or OrderedDict()
+    _THREAD.instances = instances
+    if fmu.digest in instances:
+        instances.move_to_end(fmu.digest)
+        return instances[fmu.digest]
+    if len(instances) >= _MAX_INSTANCES:
+        _, oldest = instances.popitem(last=False)
+        oldest.free()
+    instances[fmu.digest] = FmuInstance(*_extracted(fmu))
+    return instances[fmu.digest]
+
+
+def _discard_instance(fmu: FmuFile) -> None:
+    # After fmi2Fatal, or a reset that fails, the instance must not be called again, not even
+    # freed: pythonfmu may already have released its Python side. It is forgotten, not freed.
+    instances: OrderedDict[str, FmuInstance] | None = getattr(_THREAD, "instances", None)
+    if instances is not None:
+        instances.pop(fmu.digest, None)
+
+
+def cache_info() -> dict[str, int]:
+    """This process's counts: FMU extractions, instantiations, resets and runs."""
+    return dict(_COUNTS)
+
+
+# ---------------------------------------------------------------------------------------------
+# One run
+
+
+@dataclass(frozen=True)
+class Case:
+    """One run of a sweep: its id and the values it sets over the scenario's."""
+
+    run: int
+    values: Mapping[str, float]
+
+
+Status = Literal["ok", "error"]
+
+
+@dataclass(frozen=True)
+class RunRow:
+    """One row of the results table."""
+
+    run: int
+    values: Mapping[str, float]
+    #: Metric name -> value (NaN where it does not apply); empty if the run failed.
+    metrics: Mapping[str, float]
+    status: Status
+    error: str = ""
+
+
+#: ``(plant, plan, starts) -> RunOutput``: executes one run on a ready (reset) plant instance.
+Runner = Callable[["FmuInstance", "RunPlan", Mapping[str, float]], RunOutput]
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """Everything a worker needs for any run of a sweep; sent to each worker once."""
+
+    fmu: FmuFile
+    scenario: Scenario
+    #: Start values common to every run (scenario's parameter file and [start], sweep's [start]).
+    starts: Mapping[str, float]
+    schedule: InputSchedule
+    fmpy_input: np.ndarray
+    outputs: tuple[str, ...]
+    metrics: tuple[Metric, ...]
+    runner: Runner
+
+
+def open_loop(plant: FmuInstance, plan: RunPlan, starts: Mapping[str, float]) -> RunOutput:
+    """The scenario's inputs on the plant alone, applied as ``scenario.run_scenario`` applies
+    them: fmpy's ``simulate_fmu`` with the same start values, input table and communication
+    points, here on the reused instance."""
+    from fmpy import simulate_fmu
+
+    scenario = plan.scenario
+    raw = simulate_fmu(
+        plant.unzipdir,
+        model_description=plant.model_description,
+        fmu_instance=plant.fmu,
+        stop_time=scenario.stop_time,
+        output_interval=scenario.step,
+        start_values=dict(starts),
+        input=plan.fmpy_input,
+        output=list(plan.outputs),
+    )
+    plant.check()
+    if not np.array_equal(raw["time"], plan.schedule.points):
+        raise RuntimeError("fmpy did not step on the communication points the inputs assume")
+    return RunOutput(result_table(raw, plan.schedule), tuple(plant.log))
+
+
+#: The runners a spec can name.
+RUNNERS: dict[str, Runner] = {"open_loop": open_loop}
+
+
+def result_table(raw: np.ndarray, schedule: InputSchedule) -> np.ndarray:
+    """fmpy's result as float columns in table order, with the inputs as applied (fmpy does not
+    record inputs)."""
+    names = [*_INPUT_NAMES, *(n for n in _OUTPUT_NAMES if n in raw.dtype.names)]
+    table = np.zeros(len(raw), dtype=[("time", np.float64)] + [(n, np.float64) for n in names])
+    table["time"] = raw["time"]
+    for name in names:
+        table[name] = schedule.values[name] if name in _INPUT_NAMES else raw[name]
+    return table
+
+
+def run_case(plan: RunPlan, case: Case) -> RunRow:
+    """Execute one case on this thread's plant instance; never raises: a failure is a row."""
+    _COUNTS["runs"] += 1
+    try:
+        plant = fmu_instance(plan.fmu)
+        try:
+            plant.begin()
+        except Exception:
+            # A reset that fails leaves the instance unusable: start over with a new one.
+            _discard_instance(plan.fmu)
+            plant = fmu_instance(plan.fmu)
+            plant.begin()
+    except Exception as error:  # the FMU cannot even be loaded here: still one row per run
+        return _error_row(case, f"{type(error).__name__}: {error}")
+    try:
+        output = plan.runner(plant, plan, {**plan.starts, **case.values})
+        values = {m.name: float(m.function(output)) for m in plan.metrics}
+    except FmuError as error:
+        return _error_row(case, str(error))
+    except Exception as error:
+        # Whatever the runner raised, the FMU's own messages say most about why.
+        if getattr(error, "status", None) == _FMI2_FATAL:
+            _discard_instance(plan.fmu)
+        logged = plant.errors()
+        message = f"{type(error).__name__}: {error}"
+        return _error_row(case, " | ".join([message, *logged]))
+    return RunRow(case.run, case.values, values, "ok")
+
+
+def run_cases(plan: RunPlan, cases: Sequence[Case]) -> list[RunRow]:
+    """:func:`run_case` for each case: one Dask task."""
+    return [run_case(plan, case) for case in cases]
+
+
+def _error_row(case: Case, message: str) -> RunRow:
+    return RunRow(case.run, case.values, {}, "error", message)
+
+
+# ---------------------------------------------------------------------------------------------
+# The spec
+
+
+@dataclass(frozen=True)
+class Normal:
+    mean: float
+    std: float
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return rng.normal(self.mean, self.std, n)
+
+    def checked(self) -> tuple[float, ...]:
+        return (self.mean,)
+
+
+@dataclass(frozen=True)
+class Uniform:
+    low: float
+    high: float
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return rng.uniform(self.low, self.high, n)
+
+    def checked(self) -> tuple[float, ...]:
+        return (self.low, self.high)
+
+
+@dataclass(frozen=True)
+class LogNormal:
+    """``exp(N(ln(median), sigma^2))``: positive, ``sigma`` is about the relative spread."""
+
+    median: float
+    sigma: float
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return rng.lognormal(math.log(self.median), self.sigma, n)
+
+    def checked(self) -> tuple[float, ...]:
+        return (self.median,)
+
+
+Distribution = Normal | Uniform | LogNormal
+DISTRIBUTIONS: dict[str, type[Normal] | type[Uniform] | type[LogNormal]] = {
+    "normal": Normal,
+    "uniform": Uniform,
+    "lognormal": LogNormal,
+}
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated spec (:func:`load_sweep`): the scenario, with the spec's stop time and step,
+    and what varies."""
+
+    name: str
+    title: str
+    scenario: Scenario
+    metrics: tuple[str, ...]
+    grid: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
+    random: Mapping[str, Distribution] = field(default_factory=dict)
+    #: Monte Carlo draws per grid point (1 without ``random``).
+    runs: int = 1
+    seed: int | None = None
+    start: Mapping[str, float] = field(default_factory=dict)
+    runner: str = "open_loop"
+    plot_metric: str | None = None
+    source: Path | None = None
+
+    @property
+    def swept(self) -> tuple[str, ...]:
+        return (*self.grid, *self.random)
+
+    def cases(self) -> tuple[Case, ...]:
+        points = list(itertools.product(*self.grid.values()))
+        per_point = self.runs if self.random else 1
+        n = len(points) * per_point
+        draws = {name: dist.draw(_generator(self.seed, name), n)
+                 for name, dist in self.random.items()}
+        cases = []
+        for run in range(n):
+            values = dict(zip(self.grid, points[run // per_point]))
+            values.update({name: float(d[run]) for name, d in draws.items()})
+            cases.append(Case(run, values))
+        return tuple(cases)
+
+
+def _generator(seed: int | None, name: str) -> np.random.Generator:
+    if seed is None:
+        raise SweepError("a Monte Carlo sweep needs a seed")
+    # crc32, not hash(): the stream of a variable must not change between interpreter runs.
+    return np.random.default_rng([seed, zlib.crc32(name.encode())])
+
+
+_TOP_KEYS = ("name", "title", "scenario", "stop_time", "step", "runner", "metrics", "start",
+             "grid", "random", "runs", "seed", "plot")
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and validate a sweep spec and its scenario; raises :class:`SweepError` naming every
+    problem before anything runs."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as error:
+        raise SweepError(f"{path}: not valid TOML: {error}") from None
+    except OSError as error:
+        raise SweepError(f"{path}: {error.strerror}") from None
+    problems: list[str] = []
+    try:
+        sweep = _parse(data, path, problems)
+    except (TypeError, ValueError) as error:
+        problems.append(str(error))
+        sweep = None
+    if problems or sweep is None:
+        lines = "\n".join(f"  - {p}" for p in problems)
+        raise SweepError(f"{path}: invalid sweep:\n{lines}")
+    return sweep
+
+
+def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | None:
+    _check_keys(data, _TOP_KEYS, "sweep")
+    name = data.get("name", path.stem)
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+        raise ValueError(f"name {name!r} must be a file-name-safe word (letters, digits, _ . -)")
+    if not isinstance(data.get("scenario"), str):
+        raise ValueError("scenario must be the path of a scenario file (.toml), relative to "
+                         "this file")
+    scenario_path = (path.parent / data["scenario"]).resolve()
+    try:
+        scenario = load_scenario(scenario_path)
+    except (ScenarioError, SsvError) as error:
+        raise ValueError(f"scenario {data['scenario']}: {error}") from None
+    except OSError as error:
+        raise ValueError(f"scenario {data['scenario']}: {error.strerror}") from None
+    scenario = _timing(scenario, data)
+
+    runner = data.get("runner", "open_loop")
+    if runner not in RUNNERS:
+        problems.append(f"runner {runner!r} is not one of {', '.join(RUNNERS)}")
+    metrics = data.get("metrics")
+    if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
+        raise ValueError("metrics must be a non-empty list of metric names")
+    for metric in metrics:
+        if metric not in METRICS:
+            problems.append(f"metrics: {_unknown(metric, METRICS, 'metric')}")
+    if len(set(metrics)) != len(metrics):
+        problems.append(f"metrics: each metric once (one column each), not {metrics}")
+
+    start = _values(data.get("start", {}), "[start]", problems)
+    grid = _grid(data.get("grid", {}), problems)
+    random = _random(data.get("random", {}), problems)
+    tables = {"[start]": start, "[grid]": grid, "[random]": random}
+    for a, b in itertools.combinations(tables, 2):
+        for both in sorted(set(tables[a]) & set(tables[b])):
+            problems.append(f"{both} is in both {a} and {b}; give it one value or one range")
+    if not grid and not random:
+        problems.append("nothing to vary: give a [grid] or a [random] table")
+
+    runs, seed = data.get("runs"), data.get("seed")
+    if random:
+        if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
+            problems.append(f"runs (Monte Carlo draws per grid point) must be an integer >= 1, "
+                            f"not {runs!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            problems.append(f"seed must be an integer >= 0 (a Monte Carlo sweep is reproducible), "
+                            f"not {seed!r}")
+    else:
+        for key in ("runs", "seed"):
+            if key in data:
+                problems.append(f"{key} applies to Monte Carlo draws ([random]); a grid runs "
+                                "each of its points once")
+
+    plot = data.get("plot", {})
+    if not isinstance(plot, dict):
+        raise ValueError("[plot] must be a table")
+    _check_keys(plot, ("metric",), "[plot]")
+    plot_metric = plot.get("metric")
+    if plot_metric is not None and plot_metric not in metrics:
+        problems.append(f"[plot] metric {plot_metric!r} is not one of the sweep's metrics "
+                        f"{metrics}")
+    title = data.get("title", scenario.title)
+    if not isinstance(title, str):
+        raise ValueError("title must be a string")
+    if problems:
+        return None
+    return Sweep(
+        name=name,
+        title=title,
+        scenario=scenario,
+        metrics=tuple(metrics),
+        grid=grid,
+        random=random,
+        runs=runs if random else 1,
+        seed=seed if random else None,
+        start=start,
+        runner=runner,
+        plot_metric=plot_metric,
+        source=path,
+    )
+
+
+def _timing(scenario: Scenario, data: Mapping[str, Any]) -> Scenario:
+    stop_time = _number(data.get("stop_time", scenario.stop_time), "stop_time")
+    step = _number(data.get("step", scenario.step), "step")
+    if not (stop_time > 0 and step > 0):
+        raise ValueError("stop_time and step must be > 0")
+    steps = round(stop_time / step)
+    if steps < 1 or abs(steps * step - stop_time) > _TIME_TOL * stop_time:
+        # fmpy steps on k * step; a partial last step would need the grid to end off it.
+        raise ValueError(f"stop_time = {stop_time} must be an integer multiple of step = {step}")
+    return replace(scenario, stop_time=stop_time, step=step)
+
+
+def _number(value: object, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"{where} must be a number, not {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{where} = {value!r} is not finite")
+    return float(value)
+
+
+def _check_keys(table: Mapping[str, object], valid: Iterable[str], where: str) -> None:
+    unknown = sorted(set(table) - set(valid))
+    if unknown:
+        raise ValueError(f"{where}: unknown key(s) {unknown}; valid: {', '.join(sorted(valid))}")
+
+
+def _unknown(name: str, valid: Iterable[str], what: str) -> str:
+    valid = list(valid)
+    close = difflib.get_close_matches(name, valid, n=3)
+    if not close:
+        # Case-insensitive, so that "mb" finds "m_B".
+        lowered = {v.lower(): v for v in valid}
+        close = [lowered[m] for m in difflib.get_close_matches(name.lower(), list(lowered), n=3)]
+    hint = f"did you mean {' or '.join(close)}?" if close else f"valid: {', '.join(valid)}"
+    return f"{name!r} is not a {what}; {hint}"
+
+
+def _variable(name: str, where: str, problems: list[str]) -> Variable | None:
+    variable = SWEEPABLE.get(name)
+    if variable is not None:
+        return variable
+    if name in BY_NAME:
+        why = ("is an input: torques are signals of the scenario's [inputs]"
+               if BY_NAME[name].causality == "input" else "is a calculated output of the FMU")
+        problems.append(f"{where}: {name!r} {why}; sweepable: {', '.join(SWEEPABLE)}")
+    else:
+        problems.append(f"{where}: {_unknown(name, SWEEPABLE, 'parameter or state of the FMU')}")
+    return None
+
+
+def _checked(variable: Variable, value: float, where: str, problems: list[str]) -> None:
+    if (why := variable.check(value)) is not None:
+        problems.append(f"{where}: {why}")
+
+
+def _values(table: object, where: str, problems: list[str]) -> dict[str, float]:
+    if not isinstance(table, dict):
+        raise ValueError(f"{where} must be a table of variable = value")
+    values: dict[str, float] = {}
+    for name, value in table.items():
+        variable = _variable(name, where, problems)
+        number = _number(value, f"{where} {name}")
+        if variable is not None:
+            _checked(variable, number, where, problems)
+            values[name] = number
+    return values
+
+
+def _grid(table: object, problems: list[str]) -> dict[str, tuple[float, ...]]:
+    if not isinstance(table, dict):
+        raise ValueError("[grid] must be a table of variable = values")
+    grid: dict[str, tuple[float, ...]] = {}
+    for name, spec in table.items():
+        where = f"[grid] {name}"
+        variable = _variable(name, "[grid]", problems)
+        if isinstance(spec, list):
+            values = tuple(_number(v, where) for v in spec)
+        elif isinstance(spec, dict):
+            values = _spaced(spec, where)
+        else:
+            raise ValueError(f"{where} must be a list of values or {{ start, stop, num }}")
+        if not values:
+            problems.append(f"{where}: no values")
+        if len(set(values)) != len(values):
+            problems.append(f"{where}: repeated values {list(values)}")
+        if variable is not None:
+            for value in values:
+                _checked(variable, value, "[grid]", problems)
+            grid[name] = values
+    return grid
+
+
+def _spaced(spec: Mapping[str, object], where: str) -> tuple[float, ...]:
+    _check_keys(spec, ("start", "stop", "num", "spacing"), where)
+    missing = [k for k in ("start", "stop", "num") if k not in spec]
+    if missing:
+        raise ValueError(f"{where}: missing {', '.join(missing)}")
+    start, stop = _number(spec["start"], f"{where} start"), _number(spec["stop"], f"{where} stop")
+    num = spec["num"]
+    if isinstance(num, bool) or not isinstance(num, int) or num < 1:
+        raise ValueError(f"{where}: num must be an integer >= 1, not {num!r}")
+    spacing = spec.get("spacing", "linear")
+    if spacing == "linear":
+        return tuple(float(v) for v in np.linspace(start, stop, num))
+    if spacing == "log":
+        if start <= 0 or stop <= 0:
+            raise ValueError(f"{where}: a log spacing needs start and stop > 0")
+        return tuple(float(v) for v in np.geomspace(start, stop, num))
+    raise ValueError(f"{where}: spacing must be 'linear' or 'log', not {spacing!r}")
+
+
+def _random(table: object, problems: list[str]) -> dict[str, Distribution]:
+    if not isinstance(table, dict):
+        raise ValueError("[random] must be a table of variable = { distribution = ... }")
+    random: dict[str, Distribution] = {}
+    for name, spec in table.items():
+        where = f"[random] {name}"
+        variable = _variable(name, "[random]", problems)
+        if not isinstance(spec, dict) or spec.get("distribution") not in DISTRIBUTIONS:
+            raise ValueError(f"{where} must be {{ distribution = ..., ... }} with a distribution "
+                             f"of {', '.join(DISTRIBUTIONS)}")
+        cls = DISTRIBUTIONS[spec["distribution"]]
+        arguments = tuple(f.name for f in fields(cls))
+        _check_keys(spec, ("distribution", *arguments), f"{where} ({spec['distribution']})")
+        missing = [a for a in arguments if a not in spec]
+        if missing:
+            raise ValueError(f"{where} ({spec['distribution']}): missing {', '.join(missing)}")
+        numbers = {a: _number(spec[a], f"{where} {a}") for a in arguments}
+        dist = cls(**numbers)
+        if isinstance(dist, Normal) and not dist.std > 0:
+            problems.append(f"{where}: std must be > 0")
+        if isinstance(dist, Uniform) and not dist.low < dist.high:
+            problems.append(f"{where}: low must be < high")
+        if isinstance(dist, LogNormal) and not (dist.sigma > 0 and dist.median > 0):
+            problems.append(f"{where}: median and sigma must be > 0")
+        if variable is not None:
+            for value in dist.checked():
+                _checked(variable, value, "[random]", problems)
+            random[name] = dist
+    return random
+
+
+# ---------------------------------------------------------------------------------------------
+# Running a sweep
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """Every run's row, and how the sweep ran."""
+
+    sweep: Sweep
+    rows: tuple[RunRow, ...]  # in run order
+    elapsed: float  # [s] from the first submission to the last result
+    workers: int  # worker processes (1 for run_serial)
+    where: str  # "local cluster", the scheduler address, or "this process"
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return ("run", *self.sweep.swept, *self.sweep.metrics, "status", "error")
+
+    def column(self, name: str) -> np.ndarray:
+        """A metric or swept value per run as floats; NaN for a failed run."""
+        if name in self.sweep.swept:
+            return np.array([r.values[name] for r in self.rows])
+        return np.array([r.metrics.get(name, math.nan) for r in self.rows])
+
+    def failed(self) -> tuple[RunRow, ...]:
+        return tuple(r for r in self.rows if r.status != "ok")
+
+    def summary(self) -> str:
+        return "\n".join(_summary_lines(self))
+
+
+def make_plan(sweep: Sweep, fmu: str | Path = DEFAULT_FMU,
+              runner: Runner | None = None) -> RunPlan:
+    """What every run of ``sweep`` shares. ``runner`` overrides the spec's named runner."""
+    fmu = Path(fmu)
+    if not fmu.is_file():
+        raise FileNotFoundError(f"{fmu}: no such FMU (build it with `twip-fmu build -o {fmu}`)")
+    scenario = sweep.scenario
+    metrics = tuple(METRICS[m] for m in sweep.metrics)
+    needed = {"fallen", *(n for m in metrics for n in m.needs)}
+    schedule = input_schedule(scenario)
+    return RunPlan(
+        fmu=FmuFile.read(fmu),
+        scenario=scenario,
+        starts={**scenario.parameters, **scenario.start, **sweep.start},
+        schedule=schedule,
+        fmpy_input=schedule.fmpy_input(),
+        outputs=tuple(n for n in _OUTPUT_NAMES if n in needed),
+        metrics=metrics,
+        runner=runner or RUNNERS[sweep.runner],
+    )
+
+
+def run_serial(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, *, progress: bool = False,
+               runner: Runner | None = None) -> SweepResult:
+    """The same cases one after the other in this process, without Dask."""
+    plan = make_plan(sweep, fmu, runner)
+    cases = sweep.cases()
+    start = perf_counter()
+    with _progress(sweep, len(cases), progress) as bar:
+        rows = []
+        for case in cases:
+            rows.append(run_case(plan, case))
+            bar.update(1)
+    return SweepResult(sweep, tuple(rows), perf_counter() - start, 1, "this process")
+
+
+def local_cluster(workers: int | None = None) -> LocalCluster:
+    """The default cluster: ``workers`` processes (default: one per core) of one thread each."""
+    from distributed import LocalCluster
+
+    return LocalCluster(
+        n_workers=workers or os.cpu_count() or 1,
+        threads_per_worker=1,  # one interpreter per process: more threads would share its GIL
+        processes=True,
+        # Any free port: two sweeps, or a sweep beside a notebook's cluster, never collide on
+        # 8787. The dashboard is there if bokeh is installed; the progress bar is the display.
+        dashboard_address=":0",
+        # No retries of a task whose worker died: run_sweep runs its cases again itself, one
+        # per task, so that a run that kills its worker is found without killing it four times.
+        scheduler_kwargs={"allowed_failures": 0},
+        preload=[__name__],  # the imports happen at start-up, not in the first runs
+        # The statistical profiler feeds only the dashboard, and it takes the GIL from the runs
+        # every 10 ms to walk their stacks (fmpy, ctypes, the slave: deep ones).
+        config={"distributed.worker.profile.enabled": False},
+    )
+
+
+def run_sweep(
+    sweep: Sweep,
+    fmu: str | Path = DEFAULT_FMU,
+    *,
+    client: Client | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    batch: int | None = None,
+    runner: Runner | None = None,
+) -> SweepResult:
+    """Run every case of ``sweep`` on Dask: on ``client``, else on the cluster whose scheduler
+    is at ``scheduler`` (``tcp://host:port``), else on a new ``LocalCluster`` of ``workers``
+    processes (default: one per core) that is closed afterwards. ``batch`` runs go to a worker
+    per task (default: see :func:`_batch_size`); ``runner`` (importable on the workers)
+    overrides the spec's."""
+    from distributed import Client
+
+    if workers is not None and (client is not None or scheduler is not None):
+        raise SweepError("workers sizes a local cluster; an existing cluster has its own")
+    if workers is not None and workers < 1:
+        raise SweepError(f"workers must be >= 1, not {workers}")
+    if batch is not None and batch < 1:
+        raise SweepError(f"batch must be >= 1, not {batch}")
+    plan = make_plan(sweep, fmu, runner)
+    cases = sweep.cases()
+    with ExitStack() as stack:
+        if client is not None:
+            where = str(client.scheduler.address)
+        elif scheduler is not None:
+            client = stack.enter_context(Client(scheduler))
+            where = scheduler
+        else:
+            cluster = stack.enter_context(local_cluster(workers))
+            client = stack.enter_context(Client(cluster))
+            where = "local cluster"
+        # Task slots, not workers: a worker of an existing cluster may run several threads.
+        size = batch or _batch_size(len(cases), sum(client.nthreads().values()))
+        batches = [cases[i:i + size] for i in range(0, len(cases), size)]
+        start = perf_counter()
+        # The plan (with the FMU's bytes) reaches each worker once, as the result of a task
+        # rather than scattered data: if the worker holding it dies, the scheduler computes it
+        # again from the task, where scattered data would be lost with every run needing it.
+        shared = client.submit(_identity, plan, pure=False)
+        # On every worker before the runs: else the scheduler queues them all on the one worker
+        # that holds it, and work stealing has to spread them out again.
+        client.replicate([shared])
+        rows: dict[int, RunRow] = {}
+        with _progress(sweep, len(cases), progress) as bar:
+            died = _collect(client, shared, batches, rows, bar)
+            # A worker that dies takes down every task queued on it, not only the run that
+            # killed it. Those runs go again, one per task, while that clears some of them; if
+            # it clears none, one at a time, alone. A run that dies by itself is to blame.
+            while len(died) > 1:
+                again = _collect(client, shared, [[c] for c, _ in died], rows, bar)
+                if len(again) == len(died):
+                    died = [d for c, _ in died for d in _collect(client, shared, [[c]], rows, bar)]
+                    break
+                died = again
+            for case, message in died:
+                rows[case.run] = _error_row(case, message)
+                bar.update(1)
+        elapsed = perf_counter() - start
+        shared.release()
+        count = len(client.nthreads())
+    return SweepResult(sweep, tuple(rows[c.run] for c in cases), elapsed, count, where)
+
+
+def _collect(client: Client, shared: Any, groups: Sequence[Sequence[Case]],
+             rows: dict[int, RunRow], bar: Any) -> list[tuple[Case, str]]:
+    """Run each group of cases as one task and enter their rows; return the cases whose worker
+    died under them, with the error, for the caller to run again."""
+    from distributed import KilledWorker, as_completed
+
+    futures = {client.submit(run_cases, shared, group, pure=False): group for group in groups}
+    died: list[tuple[Case, str]] = []
+    for future in as_completed(futures):
+        group = futures[future]
+        try:
+            rows.update((row.run, row) for row in future.result())
+        except KilledWorker as error:
+            died.extend((case, f"KilledWorker: {error}") for case in group)
+            continue
+        except Exception as error:
+            # run_cases never raises: the task itself could not run (say, twip_fmu missing on
+            # the workers), and would not for any of its runs.
+            rows.update((case.run, _error_row(case, f"{type(error).__name__}: {error}"))
+                        for case in group)
+        finally:
+            future.release()
+        bar.update(len(group))
+    return died
+
+
+def _identity(plan: RunPlan) -> RunPlan:
+    return plan
+
+
+def _batch_size(runs: int, slots: int) -> int:
+    """Runs per task: each task costs the scheduler, the client and the worker a few ms, as
+    much as 5 % of a run of the tilt test, so runs travel in batches; about 25 batches per
+    task slot keep the workers evenly loaded to the end, and at most 16 runs per batch keep the
+    progress bar moving."""
+    return max(1, min(16, math.ceil(runs / (25 * max(slots, 1)))))
+
+
+def _progress(sweep: Sweep, total: int, show: bool) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=sweep.name, unit="run", file=sys.stderr, dynamic_ncols=True,
+                disable=not show)
+
+
+# ---------------------------------------------------------------------------------------------
+# Results: table, plot, summary
+
+
+@dataclass(frozen=True)
+class Written:
+    files: Mapping[str, Path]  # format -> file: "CSV", "Parquet", "PNG"
+    skipped: Mapping[str, str]  # format -> why it was not written
+
+    def describe(self) -> str:
+        lines = [f"  wrote {fmt}: {path}" for fmt, path in self.files.items()]
+        lines += [f"  no {fmt}: {why}" for fmt, why in self.skipped.items()]
+        return "\n".join(lines)
+
+
+def _unit_of(name: str) -> str:
+    if name in METRICS:
+        return METRICS[name].unit
+    return (BY_NAME[name].unit or "") if name in BY_NAME else ""
+
+
+def _cell(value: float) -> str:
+    return "" if math.isnan(value) else repr(value)
+
+
+def write_csv(result: SweepResult, path: Path) -> None:
+    """One row per run; an empty cell is no value (a failed run, or NaN: no fall)."""
+    sweep = result.sweep
+    with path.open("w", newline="", encoding="utf-8") as file:
+        writer = csv.writer(file)
+        writer.writerow(result.columns)
+        for r in result.rows:
+            writer.writerow([
+                r.run,
+                *(_cell(r.values[n]) for n in sweep.swept),
+                *(_cell(r.metrics.get(m, math.nan)) for m in sweep.metrics),
+                r.status,
+                r.error,
+            ])
+
+
+def write_parquet(result: SweepResult, path: Path) -> None:
+    """The CSV's table with typed columns (null for no value) and each column's unit."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    def floats(values: np.ndarray) -> Any:
+        return pa.array([None if math.isnan(v) else float(v) for v in values], pa.float64())
+
+    def meta(name: str) -> dict[str, str]:
+        described = METRICS[name] if name in METRICS else BY_NAME[name]
+        return {"unit": _unit_of(name), "description": described.description}
+
+    fields_ = [pa.field("run", pa.int64())]
+    arrays = [pa.array([r.run for r in result.rows], pa.int64())]
+    for name in (*result.sweep.swept, *result.sweep.metrics):
+        fields_.append(pa.field(name, pa.float64(), metadata=meta(name)))
+        arrays.append(floats(result.column(name)))
+    fields_ += [pa.field("status", pa.string()), pa.field("error", pa.string())]
+    arrays += [pa.array([r.status for r in result.rows]), pa.array([r.error for r in result.rows])]
+    pq.write_table(pa.Table.from_arrays(arrays, schema=pa.schema(fields_)), path)
+
+
+def write_outputs(result: SweepResult, out_dir: str | Path = DEFAULT_OUT) -> Written:
+    """``<out_dir>/<name>.csv``, ``.parquet`` if pyarrow is installed, and ``.png``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    name = result.sweep.name
+    files: dict[str, Path] = {"CSV": out_dir / f"{name}.csv"}
+    skipped: dict[str, str] = {}
+    write_csv(result, files["CSV"])
+    # Parquet is an optional format, not an optional dependency of the code: it is decided by
+    # looking, and the output says which formats were written.
+    if importlib.util.find_spec("pyarrow") is not None:
+        files["Parquet"] = out_dir / f"{name}.parquet"
+        write_parquet(result, files["Parquet"])
+    else:
+        skipped["Parquet"] = "pyarrow is not installed (pip install pyarrow)"
+    files["PNG"] = out_dir / f"{name}.png"
+    plot_sweep(result, files["PNG"])
+    return Written(files, skipped)
+
+
+def _label(name: str) -> str:
+    unit = _unit_of(name)
+    return f"{name} [{unit}]" if unit else name
+
+
+def plot_sweep(result: SweepResult, path: Path, metric: str | None = None) -> None:
+    """A line over one grid variable, a heat map over two, else the metric against each swept
+    variable (one panel each) and its histogram. Failed runs are marked."""
+    from matplotlib.figure import Figure
+
+    sweep = result.sweep
+    metric = metric or sweep.plot_metric or sweep.metrics[0]
+    values = result.column(metric)
+    ok = np.array([r.status == "ok" for r in result.rows])
+    if len(sweep.grid) == 1 and not sweep.random:
+        fig = Figure(figsize=(7.0, 4.2), layout="constrained")
+        _line(fig.subplots(), result, metric, values, ok)
+    elif len(sweep.grid) == 2 and not sweep.random:
+        fig = Figure(figsize=(8.0, 5.6), layout="constrained")
+        _heat_map(fig, result, metric, values, ok)
+    else:
+        names = sweep.swept
+        panels = len(names) + 1
+        columns = 2 if panels == 4 else min(panels, 3)
+        rows = math.ceil(panels / columns)
+        fig = Figure(figsize=(4.2 * columns, 3.4 * rows), layout="constrained")
+        axes = fig.subplots(rows, columns, squeeze=False).ravel()
+        for ax, name in zip(axes, names):
+            _scatter(ax, result, name, metric, values, ok)
+        _histogram(axes[len(names)], metric, values, ok)
+        for ax in axes[len(names) + 1:]:
+            ax.set_visible(False)
+    errors = int(np.count_nonzero(~ok))
+    note = f", {errors} failed" if errors else ""
+    fig.suptitle(f"{sweep.title}\n{len(result.rows)} runs{note}", fontsize="medium")
+    fig.savefig(path, dpi=110)
+
+
+def _line(ax: Any, result: SweepResult, metric: str, values: np.ndarray, ok: np.ndarray) -> None:
+    (name,) = result.sweep.grid
+    x = result.column(name)
+    order = np.argsort(x)
+    ax.plot(x[order], values[order], "o-", label=metric)
+    _mark_failed(ax, x, values, ok)
+    ax.set_xlabel(_label(name))
+    ax.set_ylabel(_label(metric))
+    ax.grid(True, alpha=0.3)
+
+
+def _mark_failed(ax: Any, x: np.ndarray, values: np.ndarray, ok: np.ndarray) -> None:
+    """Runs without a point: failed ones as red crosses on the bottom edge, ok ones whose metric
+    does not apply (no fall) as grey ticks on the top edge."""
+    edge = ax.get_xaxis_transform()  # x in data, y in axes units
+    failed, missing = x[~ok], x[ok & np.isnan(values)]
+    if len(failed):
+        ax.plot(failed, np.zeros_like(failed), "x", color="tab:red", transform=edge,
+                clip_on=False, label=f"failed run ({len(failed)})")
+    if len(missing):
+        ax.plot(missing, np.ones_like(missing), "|", color="grey", markersize=10,
+                transform=edge, clip_on=False, label=f"no value ({len(missing)})")
+    if len(failed) or len(missing):
+        ax.legend(fontsize="x-small")
+
+
+def _edges(centres: np.ndarray) -> np.ndarray:
+    # Cell edges halfway between grid values, so an uneven grid still tiles the plane.
+    if len(centres) == 1:
+        return np.array([centres[0] - 0.5, centres[0] + 0.5])
+    middle = (centres[1:] + centres[:-1]) / 2
+    return np.concatenate(([2 * centres[0] - middle[0]], middle, [2 * centres[-1] - middle[-1]]))
+
+
+def _heat_map(fig: Any, result: SweepResult, metric: str, values: np.ndarray,
+              ok: np.ndarray) -> None:
+    import matplotlib as mpl
+
+    x_name, y_name = result.sweep.grid
+    xs = np.array(sorted(result.sweep.grid[x_name]))
+    ys = np.array(sorted(result.sweep.grid[y_name]))
+    grid = np.full((len(ys), len(xs)), np.nan)
+    failed = np.zeros_like(grid, dtype=bool)
+    x_index = {v: i for i, v in enumerate(xs)}
+    y_index = {v: i for i, v in enumerate(ys)}
+    for row, value, good in zip(result.rows, values, ok):
+        i, j = y_index[row.values[y_name]], x_index[row.values[x_name]]
+        grid[i, j] = value
+        failed[i, j] = not good
+    ax = fig.subplots()
+    cmap = mpl.colormaps["viridis"].with_extremes(bad="lightgrey")
+    mesh = ax.pcolormesh(_edges(xs), _edges(ys), np.ma.masked_invalid(grid), cmap=cmap)
+    fig.colorbar(mesh, ax=ax, label=_label(metric))
+    if grid.size <= 150:
+        # Few cells: the numbers themselves, and why a cell has none.
+        finite = grid[np.isfinite(grid)]
+        middle = (finite.min() + finite.max()) / 2 if len(finite) else 0.0
+        for i, j in itertools.product(range(len(ys)), range(len(xs))):
+            v = grid[i, j]
+            text = "failed" if failed[i, j] else ("-" if math.isnan(v) else f"{v:.3g}")
+            dark = not math.isnan(v) and v < middle
+            ax.text(xs[j], ys[i], text, ha="center", va="center", fontsize="x-small",
+                    color="white" if dark else "black")
+    ax.set_xlabel(_label(x_name))
+    ax.set_ylabel(_label(y_name))
+    if np.any(np.isnan(grid)):
+        ax.set_title("grey: no value (failed, or - : not applicable, e.g. no fall)",
+                     fontsize="small")
+
+
+def _scatter(ax: Any, result: SweepResult, name: str, metric: str, values: np.ndarray,
+             ok: np.ndarray) -> None:
+    x = result.column(name)
+    ax.plot(x[ok], values[ok], ".", alpha=0.6, markersize=4)
+    _mark_failed(ax, x, values, ok)
+    ax.set_xlabel(_label(name))
+    ax.set_ylabel(_label(metric))
+    ax.grid(True, alpha=0.3)
+
+
+def _histogram(ax: Any, metric: str, values: np.ndarray, ok: np.ndarray) -> None:
+    finite = values[ok & np.isfinite(values)]
+    if len(finite):
+        ax.hist(finite, bins=min(40, max(5, len(finite) // 10)))
+    missing = int(np.count_nonzero(ok & ~np.isfinite(values)))
+    ax.set_xlabel(_label(metric))
+    ax.set_ylabel("runs")
+    if missing:
+        ax.set_title(f"{missing} ok runs without a value", fontsize="small")
+    ax.grid(True, alpha=0.3)
+
+
+def _format(name: str, value: float) -> str:
+    unit = _unit_of(name)
+    return f"{value:.6g}" + (f" {unit}" if unit else "")
+
+
+def _summary_lines(result: SweepResult) -> list[str]:
+    sweep = result.sweep
+    n, failed = len(result.rows), result.failed()
+    rate = n / result.elapsed if result.elapsed > 0 else math.inf
+    workers = f"{result.workers} worker{'s' if result.workers != 1 else ''}"
+    lines = [
+        f"{sweep.name}: {sweep.title}",
+        f"  {n} runs of {sweep.scenario.name} on {workers} ({result.where}) in "
+        f"{result.elapsed:.2f} s ({rate:.1f} runs/s): {n - len(failed)} ok, {len(failed)} failed",
+    ]
+
+    def at(row: RunRow) -> str:
+        return f"run {row.run}: " + ", ".join(f"{k} = {v:.6g}" for k, v in row.values.items())
+
+    ok = np.array([r.status == "ok" for r in result.rows])
+    for metric in sweep.metrics:
+        values = result.column(metric)
+        good = ok & np.isfinite(values)
+        if not np.any(good):
+            lines.append(f"  {metric}: no value in any of the {np.count_nonzero(ok)} ok runs")
+            continue
+        masked = np.where(good, values, np.nan)
+        low, high = int(np.nanargmin(masked)), int(np.nanargmax(masked))
+        none = int(np.count_nonzero(ok & ~np.isfinite(values)))
+        spread = (f"min {_format(metric, values[low])} ({at(result.rows[low])}), median "
+                  f"{_format(metric, float(np.median(values[good])))}, max "
+                  f"{_format(metric, values[high])} ({at(result.rows[high])})")
+        if values[low] == values[high]:
+            spread = f"{_format(metric, values[low])} in every run with a value"
+        lines.append(f"  {metric}: {spread}" + (f"; no value in {none} ok runs" if none else ""))
+    for r in failed[:5]:
+        lines.append(f"  failed: {at(r)}: {r.error}")
+    if len(failed) > 5:
+        lines.append(f"  ... and {len(failed) - 5} more failed runs (status = error in the table)")
+    return lines
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line: ``twip-fmu sweep SPEC``
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``sweep SPEC [--fmu FMU] [--scheduler tcp://HOST:PORT] [--workers N] [--out DIR]
+    [--no-progress]`` (``subparsers`` of ``add_subparsers``); it runs :func:`run`."""
+    parser: argparse.ArgumentParser = subparsers.add_parser(
+        "sweep", help="run a parameter sweep or Monte Carlo spec on Dask",
+        description="Run every case of a sweep spec (TOML) on Dask: a local cluster of one "
+                    "worker process per core, or an existing cluster. Writes <out>/<name>.csv, "
+                    ".parquet (with pyarrow) and .png.",
+    )
+    parser.add_argument("spec", type=Path, metavar="SPEC.toml")
+    parser.add_argument("--fmu", type=Path, default=DEFAULT_FMU,
+                        help=f"FMU to run (default {DEFAULT_FMU})")
+    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                        help="run on this Dask cluster instead of a local one")
+    parser.add_argument("--workers", type=int, metavar="N",
+                        help="worker processes of the local cluster (default: one per core)")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help=f"folder for the table and plot (default {DEFAULT_OUT}/)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(run=run)
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    """``twip-fmu sweep``: 0 when the sweep ran (failed runs are rows of its table), 2 when the
+    spec, the FMU or the options are wrong, or the scheduler cannot be reached."""
+    try:
+        sweep = load_sweep(args.spec)
+    except SweepError as error:
+        return _fail(str(error))
+    if not args.fmu.is_file():
+        return _fail(f"{args.fmu}: no such FMU; build it first with `twip-fmu build -o {args.fmu}`")
+    if args.scheduler is not None and args.workers is not None:
+        return _fail("--workers sizes the local cluster; a --scheduler's cluster has its own")
+    if args.workers is not None and args.workers < 1:
+        return _fail(f"--workers must be >= 1, not {args.workers}")
+    try:
+        result = run_sweep(sweep, args.fmu, scheduler=args.scheduler, workers=args.workers,
+                           progress=not args.no_progress)
+    except OSError as error:
+        if args.scheduler is None:
+            raise
+        # distributed raises OSError (a TimeoutError) when no scheduler answers.
+        return _fail(f"cannot reach the Dask scheduler {args.scheduler}: {error}")
+    written = write_outputs(result, args.out)
+    print(result.summary())
+    print(written.describe(), flush=True)
+    return 0
+
+
+def _fail(message: str) -> int:
+    print(f"twip-fmu: error: {message}", file=sys.stderr)
+    return 2
+
