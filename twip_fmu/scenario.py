@@ -97,7 +97,7 @@ DEFAULT_OUT = Path("out")
 _TIME_TOL = 1e-9
 _INPUT_NAMES = tuple(v.name for v in INPUTS)
 _OUTPUT_NAMES = tuple(v.name for v in OUTPUTS)
-_FALL_LOG = re.compile(r"reached the ground at t = ([-+0-9.eE]+) s")
+FALL_LOG = re.compile(r"reached the ground at t = ([-+0-9.eE]+) s")
 #: How long a hypothesis is integrated (inputs held at their last value after the stop time):
 #: a changed model may fall later than the scenario runs, and its fall time is the point.
 HYPOTHESIS_HORIZON = 60.0
@@ -869,7 +869,7 @@ def run_scenario(
     if not np.array_equal(raw["time"], schedule.points):
         raise RuntimeError("fmpy did not step on the communication points the inputs assume")
 
-    result = _table(raw, schedule)
+    result = result_table(raw, schedule)
     reference = simulate_reference(y0, scenario.stop_time, p, torques=torques)
     fall = _fall(result, messages, reference.t_fall)
     fall_time = fall.time if fall and fall.time is not None else reference.t_fall
@@ -912,8 +912,9 @@ def run_scenario(
     return outcome
 
 
-def _table(raw: np.ndarray, schedule: InputSchedule) -> np.ndarray:
-    """fmpy's result as float columns in table order, with the applied inputs."""
+def result_table(raw: np.ndarray, schedule: InputSchedule) -> np.ndarray:
+    """fmpy's result as float columns in table order, with the applied inputs (fmpy does not
+    record inputs)."""
     names = [*_INPUT_NAMES, *(n for n in _OUTPUT_NAMES if n in raw.dtype.names)]
     table = np.zeros(len(raw), dtype=[("time", np.float64)] + [(n, np.float64) for n in names])
     table["time"] = raw["time"]
@@ -945,7 +946,7 @@ def _fall(result: np.ndarray, messages: Sequence[tuple[int, str]],
     if not len(fallen):
         return None
     i = int(fallen[0])
-    logged = [float(m.group(1)) for _, text in messages if (m := _FALL_LOG.search(text))]
+    logged = [float(m.group(1)) for _, text in messages if (m := FALL_LOG.search(text))]
     state = {n: float(result[n][i]) for n in result.dtype.names if n != "time"}
     step = (float(result["time"][max(i - 1, 0)]), float(result["time"][i]))
     return Fall(i, step, logged[0] if logged else None, reference_time, state)

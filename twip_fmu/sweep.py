@@ -104,12 +104,14 @@ import numpy as np
 from .scenario import (
     DEFAULT_FMU,
     DEFAULT_OUT,
+    FALL_LOG,
     SCENARIO_DIR,
     InputSchedule,
     Scenario,
     ScenarioError,
     input_schedule,
     load_scenario,
+    result_table,
 )
 from .ssv import SETTABLE, SsvError
 from .variables import BY_NAME, INPUTS, OUTPUTS, Variable
@@ -127,7 +129,6 @@ _OUTPUT_NAMES = tuple(v.name for v in OUTPUTS)
 #: fmi2Discard: the first status that means the FMU did not do what it was asked.
 _FMI2_DISCARD, _FMI2_FATAL = 2, 4
 #: The plant's log line at the fall (twip_fmu.slave.TWIP.do_step), with its located instant.
-_FALL_LOG = re.compile(r"reached the ground at t = ([-+0-9.eE]+) s")
 #: Relative closeness under which stop_time counts as a multiple of step (as in scenarios).
 _TIME_TOL = 1e-9
 
@@ -174,7 +175,7 @@ def _fall_time(run: RunOutput) -> float:
     # The FMU locates the instant to ~1e-13 s and logs it; the first fallen row only bounds it
     # to a communication step.
     for _status, message in run.log:
-        if (match := _FALL_LOG.search(message)) is not None:
+        if (match := FALL_LOG.search(message)) is not None:
             return float(match.group(1))
     i = _first_fallen(run)
     return math.nan if i is None else float(run.result["time"][i])
@@ -430,17 +431,6 @@ def open_loop(plant: FmuInstance, plan: RunPlan, starts: Mapping[str, float]) ->
 
 #: The runners a spec can name.
 RUNNERS: dict[str, Runner] = {"open_loop": open_loop}
-
-
-def result_table(raw: np.ndarray, schedule: InputSchedule) -> np.ndarray:
-    """fmpy's result as float columns in table order, with the inputs as applied (fmpy does not
-    record inputs)."""
-    names = [*_INPUT_NAMES, *(n for n in _OUTPUT_NAMES if n in raw.dtype.names)]
-    table = np.zeros(len(raw), dtype=[("time", np.float64)] + [(n, np.float64) for n in names])
-    table["time"] = raw["time"]
-    for name in names:
-        table[name] = schedule.values[name] if name in _INPUT_NAMES else raw[name]
-    return table
 
 
 def run_case(plan: RunPlan, case: Case) -> RunRow:
