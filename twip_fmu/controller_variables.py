@@ -35,21 +35,21 @@ DEFAULT_TAU_MAX = 15.0
 _GAIN_TEXT = {
     "K_x": ("tau_sum", "x - x_ref", "N.m/m"),
     "K_phi": ("tau_sum", "phi", "N.m/rad"),
-    "K_x_dot": ("tau_sum", "x_dot - v_ref", "N.m/(m/s)"),
-    "K_phi_dot": ("tau_sum", "phi_dot", "N.m/(rad/s)"),
+    "K_x_dot": ("tau_sum", "x_dot - v_ref", "N.m.s/m"),
+    "K_phi_dot": ("tau_sum", "phi_dot", "N.m.s/rad"),
     "K_psi": ("tau_diff", "psi - psi_ref", "N.m/rad"),
-    "K_psi_dot": ("tau_diff", "psi_dot", "N.m/(rad/s)"),
+    "K_psi_dot": ("tau_diff", "psi_dot", "N.m.s/rad"),
 }
 
 
 def _gain(name: str) -> Variable:
     command, error, unit = _GAIN_TEXT[name]
     term = f"{name} ({error})" if " - " in error else f"{name} {error}"
-    # The gains' units are products the FMI unit table does not define; the description gives it.
     return Variable(
         name, "parameter", "fixed", 0.0,
         f"State-feedback gain [{unit}]: {command} = -(... + {term} + ...); the default is the "
         "build's LQR design",
+        unit,
     )
 
 

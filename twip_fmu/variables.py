@@ -144,6 +144,11 @@ BASE_UNITS: dict[str, dict[str, int]] = {
     "m/s": {"m": 1, "s": -1},
     "rad/s": {"rad": 1, "s": -1},
     "J": {"kg": 1, "m": 2, "s": -2},
+    # The controller FMU's state-feedback gains (torque per error).
+    "N.m/m": {"kg": 1, "m": 1, "s": -2},
+    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+    "N.m.s/m": {"kg": 1, "m": 1, "s": -1},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
 }
 
 
