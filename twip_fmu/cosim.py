@@ -431,14 +431,6 @@ def load_closed_loop(path: Path | str) -> ClosedLoopScenario:
     return scenario
 
 
-def _number(value: object, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{where} must be a number, not {value!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"{where} = {value!r} is not finite")
-    return float(value)
-
-
 def _table(data: Mapping[str, Any], key: str) -> dict[str, Any]:
     value = data.get(key, {})
     if not isinstance(value, dict):
@@ -453,7 +445,7 @@ def _check_keys(table: Mapping[str, object], valid: Sequence[str], where: str) -
 
 
 def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopScenario:
-    from .scenario import SHAPES, Constant
+    from .scenario import SHAPES, Constant, finite_number
     from .ssv import SETTABLE, read_ssv
 
     _check_keys(data, sorted(_TOP_KEYS), "scenario")
@@ -465,7 +457,8 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
         raise ValueError(f"name {name!r} must be a file-name-safe word (letters, digits, _ . -)")
     if not isinstance(data["title"], str):
         raise ValueError("title must be a string")
-    stop_time, step = _number(data["stop_time"], "stop_time"), _number(data["step"], "step")
+    stop_time = finite_number(data["stop_time"], "stop_time")
+    step = finite_number(data["step"], "step")
     steps = round(stop_time / step) if step > 0 else 0
     if steps < 1 or abs(steps * step - stop_time) > _TIME_TOL * stop_time:
         raise ValueError(f"stop_time = {stop_time} must be a positive integer multiple of "
@@ -477,7 +470,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
         if var is None or var.causality == "input":
             problems.append(f"[start]: {key!r} is not a parameter or state of the plant")
             continue
-        starts[key] = _number(value, f"[start] {key}")
+        starts[key] = finite_number(value, f"[start] {key}")
         if (why := var.check(starts[key])) is not None:
             problems.append(f"[start]: {why}")
 
@@ -493,14 +486,14 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
     mode = controller.get("mode", "position")
     if mode not in MODES:
         raise ValueError(f"[controller] mode = {mode!r}; valid: {', '.join(MODES)}")
-    tau_max = _number(controller.get("tau_max", DEFAULT_TAU_MAX), "[controller] tau_max")
+    tau_max = finite_number(controller.get("tau_max", DEFAULT_TAU_MAX), "[controller] tau_max")
     if (why := CONTROLLER_BY_NAME["tau_max"].check(tau_max)) is not None:
         problems.append(f"[controller]: {why}")
     weight_table = controller.get("weights", {})
     if not isinstance(weight_table, dict):
         raise ValueError("[controller] weights must be a table")
     _check_keys(weight_table, [f.name for f in fields(Weights)], "[controller] weights")
-    weights = Weights(**{k: _number(v, f"[controller] weights {k}")
+    weights = Weights(**{k: finite_number(v, f"[controller] weights {k}")
                          for k, v in weight_table.items()})
 
     def signals(key: str, names: Sequence[str]) -> dict[str, Any]:
@@ -510,14 +503,14 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
         for sig_name, spec in table.items():
             where = f"[{key}] {sig_name}"
             if not isinstance(spec, dict):
-                parsed[sig_name] = Constant(_number(spec, where))
+                parsed[sig_name] = Constant(finite_number(spec, where))
                 continue
             shape = spec.get("shape")
             if shape not in SHAPES:
                 raise ValueError(f"{where}: shape {shape!r} is not one of {', '.join(SHAPES)}")
             cls = SHAPES[shape]
             _check_keys(spec, ("shape", *(f.name for f in fields(cls))), f"{where} ({shape})")
-            signal = cls(**{k: _number(v, f"{where} {k}") for k, v in spec.items()
+            signal = cls(**{k: finite_number(v, f"{where} {k}") for k, v in spec.items()
                             if k != "shape"})
             for t in signal.events():
                 # The master samples signals at the communication points only.
@@ -544,7 +537,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
         panels.append(Panel(tuple(variables), str(spec.get("title", ""))))
     summary = _table(data, "summary")
     _check_keys(summary, ("settle_from",), "[summary]")
-    settle_from = _number(summary.get("settle_from", 0.0), "[summary] settle_from")
+    settle_from = finite_number(summary.get("settle_from", 0.0), "[summary] settle_from")
     note = data.get("note")
     if note is not None and not isinstance(note, str):
         raise ValueError("note must be a string")

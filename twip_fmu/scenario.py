@@ -319,7 +319,8 @@ def load_scenario(path: str | Path) -> Scenario:
     return scenario
 
 
-def _number(value: object, where: str) -> float:
+def finite_number(value: object, where: str) -> float:
+    """``value`` as a float if it is a finite number (not a bool); else a ValueError."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ValueError(f"{where} must be a number, not {value!r}")
     if not math.isfinite(value):
@@ -351,8 +352,8 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Scenario:
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
         raise ValueError(f"name {name!r} must be a file-name-safe word (letters, digits, _ . -)")
-    stop_time = _number(data["stop_time"], "stop_time")
-    step = _number(data["step"], "step")
+    stop_time = finite_number(data["stop_time"], "stop_time")
+    step = finite_number(data["step"], "step")
     if not (step > 0 and stop_time > 0):
         raise ValueError("stop_time and step must be > 0")
     steps = round(stop_time / step)
@@ -372,7 +373,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Scenario:
                 f"{', '.join(n for n, v in SETTABLE.items() if v.causality != 'input')}"
             )
             continue
-        number = _number(value, f"[start] {key}")
+        number = finite_number(value, f"[start] {key}")
         if (why := variable.check(number)) is not None:
             problems.append(f"[start]: {why}")
         starts[key] = number
@@ -444,7 +445,7 @@ def _parse_inputs(table: object, stop_time: float) -> dict[str, InputSignal]:
     for name, spec in table.items():
         where = f"[inputs] {name}"
         if not isinstance(spec, dict):
-            signals[name] = Constant(_number(spec, where))
+            signals[name] = Constant(finite_number(spec, where))
             continue
         shape = spec.get("shape")
         if shape not in SHAPES:
@@ -455,7 +456,7 @@ def _parse_inputs(table: object, stop_time: float) -> dict[str, InputSignal]:
         missing = [n for n, f in parameters.items() if f.default is MISSING and n not in spec]
         if missing:
             raise ValueError(f"{where} ({shape}): missing {', '.join(missing)}")
-        values = {k: _number(v, f"{where} {k}") for k, v in spec.items() if k != "shape"}
+        values = {k: finite_number(v, f"{where} {k}") for k, v in spec.items() if k != "shape"}
         if values.get("duration", 1.0) <= 0 or values.get("frequency", 1.0) <= 0:
             raise ValueError(f"{where}: duration and frequency must be > 0")
         if not 0.0 <= values.get("start", 0.0) <= stop_time:
@@ -472,7 +473,7 @@ def _parse_table(rows: object) -> dict[str, InputSignal]:
     for i, row in enumerate(rows, start=1):
         if not isinstance(row, list) or len(row) != 1 + len(_INPUT_NAMES):
             raise ValueError(f"{where} row {i} must be [time, {', '.join(_INPUT_NAMES)}]")
-        parsed.append(tuple(_number(v, f"{where} row {i}") for v in row))
+        parsed.append(tuple(finite_number(v, f"{where} row {i}") for v in row))
     times = tuple(r[0] for r in parsed)
     if times[0] != 0.0 or any(b <= a for a, b in itertools.pairwise(times)):
         raise ValueError(f"{where}: times must start at 0 and increase strictly, got {times}")
@@ -525,7 +526,7 @@ def _parse_hypothesis(spec: object, index: int) -> Hypothesis:
     for key, value in params.items():
         if key not in valid:
             raise ValueError(f"{where}: {key!r} is not a parameter; valid: {', '.join(valid)}")
-        values[key] = _number(value, f"{where} params {key}")
+        values[key] = finite_number(value, f"{where} params {key}")
         if (why := BY_NAME[key].check(values[key])) is not None:
             raise ValueError(f"{where}: {why}")
     distance = spec.get("distance", "x")
