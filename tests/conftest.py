@@ -20,6 +20,14 @@ def fmu_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def controller_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The LQR controller FMU with its default design (Table 1, default weights)."""
+    from twip_fmu.control import build_controller_fmu
+
+    return build_controller_fmu(tmp_path_factory.mktemp("controller") / "TWIP_LQR.fmu")
+
+
+@pytest.fixture(scope="session")
 def unzipped(fmu_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     from fmpy import extract
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
 from collections.abc import Callable
@@ -252,11 +251,9 @@ def _child(name: str, unzipped: str) -> None:
     host = Host(unzipped)
     SEQUENCES[name](host)
     print(json.dumps({"calls": host.calls, "values": host.values}), flush=True)
-    # Every FMI call of the sequence is done and reported. Leave without the interpreter's
-    # shutdown: after a pythonfmu FMU has been loaded and freed, that shutdown now and then aborts
-    # with glibc's "corrupted double-linked list" (pythonfmu 0.7.0's teardown; README, "Limits").
-    # The test is about the host surviving the calls, which the exit code below still shows.
-    os._exit(0)
+    # The child then exits normally, through the interpreter's shutdown and the C exit handlers,
+    # where pythonfmu 0.7.0's own teardown used to corrupt the heap (twip_fmu/exit_guard.py):
+    # its exit code covers that too.
 
 
 # -- the tests (in pytest) --------------------------------------------------------------------

@@ -6,13 +6,9 @@ on the same two FMUs. The controller delays its command by one communication ste
 master (libcosim, Ecos) and fmpy's compute the same sequence: every plant state and command
 must agree to 1e-9 at every communication point, and the robot must settle.
 
-libcosim runs in a child process that leaves with ``os._exit``. libcosim keeps a pythonfmu
-library it loaded mapped until the process exits (``/proc/self/maps``), and at exit that
-library's finalizer, pythonfmu's ``finalizePythonInterpreter``, reads memory that is already
-freed (valgrind). A script that ran this closed loop in libcosim and then the fmpy master
-aborted at exit with "corrupted double-linked list" in every run; in a test session that would
-fail the run after every test had passed, with no test to blame. ``os._exit`` runs no
-finalizer. Ecos unloads its FMUs and runs in-process.
+libcosim runs in this process. It keeps the pythonfmu libraries it loaded mapped until the
+process exits, which used to make pythonfmu's exit-time defect abort the test session after
+every test had passed (twip_fmu/exit_guard.py; tests/test_exit.py).
 """
 
 from __future__ import annotations
@@ -29,7 +25,6 @@ from twip_fmu.control import (
     PHI_SETTLED,
     LqrDesign,
     Weights,
-    build_controller_fmu,
     design_lqr,
     settling_time,
 )
@@ -43,7 +38,6 @@ from twip_fmu.cosim import CLOSED_LOOP_DIR, ClosedLoop, ClosedLoopScenario, load
 from twip_fmu.importers import (
     Result,
     Run,
-    in_child,
     run_ecos_closed_loop,
     run_libcosim_closed_loop,
 )
@@ -74,11 +68,6 @@ def _run(scenario: ClosedLoopScenario) -> Run:
     return Run(scenario.stop_time, scenario.step, starts=dict(scenario.start))
 
 
-def libcosim_in_child(ssp: Path, run: Run, out: Path | None = None) -> Result:
-    """``importers.run_libcosim_closed_loop(ssp, run)`` in a child Python process."""
-    return in_child(run_libcosim_closed_loop, ssp, run)
-
-
 def fmpy_reference(loop: ClosedLoop, run: Run,
                    controller_starts: Mapping[str, float] | None = None) -> np.ndarray:
     """The fmpy master's rows ``t = h, ..., stop_time``, as the hosts report them."""
@@ -92,12 +81,10 @@ def max_difference(host: Result, reference: np.ndarray) -> dict[str, float]:
             for name in (*MEASURED, *COMMANDS)}
 
 
-@pytest.fixture(scope="module")
-def controller_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    # The scenario's controller is the default design, the one the FMU is built with.
+def test_the_scenario_uses_the_controller_fmu_as_built() -> None:
+    # The controller FMU (conftest) has the default design, so the scenario must ask for it.
     assert (SCENARIO.mode, SCENARIO.tau_max, SCENARIO.weights, SCENARIO.parameters) == (
         "position", DEFAULT_TAU_MAX, Weights(), read_ssv(PARAMS / "table1.ssv"))
-    return build_controller_fmu(tmp_path_factory.mktemp("lqr") / "TWIP_LQR.fmu")
 
 
 @pytest.fixture(scope="module")
@@ -259,7 +246,7 @@ def test_libcosim_runs_the_closed_loop_like_the_fmpy_master(closed_loop_ssp: Pat
                                                             reference: np.ndarray,
                                                             tmp_path: Path) -> None:
     run = _run(SCENARIO)
-    host = libcosim_in_child(closed_loop_ssp, run, tmp_path / "libcosim.npz")
+    host = run_libcosim_closed_loop(closed_loop_ssp, run)
     _check_against_fmpy(host, reference, run)
     _check_settles(host, reference)
 
@@ -285,7 +272,7 @@ def test_bound_controller_parameters_take_effect_in_both_hosts(
     reference = fmpy_reference(loop, Run(run.stop_time, run.step_size, starts=robot),
                                design.fmu_start_values())
     assert np.max(np.abs(reference["tau_L"])) == HEAVY_TAU_MAX  # the bound limit is reached
-    for host in (libcosim_in_child(ssp, run, tmp_path / "heavy.npz"),
+    for host in (run_libcosim_closed_loop(ssp, run),
                  run_ecos_closed_loop(ssp, run)):
         _check_against_fmpy(host, reference, run)
         _check_settles(host, reference)

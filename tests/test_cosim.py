@@ -21,7 +21,6 @@ from fmpy.validation import validate_fmu
 
 from twip_fmu.control import (
     CONTROLLER_MODULES,
-    build_controller_fmu,
     design_lqr,
     settling_time,
 )
@@ -46,11 +45,6 @@ from twip_fmu.physics import Coefficients, accelerations
 VR = CONTROLLER_VALUE_REFERENCE
 FMI2_DISCARD, FMI2_ERROR = 2, 3
 H = 1e-3
-
-
-@pytest.fixture(scope="session")
-def controller_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return build_controller_fmu(tmp_path_factory.mktemp("controller") / "TWIP_LQR.fmu")
 
 
 @pytest.fixture(scope="module")

@@ -282,8 +282,6 @@ def test_fmu_runs_without_twip_fmu_installed(fmu_path: Path, tmp_path: Path) -> 
         "                 output_interval=1e-3)\n"
         "assert 'twip_fmu' not in sys.modules\n"
         "print(r['x'][-1], bool(r['fallen'][-1]), flush=True)\n"
-        # pythonfmu's teardown at interpreter exit can abort now and then (README, "Limits").
-        "import os; os._exit(0)\n"
     )
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,

@@ -12,7 +12,7 @@ import math
 import subprocess
 import sys
 import zipfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +26,6 @@ from twip_fmu.importers import (
     Run,
     ecos_executable,
     host_python_environment,
-    in_child,
     printed_like_ecos,
     run_ecos,
     run_ecos_cli,
@@ -97,16 +96,11 @@ def heavy_ssp(fmu_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
                      PARAMS / "heavy_payload.ssv")
 
 
-def libcosim(path: Path, run: Run, outputs: Sequence[str] = REAL_OUTPUTS) -> Result:
-    """``run_libcosim`` in a child process: see ``importers.in_child``."""
-    return in_child(run_libcosim, path, run, outputs)
-
-
 Host = Callable[[Path, Run], Result]
 HOSTS: dict[str, tuple[Host, str]] = {
     "fmpy": (run_fmpy, "fmu"),
-    "libcosim": (libcosim, "fmu"),
-    "libcosim-ssp": (libcosim, "ssp"),
+    "libcosim": (run_libcosim, "fmu"),
+    "libcosim-ssp": (run_libcosim, "ssp"),
     "ecos": (run_ecos, "fmu"),
     "ecos-ssp": (run_ecos, "ssp"),
     "ecos-cli": (run_ecos_cli, "fmu"),
@@ -230,7 +224,7 @@ def test_heavy_payload_parameter_set_takes_effect_in_every_host(fmu_path: Path,
     heavy = parameters_from_values(read_ssv(PARAMS / "heavy_payload.ssv"))
     assert fall_distance(heavy) < fall_distance(TABLE1) - 0.05  # a clearly different robot
     runs = {
-        "libcosim-ssp": libcosim(heavy_ssp, TILT, ("x", "phi", "x_dot", "phi_dot")),
+        "libcosim-ssp": run_libcosim(heavy_ssp, TILT, ("x", "phi", "x_dot", "phi_dot")),
         "ecos-ssp": run_ecos(heavy_ssp, TILT, ("x", "phi", "x_dot", "phi_dot")),
         "ecos-cli": run_ecos_cli(fmu_path, TILT, ("x", "phi"), params=PARAMS / "heavy_payload.ssv"),
     }
@@ -251,7 +245,7 @@ def test_libcosim_ignores_a_state_in_a_parameter_set_and_ecos_applies_it(
     write_ssv(tmp_path / "tilt.ssv", {"phi": 0.1})
     ssp = build_ssp(fmu_path, tmp_path / "tilt.ssp", tmp_path / "tilt.ssv")
     short = Run(0.05, 1e-3)
-    assert np.all(libcosim(ssp, short, ("phi",))["phi"] == 0.0)
+    assert np.all(run_libcosim(ssp, short, ("phi",))["phi"] == 0.0)
     assert run_ecos(ssp, short, ("phi",))["phi"][-1] > 0.1
 
 
@@ -261,7 +255,7 @@ def test_libcosim_ignores_a_state_in_a_parameter_set_and_ecos_applies_it(
 def test_a_rejected_value_stops_libcosim_and_freezes_the_plant_in_ecos(fmu_path: Path) -> None:
     bad = Run(0.01, 1e-3, starts={"m_B": -1.0, "phi": 0.1})
     with pytest.raises(ImporterError, match="libcosim failed a step"):
-        libcosim(fmu_path, bad, ("phi",))
+        run_libcosim(fmu_path, bad, ("phi",))
     # Ecos 0.7.2 ignores the status of fmi2DoStep: it steps on, and the FMU, which discards every
     # step after the rejected value, keeps its initial state. The reason is logged only with
     # Ecos's debug logging (ecos simulate --debugLogging -l debug).

@@ -46,11 +46,13 @@ from {package}.{module} import {slave_class}  # noqa: F401
 
 ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
 """
+#: Bundled with every FMU of this project, whatever its other modules: table_slave needs it.
+_ALWAYS_BUNDLED = ("exit_guard.py",)
 
 
 def runtime_package_name(extra: bytes = b"", modules: Sequence[str] = RUNTIME_MODULES) -> str:
     digest = hashlib.sha256(extra)
-    for name in modules:
+    for name in (*modules, *_ALWAYS_BUNDLED):
         digest.update((PACKAGE_DIR / name).read_bytes())
     return f"twip_runtime_{digest.hexdigest()[:12]}"
 
@@ -106,7 +108,7 @@ def build_fmu(
         runtime = stage / package
         runtime.mkdir()
         (runtime / "__init__.py").write_text('"""Bundled twip-fmu runtime."""\n')
-        for name in modules:
+        for name in (*modules, *_ALWAYS_BUNDLED):
             shutil.copy2(PACKAGE_DIR / name, runtime / name)
         script = stage / f"{package}_main.py"
         script.write_text(

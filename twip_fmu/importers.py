@@ -36,10 +36,9 @@ import sysconfig
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TypeVar
 
 import defusedxml.ElementTree as SafeET
 import numpy as np
@@ -476,52 +475,3 @@ def run_ecos_closed_loop(ssp: Path, run: Run, outputs: Sequence[str] = REAL_OUTP
             sim.terminate()
     return _result(times, rows, [*outputs, *COMMANDS])
 
-
-T = TypeVar("T")
-
-_CHILD = """
-import os, pickle, sys, traceback
-code = 1
-try:
-    with open(sys.argv[1], "rb") as f:
-        function, args = pickle.load(f)
-    try:
-        outcome = ("value", function(*args))
-    except Exception as error:  # re-raised in the parent
-        outcome = ("error", error)
-    with open(sys.argv[2], "wb") as f:
-        pickle.dump(outcome, f)
-    code = 0
-except BaseException:
-    traceback.print_exc()
-finally:
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)  # no exit handlers, no library finalizers
-"""
-
-
-def in_child(function: Callable[..., T], *args: object, timeout: float = 300.0) -> T:
-    """``function(*args)`` in a fresh Python process that leaves with ``os._exit``.
-
-    libcosim keeps a pythonfmu library it loaded mapped until its process exits, and that
-    process can then abort in its exit handlers ("corrupted double-linked list") after it also
-    ran pythonfmu FMUs through fmpy: a test run would fail after every test passed. A child that
-    skips the exit handlers keeps that out of the caller. ``function`` must be importable by
-    name (pickled by reference); an exception it raises is raised again here.
-    """
-    import pickle
-    import sys
-
-    with tempfile.TemporaryDirectory(prefix="twip_child_") as tmp:
-        given, taken = Path(tmp) / "args.pickle", Path(tmp) / "result.pickle"
-        given.write_bytes(pickle.dumps((function, args)))
-        done = subprocess.run([sys.executable, "-c", _CHILD, str(given), str(taken)],
-                              capture_output=True, text=True, timeout=timeout, check=False)
-        if done.returncode != 0 or not taken.exists():
-            raise ImporterError(f"{function.__name__} failed in a child process "
-                                f"(exit {done.returncode}): {done.stderr[-2000:]}")
-        kind, value = pickle.loads(taken.read_bytes())
-    if kind == "error":
-        raise value
-    return value  # type: ignore[no-any-return]

@@ -22,6 +22,7 @@ from typing import ClassVar
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
+from .exit_guard import guard
 from .variables import Variable, load_start_values
 
 # FMI 2.0 co-simulation states of an instance (spec section 4.2.4).
@@ -39,6 +40,8 @@ class TableSlave(Fmi2Slave):
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
+        # pythonfmu's binary corrupts the heap at process exit unless its global is reset first.
+        guard(self.resources, self.modelName)  # pythonfmu: modelName is the model identifier
         table = self.TABLE
         self._values = load_start_values(self.resources, table)
         self._phase = INSTANTIATED
