@@ -21,9 +21,13 @@ import pytest
 from distributed import Client
 
 from twip_fmu import sweep as sw
+from twip_fmu.control import design_lqr
+from twip_fmu.controller_variables import DEFAULT_TAU_MAX
+from twip_fmu.cosim import CLOSED_LOOP_DIR, ClosedLoopScenario, cosimulate
 from twip_fmu.physics import TABLE1
 from twip_fmu.reference import initial_state, simulate_reference
 from twip_fmu.scenario import SCENARIO_DIR, run_scenario
+from twip_fmu.ssv import read_ssv
 from twip_fmu.sweep import (
     METRICS,
     SWEEP_DIR,
@@ -38,6 +42,7 @@ from twip_fmu.sweep import (
 )
 
 TILT = (SCENARIO_DIR / "positive_tilt.toml").as_posix()
+PARAMS = SCENARIO_DIR / "params"
 STEP = 0.01
 METRIC_NAMES = ["fall_time", "distance_to_fall", "fallen", "peak_phi_dot", "peak_torque",
                 "final_x", "final_E"]
@@ -242,6 +247,174 @@ def test_torque_and_final_metrics_read_the_applied_inputs(fmu_path: Path,
     assert np.all(result.column("distance_to_fall") == result.column("final_x"))
 
 
+RECOVERY = (CLOSED_LOOP_DIR / "balance_recovery.toml").as_posix()
+CLOSED_METRICS = ["recovered", "settling_time", "peak_phi", "peak_torque", "saturation_time",
+                  "fallen", "fall_time", "final_x"]
+
+
+def closed_spec(tmp_path: Path, body: str, name: str = "closed") -> Path:
+    """The shipped balance recovery at 5 ms steps for 3 s: about 50 ms a run."""
+    path = tmp_path / f"{name}.toml"
+    path.write_text(f'scenario = "{RECOVERY}"\nrunner = "closed_loop"\nstop_time = 3.0\n'
+                    f"step = 0.005\nmetrics = {CLOSED_METRICS!r}\n{body}", encoding="utf-8")
+    return path
+
+
+def one_by_one(sweep: sw.Sweep, fmu: Path, controller: Path, values: Mapping[str, float],
+               gains: Mapping[str, float | bool]) -> dict[str, float]:
+    """A run as `twip-fmu closed-loop` makes it: new instances of both FMUs, then the metrics
+    over the applied torques."""
+    scenario = sweep.scenario
+    assert isinstance(scenario, ClosedLoopScenario)
+    run = cosimulate(fmu, controller, stop_time=scenario.stop_time, step=scenario.step,
+                     plant_starts={**scenario.plant_starts(), **values},
+                     controller_starts=gains, references=scenario.reference_functions(),
+                     disturbance=scenario.disturbance_functions())
+    table = run.result.copy()
+    table["tau_L"] += table["d_tau_L"]
+    table["tau_R"] += table["d_tau_R"]
+    plant_log = tuple((s, m) for who, s, m in run.messages if who == "plant")
+    output = RunOutput(table, plant_log, scenario.settle_from)
+    return {m: METRICS[m].function(output) for m in sweep.metrics}
+
+
+def test_closed_loop_sweep_on_the_cluster_equals_cosimulations_one_by_one(
+        client: Client, fmu_path: Path, controller_fmu: Path, tmp_path: Path) -> None:
+    sweep = load_sweep(closed_spec(tmp_path, "[grid]\nphi = [0.1, 0.6, 0.9]\nm_B = [12.0, 18.0]\n"))
+    before = client.run(sw.cache_info)
+    result = run_sweep(sweep, fmu_path, client=client, controller=controller_fmu, progress=False)
+    after = client.run(sw.cache_info)
+    assert all(r.status == "ok" for r in result.rows), result.summary()
+    # The nominal design: the one the scenario's robot gets, the same for every run.
+    nominal = design_lqr(TABLE1.replace(**read_ssv(PARAMS / "table1.ssv"))).fmu_start_values()
+    for row in result.rows:
+        assert same(row.metrics, one_by_one(sweep, fmu_path, controller_fmu, row.values,
+                                            nominal))
+    recovered = {(r.values["phi"], r.values["m_B"]): r.metrics["recovered"] for r in result.rows}
+    assert recovered[0.1, 12.0] == recovered[0.1, 18.0] == 1.0  # a small lean: caught
+    assert recovered[0.9, 12.0] == recovered[0.9, 18.0] == 0.0  # beyond the 0.834 rad limit
+    for row in result.rows:
+        m = row.metrics
+        assert m["recovered"] == float(m["fallen"] == 0.0 and not math.isnan(m["settling_time"]))
+        assert m["peak_torque"] <= DEFAULT_TAU_MAX and 0.0 <= m["saturation_time"] <= 3.0
+    assert "controller: LQR (position tracking, tau_max = 15 N.m), designed for the nominal " \
+        "robot" in result.summary()
+    # Each worker made at most one instance of each FMU (the plant's may be left from the
+    # module's earlier sweeps) and reset both between its runs.
+    delta = {w: {k: after[w][k] - before[w][k] for k in after[w]} for w in after}
+    assert sum(d["runs"] for d in delta.values()) == len(result.rows)
+    for d in delta.values():
+        if d["runs"]:
+            assert d["instantiations"] <= 2 and d["resets"] >= 2 * d["runs"] - 2
+
+
+def test_closed_loop_instances_are_reused_and_reset(fmu_path: Path, controller_fmu: Path,
+                                                    tmp_path: Path) -> None:
+    sweep = load_sweep(closed_spec(tmp_path, "[grid]\nphi = [0.05, 0.1, 0.2, 0.3]\n"))
+    before = sw.cache_info()
+    first = run_serial(sweep, fmu_path, controller=controller_fmu)
+    after = sw.cache_info()
+    # Both FMUs at most once each (none if this thread already held them), then resets only.
+    assert after["instantiations"] - before["instantiations"] <= 2
+    assert after["resets"] - before["resets"] >= 2 * (len(first.rows) - 1)
+    again = run_serial(sweep, fmu_path, controller=controller_fmu)
+    assert first.rows == again.rows  # reset instances: bit-identical runs
+    settling = first.column("settling_time")
+    assert np.all(np.diff(settling) > 0)  # a larger lean takes longer to settle
+
+
+def test_matched_design_redesigns_the_gains_for_each_robot(fmu_path: Path, controller_fmu: Path,
+                                                           tmp_path: Path) -> None:
+    body = "[grid]\nm_B = [8.0, 30.0]\nd = [0.15, 0.3]\n[start]\nphi = 0.3\n"
+    nominal = load_sweep(closed_spec(tmp_path, body, "nominal"))
+    matched = load_sweep(closed_spec(tmp_path, f'design = "matched"\n{body}', "matched"))
+    assert (nominal.design, matched.design) == ("nominal", "matched")
+    a = run_serial(nominal, fmu_path, controller=controller_fmu)
+    b = run_serial(matched, fmu_path, controller=controller_fmu)
+    assert all(r.status == "ok" for r in (*a.rows, *b.rows))
+    for row in b.rows:
+        robot = TABLE1.replace(**{**read_ssv(PARAMS / "table1.ssv"), **row.values})
+        gains = design_lqr(robot).fmu_start_values()
+        assert same(row.metrics, one_by_one(matched, fmu_path, controller_fmu,
+                                            {**row.values, "phi": 0.3}, gains))
+    # Other gains, other responses: for every robot the two designs differ somewhere.
+    for x, y in zip(a.rows, b.rows):
+        assert x.values == y.values and not same(x.metrics, y.metrics)
+    assert "designed for each run's robot" in b.summary()
+
+
+def test_a_closed_loop_run_the_plant_rejects_is_a_row(fmu_path: Path, controller_fmu: Path,
+                                                     tmp_path: Path) -> None:
+    # As in the open loop: a body mass of 1 +- 2 kg, negative in about one draw in three.
+    sweep = load_sweep(closed_spec(tmp_path, """
+runs = 8
+seed = 3
+[random]
+m_B = { distribution = "normal", mean = 1.0, std = 2.0 }
+"""))
+    result = run_serial(sweep, fmu_path, controller=controller_fmu)
+    nominal = design_lqr(TABLE1.replace(**read_ssv(PARAMS / "table1.ssv"))).fmu_start_values()
+    negative = [r for r in result.rows if r.values["m_B"] <= 0]
+    assert 0 < len(negative) < 8
+    for row in result.rows:
+        if row.values["m_B"] <= 0:
+            assert row.status == "error" and row.error.startswith("plant: ")
+            assert f"m_B = {row.values['m_B']!r} [kg] is out of range" in row.error
+        else:  # runs after a failed one, on the same reset instances, as if alone
+            assert row.status == "ok"
+            assert same(row.metrics, one_by_one(sweep, fmu_path, controller_fmu, row.values,
+                                                nominal))
+
+
+def test_each_instance_gets_its_own_messages(fmu_path: Path, controller_fmu: Path) -> None:
+    # fmpy's instantiate_fmu logger proxy keeps one logger per process: with it, the plant's
+    # messages would reach whichever instance was made last.
+    plant = sw.FmuInstance(*sw._extracted(sw.FmuFile.read(fmu_path)))
+    controller = sw.FmuInstance(*sw._extracted(sw.FmuFile.read(controller_fmu)))
+    try:
+        vr = {v.name: v.valueReference for v in plant.model_description.modelVariables}
+        plant.fmu.setReal([vr["m_B"]], [-1.0])
+        assert any("m_B = -1.0 [kg] is out of range" in m for m in plant.errors())
+        assert controller.log == []
+    finally:
+        plant.free()
+        controller.free()
+
+
+@pytest.mark.parametrize(("body", "expected"), [
+    ('runner = "open_loop"\ndesign = "matched"\n[grid]\nm_B = [10.0]\n',
+     "design (the controller's gains) applies to the runners closed_loop, not to open_loop"),
+    ('runner = "open_loop"\nmetrics = ["saturation_time"]\n[grid]\nm_B = [10.0]\n',
+     "saturation_time needs saturated, which the open_loop runner does not record"),
+    ('runner = "sideways"\n[grid]\nm_B = [10.0]\n', "runner 'sideways' is not one of"),
+])
+def test_runner_problems_are_named(tmp_path: Path, body: str, expected: str) -> None:
+    path = tmp_path / "bad.toml"
+    header = f'scenario = "{TILT}"\nstop_time = 1.0\nstep = 0.01\n'
+    if "metrics" not in body:
+        header += 'metrics = ["fallen"]\n'
+    path.write_text(header + body, encoding="utf-8")
+    with pytest.raises(SweepError) as raised:
+        load_sweep(path)
+    assert expected in str(raised.value)
+
+
+def test_closed_loop_spec_problems_are_named(tmp_path: Path) -> None:
+    path = closed_spec(tmp_path, 'design = "adaptive"\n[grid]\nphi = [0.1]\n')
+    path.write_text(path.read_text().replace("'final_x'", "'final_theta_L'"))
+    with pytest.raises(SweepError) as raised:
+        load_sweep(path)
+    assert "design 'adaptive' is not one of nominal, matched" in str(raised.value)
+    assert "final_theta_L needs theta_L, which the closed_loop runner does not record" in \
+        str(raised.value)
+    # A closed-loop runner on an open-loop scenario: the loader says what it expected.
+    wrong = tmp_path / "wrong.toml"
+    wrong.write_text(f'scenario = "{TILT}"\nrunner = "closed_loop"\nmetrics = ["fallen"]\n'
+                     "[grid]\nphi = [0.1]\n")
+    with pytest.raises(SweepError, match="the closed_loop runner takes a closed-loop scenario"):
+        load_sweep(wrong)
+
+
 def test_spec_problems_are_reported_together_with_the_names(tmp_path: Path) -> None:
     path = spec(tmp_path, """
 runs = 5
@@ -308,7 +481,12 @@ def test_the_shipped_specs_load() -> None:
     assert grid.scenario.stop_time == 6.0 and grid.scenario.start == {"phi": 1e-4}
     monte_carlo = load_sweep(SWEEP_DIR / "tilt_monte_carlo.toml")
     assert monte_carlo.swept == ("m_B", "d", "R") and len(monte_carlo.cases()) == 500
-    assert {f.stem for f in SWEEP_DIR.glob("*.toml")} == {"fall_time_grid", "tilt_monte_carlo"}
+    recovery = load_sweep(SWEEP_DIR / "recovery_monte_carlo.toml")
+    assert recovery.closed_loop and recovery.design == "nominal"
+    assert isinstance(recovery.scenario, ClosedLoopScenario) and len(recovery.cases()) == 200
+    assert recovery.swept == ("phi", "m_B", "d", "R", "I_2")
+    assert {f.stem for f in SWEEP_DIR.glob("*.toml")} == {
+        "fall_time_grid", "tilt_monte_carlo", "recovery_monte_carlo"}
 
 
 def test_the_spec_format_in_the_docstring_is_a_valid_spec(tmp_path: Path) -> None:

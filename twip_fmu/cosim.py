@@ -54,7 +54,7 @@ import re
 import shutil
 import tempfile
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -113,27 +113,18 @@ def column_unit(name: str) -> str:
 # The master
 
 
-class _Instance:
-    """One FMU instance through fmpy's low-level API, logging into a shared list."""
+class Port:
+    """An instantiated FMU as the master drives it: fmpy's ``FMU2Slave`` and its variables.
 
-    def __init__(self, unzipped: str, md: Any, label: str,
-                 messages: list[tuple[str, int, str]]) -> None:
-        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+    ``ClosedLoop.run`` makes new ones per run; a caller that keeps instances across runs (the
+    sweeps' workers, which reset them between runs) wraps its own.
+    """
 
-        def log(_env: object, _name: bytes, status: int, _cat: bytes, message: bytes) -> None:
-            messages.append((label, status, message.decode(errors="replace")))
-
-        self._logger = fmi2CallbackLoggerTYPE(log)  # C keeps a pointer to it: keep it alive
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = self._logger
-        self.callbacks = callbacks
+    def __init__(self, fmu: Any, md: Any) -> None:
+        self.fmu = fmu
         self.md = md
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
         self.types = {v.name: v.type for v in md.modelVariables}
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
-                             modelIdentifier=md.coSimulation.modelIdentifier,
-                             instanceName=label)
-        self.fmu.instantiate(callbacks=callbacks, loggingOn=True)
 
     def set_starts(self, starts: Mapping[str, float | bool]) -> None:
         unknown = sorted(set(starts) - set(self.vr))
@@ -147,9 +138,107 @@ class _Instance:
             self.fmu.setBoolean([self.vr[n] for n in booleans],
                                 [bool(v) for v in booleans.values()])
 
+
+def instantiate(unzipped: str, md: Any, name: str, log: Callable[[int, str], None]) -> Any:
+    """A co-simulation instance through fmpy's ``FMU2Slave``, logging on, each message passed
+    to ``log(status, text)``.
+
+    Not fmpy's ``instantiate_fmu`` with a logger: its native logger proxy keeps one Python
+    logger per process (the last instance's), so the messages of several instances in one
+    process would all reach the last one. Without the proxy the message is the FMU's printf
+    format string; this project's slaves log no arguments and escape ``%`` as ``%%``, which
+    is undone here as printf would.
+    """
+    from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+    def logger(_env: object, _name: bytes, status: int, _cat: bytes, message: bytes) -> None:
+        log(int(status), message.decode(errors="replace").replace("%%", "%"))
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(logger)  # the structure keeps it alive
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    fmu.instantiate(callbacks=callbacks, loggingOn=True)  # fmpy keeps the callbacks
+    return fmu
+
+
+class _Instance(Port):
+    """A new instance, logging ``(label, status, text)`` into a shared list."""
+
+    def __init__(self, unzipped: str, md: Any, label: str,
+                 messages: list[tuple[str, int, str]]) -> None:
+        def log(status: int, text: str) -> None:
+            messages.append((label, status, text))
+
+        super().__init__(instantiate(unzipped, md, label, log), md)
+
     def close(self) -> None:
         self.fmu.terminate()
         self.fmu.freeInstance()
+
+
+def drive(
+    plant: Port,
+    controller: Port,
+    *,
+    stop_time: float,
+    step: float,
+    plant_starts: Mapping[str, float] | None = None,
+    controller_starts: Mapping[str, float | bool] | None = None,
+    references: Mapping[str, Signal] | None = None,
+    disturbance: Mapping[str, Signal] | None = None,
+    stop_on_fall: bool = False,
+) -> np.ndarray:
+    """Initialize two freshly instantiated (or reset) FMUs and co-simulate them from 0 to
+    ``stop_time`` as the module docstring says; return the table ``time`` and ``COLUMNS``, up to
+    the first fallen point with ``stop_on_fall``. An FMU's refusal raises fmpy's
+    ``FMICallException``; the instances are left to the caller, to free or to reset."""
+    n = round(stop_time / step)
+    if not (step > 0 and n >= 1 and abs(n * step - stop_time) <= _TIME_TOL * stop_time):
+        raise ValueError(f"stop_time = {stop_time} must be a positive integer multiple of "
+                         f"step = {step}")
+    refs = _signals(references, REFERENCES, "references")
+    dist = _signals(disturbance, DISTURBED, "disturbance")
+    out = np.zeros(n + 1, dtype=[("time", np.float64)] + [(c, np.float64) for c in COLUMNS])
+    tolerance = plant.md.defaultExperiment.tolerance if plant.md.defaultExperiment else None
+    plant.fmu.setupExperiment(tolerance=float(tolerance) if tolerance else None, startTime=0.0)
+    plant.fmu.enterInitializationMode()
+    plant.set_starts(plant_starts or {})
+    plant.fmu.exitInitializationMode()
+    controller.fmu.setupExperiment(startTime=0.0)
+    controller.fmu.enterInitializationMode()
+    controller.set_starts(controller_starts or {})
+
+    plant_vrs = [plant.vr[v] for v in (*MEASURED, "X", "Y", "E")]
+    fallen_vr = [plant.vr["fallen"]]
+    torque_in = [plant.vr[v] for v in COMMANDS]
+    command_vrs = [controller.vr[v] for v in COMMANDS]
+    saturated_vr = [controller.vr["saturated"]]
+    controller_in = [controller.vr[v] for v in (*MEASURED, *REFERENCES)]
+    get_plant, get_fallen = plant.fmu.getReal, plant.fmu.getBoolean
+    get_command, get_saturated = controller.fmu.getReal, controller.fmu.getBoolean
+    set_torque, set_controller = plant.fmu.setReal, controller.fmu.setReal
+    step_plant, step_controller = plant.fmu.doStep, controller.fmu.doStep
+
+    y = get_plant(plant_vrs)
+    set_controller(controller_in, [*y[:6], *(f(0.0) for f in refs)])
+    controller.fmu.exitInitializationMode()
+    for k in range(n + 1):
+        t = k * step  # the products fmpy's own loop computes
+        y = get_plant(plant_vrs)
+        fallen = get_fallen(fallen_vr)[0]
+        u = get_command(command_vrs)
+        r = [f(t) for f in refs]
+        d = [f(t) for f in dist]
+        out[k] = (t, *r, *u, float(get_saturated(saturated_vr)[0]), *d, *y[:6], *y[6:],
+                  float(fallen))
+        if k == n or (fallen and stop_on_fall):
+            return out[:k + 1]
+        set_torque(torque_in, [u[0] + d[0], u[1] + d[1]])
+        set_controller(controller_in, [*y[:6], *r])
+        step_plant(t, step)
+        step_controller(t, step)
+    raise AssertionError("unreachable: the loop returns at k == n")
 
 
 @dataclass(frozen=True)
@@ -214,14 +303,7 @@ class ClosedLoop:
     ) -> CosimResult:
         """Co-simulate from 0 to ``stop_time`` (the module docstring's step); with
         ``stop_on_fall`` the result ends at the first point where the plant has fallen."""
-        n = round(stop_time / step)
-        if not (step > 0 and n >= 1 and abs(n * step - stop_time) <= _TIME_TOL * stop_time):
-            raise ValueError(f"stop_time = {stop_time} must be a positive integer multiple of "
-                             f"step = {step}")
-        refs = _signals(references, REFERENCES, "references")
-        dist = _signals(disturbance, DISTURBED, "disturbance")
         messages: list[tuple[str, int, str]] = []
-        out = np.zeros(n + 1, dtype=[("time", np.float64)] + [(c, np.float64) for c in COLUMNS])
         plant = _Instance(self._unzipped[0], self.plant_md, "plant", messages)
         try:
             controller = _Instance(self._unzipped[1], self.controller_md, "controller",
@@ -231,48 +313,11 @@ class ClosedLoop:
             raise
         from fmpy.fmi1 import FMICallException
 
-        rows = n + 1
         try:
-            tolerance = self.plant_md.defaultExperiment.tolerance
-            plant.fmu.setupExperiment(tolerance=float(tolerance) if tolerance else None,
-                                      startTime=0.0)
-            plant.fmu.enterInitializationMode()
-            plant.set_starts(plant_starts or {})
-            plant.fmu.exitInitializationMode()
-            controller.fmu.setupExperiment(startTime=0.0)
-            controller.fmu.enterInitializationMode()
-            controller.set_starts(controller_starts or {})
-
-            plant_vrs = [plant.vr[v] for v in (*MEASURED, "X", "Y", "E")]
-            fallen_vr = [plant.vr["fallen"]]
-            torque_in = [plant.vr[v] for v in COMMANDS]
-            command_vrs = [controller.vr[v] for v in COMMANDS]
-            saturated_vr = [controller.vr["saturated"]]
-            controller_in = [controller.vr[v] for v in (*MEASURED, *REFERENCES)]
-            get_plant, get_fallen = plant.fmu.getReal, plant.fmu.getBoolean
-            get_command, get_saturated = controller.fmu.getReal, controller.fmu.getBoolean
-            set_torque, set_controller = plant.fmu.setReal, controller.fmu.setReal
-            step_plant, step_controller = plant.fmu.doStep, controller.fmu.doStep
-
-            y = get_plant(plant_vrs)
-            set_controller(controller_in, [*y[:6], *(f(0.0) for f in refs)])
-            controller.fmu.exitInitializationMode()
-            for k in range(n + 1):
-                t = k * step  # the products fmpy's own loop computes
-                y = get_plant(plant_vrs)
-                fallen = get_fallen(fallen_vr)[0]
-                u = get_command(command_vrs)
-                r = [f(t) for f in refs]
-                d = [f(t) for f in dist]
-                out[k] = (t, *r, *u, float(get_saturated(saturated_vr)[0]), *d, *y[:6],
-                          *y[6:], float(fallen))
-                if k == n or (fallen and stop_on_fall):
-                    rows = k + 1
-                    break
-                set_torque(torque_in, [u[0] + d[0], u[1] + d[1]])
-                set_controller(controller_in, [*y[:6], *r])
-                step_plant(t, step)
-                step_controller(t, step)
+            out = drive(plant, controller, stop_time=stop_time, step=step,
+                        plant_starts=plant_starts, controller_starts=controller_starts,
+                        references=references, disturbance=disturbance,
+                        stop_on_fall=stop_on_fall)
         except FMICallException as error:
             logged = [f"{fmu}: {text}" for fmu, status, text in messages
                       if status >= _FMI2_ERROR]
@@ -281,7 +326,7 @@ class ClosedLoop:
         finally:
             plant.close()
             controller.close()
-        return CosimResult(out[:rows], tuple(messages))
+        return CosimResult(out, tuple(messages))
 
 
 def cosimulate(plant: Path | str = DEFAULT_PLANT, controller: Path | str = DEFAULT_CONTROLLER,

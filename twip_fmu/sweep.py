@@ -28,6 +28,16 @@ TOML puts every key after a ``[table]`` header into that table::
     [plot]                           # optional
     metric = "fall_time"             # default: the first metric
 
+Closed loop: ``runner = "closed_loop"`` takes a closed-loop scenario (``scenarios/closed_loop/``,
+``twip_fmu.cosim``) and runs the plant with the LQR controller FMU (``--controller``, default
+``dist/TWIP_LQR.fmu``) through the same master as ``twip-fmu closed-loop``. ``design =
+"nominal"`` (the default) designs the gains once, for the robot of the scenario and the sweep's
+``[start]``, and keeps them for every run: how robust is that controller? ``design = "matched"``
+designs them for each run's robot: what could a perfectly identified robot achieve? Metrics
+for the closed loop: ``recovered``, ``settling_time`` (counted from the scenario's
+``settle_from``), ``saturation_time``, and any metric whose columns the closed loop records
+(``peak_torque`` is then over the applied torque, command plus disturbance).
+
 Swept and ``[start]`` names are the parameters and states of ``twip_fmu.variables`` (torques are
 signals of the scenario's ``[inputs]``). Every grid value, every ``[start]`` value and the
 centre and bounds of each distribution (normal ``mean``; uniform ``low`` and ``high``; lognormal
@@ -66,10 +76,16 @@ Execution contract:
   that stays up), as Parquet if pyarrow is installed (null for no value, each column's unit and
   description in its metadata) and plots them. The same spec and FMU give the same table.
 
-Extension points, for closed-loop runs: a runner is any importable function ``(plant, plan,
-starts) -> RunOutput`` (see :func:`open_loop`); add it to ``RUNNERS`` to name it in a spec, and
-load a further FMU per worker with :func:`fmu_instance`. A metric is a :class:`Metric` over
-:class:`RunOutput` (the result table and the plant's log); add it to ``METRICS``.
+* A closed-loop sweep sends the controller FMU with the plan too; each worker thread keeps one
+  instance of each FMU and resets both between runs. Each instance has its own logger (not
+  fmpy's process-wide logger proxy, which would send the plant's messages to the controller's).
+
+Extension points: a runner is any importable function ``(plant, plan, starts) -> RunOutput``
+(see :func:`open_loop`, :func:`closed_loop`); add it to ``RUNNERS`` to name it in a spec (and to
+``CLOSED_LOOP_RUNNERS`` if it takes a closed-loop scenario), and load a further FMU per worker
+with :func:`fmu_instance`. A metric is a :class:`Metric` over :class:`RunOutput` (the result
+table and the plant's log); add it to ``METRICS``; a spec may name it where its runner records
+the columns it ``needs``.
 """
 
 from __future__ import annotations
@@ -97,10 +113,23 @@ from dataclasses import dataclass, field, fields, replace
 from functools import partial
 from pathlib import Path
 from time import perf_counter
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 import numpy as np
 
+from .control import PHI_SETTLED, design_lqr
+from .cosim import COLUMNS as CLOSED_LOOP_COLUMNS
+from .cosim import (
+    DEFAULT_CONTROLLER,
+    ClosedLoopScenario,
+    ClosedLoopScenarioError,
+    Port,
+    drive,
+    instantiate,
+    load_closed_loop,
+)
+from .linearize import parameters_from
+from .physics import Parameters
 from .scenario import (
     DEFAULT_FMU,
     DEFAULT_OUT,
@@ -148,10 +177,14 @@ class RunOutput:
     ``result`` has float columns ``time``, the applied inputs (``tau_L``, ``tau_R``) and the
     recorded outputs (``fallen`` as 0.0 / 1.0), one row per communication point, as the CSV of
     ``twip-fmu simulate`` has them. ``log`` is ``(status, message)`` per message the plant logged.
+    A closed-loop run (:func:`closed_loop`) has the columns of ``cosim.COLUMNS`` instead, with
+    ``tau_L``, ``tau_R`` the torques applied to the plant (the command plus the disturbance);
+    ``settle_from`` is its scenario's start of the settling-time count.
     """
 
     result: np.ndarray
     log: tuple[tuple[int, str], ...] = ()
+    settle_from: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -203,6 +236,23 @@ def _final(name: str, run: RunOutput) -> float:
     return float(run.result[name][-1])
 
 
+def _settling_time(run: RunOutput) -> float:
+    from .control import settling_time
+
+    t = settling_time(run.result["time"], run.result["phi"], start=run.settle_from)
+    return math.nan if t is None else t
+
+
+def _recovered(run: RunOutput) -> float:
+    return float(not np.any(run.result["fallen"]) and not math.isnan(_settling_time(run)))
+
+
+def _saturation_time(run: RunOutput) -> float:
+    # The command of row k is held over [t_k, t_k+1]; the last row's is never applied.
+    held = np.diff(run.result["time"])
+    return float(np.sum(held[run.result["saturated"][:-1] != 0.0]))
+
+
 def _registry() -> dict[str, Metric]:
     metrics = [
         Metric("fall_time", "s", "when the body reached the ground (the FMU's located instant); "
@@ -212,6 +262,15 @@ def _registry() -> dict[str, Metric]:
         Metric("fallen", "", "1 if the body lies on the ground at the stop time, else 0",
                _fallen, ("fallen",)),
         Metric("peak_torque", "N.m", "largest |tau_L| or |tau_R| applied", _peak_torque),
+        Metric("settling_time", "s", "time (from the scenario's settle_from) after which "
+               f"|phi| < {PHI_SETTLED:g} rad at every later point; NaN: not settled by the "
+               "stop time",
+               _settling_time, ("phi",)),
+        Metric("recovered", "", "1 if the body never fell and is settled upright (|phi| < "
+               f"{PHI_SETTLED:g} rad, staying so) at the stop time, else 0", _recovered,
+               ("fallen", "phi")),
+        Metric("saturation_time", "s", "time the controller's command spent at its torque "
+               "limit (closed loop)", _saturation_time, ("saturated",)),
     ]
     # The families follow the variable table, so a variable added there is a metric here.
     for v in (*INPUTS, *OUTPUTS):
@@ -261,19 +320,17 @@ class FmuInstance:
     """
 
     def __init__(self, unzipdir: str, model_description: Any) -> None:
-        from fmpy import instantiate_fmu
-
         self.unzipdir = unzipdir
         self.model_description = model_description
         self.log: list[tuple[int, str]] = []
-        self.fmu = instantiate_fmu(unzipdir, model_description, "CoSimulation",
-                                   debug_logging=True, logger=self._logger)
+        # One logger per instance: a plant and a controller (or several FMUs) share a thread.
+        self.fmu = instantiate(unzipdir, model_description,
+                               model_description.coSimulation.modelIdentifier, self._logged)
         self._used = False
         _COUNTS["instantiations"] += 1
 
-    def _logger(self, _component: object, _instance: object, status: int, _category: object,
-                message: bytes) -> None:
-        self.log.append((int(status), message.decode(errors="replace")))
+    def _logged(self, status: int, message: str) -> None:
+        self.log.append((status, message))
 
     def begin(self) -> None:
         if self._used:
@@ -285,12 +342,15 @@ class FmuInstance:
     def errors(self) -> list[str]:
         return [message for status, message in self.log if status >= _FMI2_DISCARD]
 
+    def kept_errors(self) -> list[str]:
+        """The error messages, each once: the slave repeats the first failure in each refusal
+        that follows it."""
+        errors = self.errors()
+        return [m for i, m in enumerate(errors) if not any(m in later for later in errors[i + 1:])]
+
     def check(self) -> None:
         """Raise :class:`FmuError` with the logged messages if the FMU reported an error."""
-        errors = self.errors()
-        # The slave repeats the first failure in each refusal that follows it; once is enough.
-        kept = [m for i, m in enumerate(errors) if not any(m in later for later in errors[i + 1:])]
-        if kept:
+        if kept := self.kept_errors():
             raise FmuError(" | ".join(kept))
 
     def free(self) -> None:
@@ -391,19 +451,31 @@ class RunRow:
 Runner = Callable[["FmuInstance", "RunPlan", Mapping[str, float]], RunOutput]
 
 
+Design = Literal["nominal", "matched"]
+DESIGNS: tuple[Design, ...] = ("nominal", "matched")
+
+
 @dataclass(frozen=True)
 class RunPlan:
     """Everything a worker needs for any run of a sweep; sent to each worker once."""
 
     fmu: FmuFile
-    scenario: Scenario
+    scenario: Scenario | ClosedLoopScenario
     #: Start values common to every run (scenario's parameter file and [start], sweep's [start]).
     starts: Mapping[str, float]
-    schedule: InputSchedule
-    fmpy_input: np.ndarray
     outputs: tuple[str, ...]
     metrics: tuple[Metric, ...]
     runner: Runner
+    #: Open loop: the scenario's inputs at the communication points, as fmpy takes them.
+    schedule: InputSchedule | None = None
+    fmpy_input: np.ndarray | None = None
+    #: Closed loop: the controller FMU, how its gains are chosen, and for ``"nominal"`` its
+    #: start values (mode, limit, gains designed for the plant's parameters in ``starts``).
+    controller: FmuFile | None = None
+    design: Design = "nominal"
+    controller_starts: Mapping[str, float | bool] = field(default_factory=dict)
+    #: The plant FMU's own parameter values, under the run's (for ``"matched"``).
+    plant_parameters: Parameters | None = None
 
 
 def open_loop(plant: FmuInstance, plan: RunPlan, starts: Mapping[str, float]) -> RunOutput:
@@ -413,6 +485,8 @@ def open_loop(plant: FmuInstance, plan: RunPlan, starts: Mapping[str, float]) ->
     from fmpy import simulate_fmu
 
     scenario = plan.scenario
+    if plan.schedule is None or plan.fmpy_input is None:
+        raise SweepError("the open-loop runner needs an open-loop scenario and its inputs")
     raw = simulate_fmu(
         plant.unzipdir,
         model_description=plant.model_description,
@@ -429,22 +503,58 @@ def open_loop(plant: FmuInstance, plan: RunPlan, starts: Mapping[str, float]) ->
     return RunOutput(result_table(raw, plan.schedule), tuple(plant.log))
 
 
+def closed_loop(plant: FmuInstance, plan: RunPlan, starts: Mapping[str, float]) -> RunOutput:
+    """The plant with the LQR controller FMU, as ``twip-fmu closed-loop`` runs the scenario
+    (``cosim.drive``: the same master and the same steps), on this thread's reused instances
+    of both FMUs. ``nominal``: the controller's gains are designed once, for the robot the
+    scenario and the sweep's ``[start]`` describe, whatever the run's robot is (how robust is
+    that design?); ``matched``: designed for each run's own robot (how good can it be?)."""
+    from fmpy.fmi1 import FMICallException
+
+    scenario = plan.scenario
+    if not isinstance(scenario, ClosedLoopScenario) or plan.controller is None:
+        raise SweepError("the closed-loop runner needs a closed-loop scenario and a controller")
+    controller = _ready(plan.controller)
+    gains = plan.controller_starts
+    if plan.design == "matched":
+        assert plan.plant_parameters is not None
+        gains = design_lqr(parameters_from(starts, plan.plant_parameters), mode=scenario.mode,
+                           weights=scenario.weights, tau_max=scenario.tau_max) \
+            .fmu_start_values()
+    try:
+        table = drive(Port(plant.fmu, plant.model_description),
+                      Port(controller.fmu, controller.model_description),
+                      stop_time=scenario.stop_time, step=scenario.step, plant_starts=starts,
+                      controller_starts=gains, references=scenario.reference_functions(),
+                      disturbance=scenario.disturbance_functions())
+    except FMICallException as error:
+        logged = [f"{who}: {m}" for who, fmu in (("plant", plant), ("controller", controller))
+                  for m in fmu.kept_errors()]
+        raise FmuError(" | ".join(logged) or str(error)) from None
+    plant.check()
+    controller.check()
+    # What the plant was given: the controller's command plus the disturbance.
+    table["tau_L"] += table["d_tau_L"]
+    table["tau_R"] += table["d_tau_R"]
+    return RunOutput(table, tuple(plant.log), scenario.settle_from)
+
+
 #: The runners a spec can name.
-RUNNERS: dict[str, Runner] = {"open_loop": open_loop}
+RUNNERS: dict[str, Runner] = {"open_loop": open_loop, "closed_loop": closed_loop}
+#: The runners that take a closed-loop scenario (scenarios/closed_loop/) and the controller FMU.
+CLOSED_LOOP_RUNNERS = frozenset({"closed_loop"})
+#: The columns each kind of run records, which its metrics may read.
+_COLUMNS = {
+    False: frozenset({"time", *_INPUT_NAMES, *_OUTPUT_NAMES}),
+    True: frozenset({"time", *CLOSED_LOOP_COLUMNS}),
+}
 
 
 def run_case(plan: RunPlan, case: Case) -> RunRow:
     """Execute one case on this thread's plant instance; never raises: a failure is a row."""
     _COUNTS["runs"] += 1
     try:
-        plant = fmu_instance(plan.fmu)
-        try:
-            plant.begin()
-        except Exception:
-            # A reset that fails leaves the instance unusable: start over with a new one.
-            _discard_instance(plan.fmu)
-            plant = fmu_instance(plan.fmu)
-            plant.begin()
+        plant = _ready(plan.fmu)
     except Exception as error:  # the FMU cannot even be loaded here: still one row per run
         return _error_row(case, f"{type(error).__name__}: {error}")
     try:
@@ -456,10 +566,25 @@ def run_case(plan: RunPlan, case: Case) -> RunRow:
         # Whatever the runner raised, the FMU's own messages say most about why.
         if getattr(error, "status", None) == _FMI2_FATAL:
             _discard_instance(plan.fmu)
+            if plan.controller is not None:  # which of the two it was, fmpy does not say
+                _discard_instance(plan.controller)
         logged = plant.errors()
         message = f"{type(error).__name__}: {error}"
         return _error_row(case, " | ".join([message, *logged]))
     return RunRow(case.run, case.values, values, "ok")
+
+
+def _ready(fmu: FmuFile) -> FmuInstance:
+    """This thread's instance of ``fmu``, reset for a run."""
+    instance = fmu_instance(fmu)
+    try:
+        instance.begin()
+    except Exception:
+        # A reset that fails leaves the instance unusable: start over with a new one.
+        _discard_instance(fmu)
+        instance = fmu_instance(fmu)
+        instance.begin()
+    return instance
 
 
 def run_cases(plan: RunPlan, cases: Sequence[Case]) -> list[RunRow]:
@@ -528,7 +653,7 @@ class Sweep:
 
     name: str
     title: str
-    scenario: Scenario
+    scenario: Scenario | ClosedLoopScenario
     metrics: tuple[str, ...]
     grid: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
     random: Mapping[str, Distribution] = field(default_factory=dict)
@@ -537,8 +662,14 @@ class Sweep:
     seed: int | None = None
     start: Mapping[str, float] = field(default_factory=dict)
     runner: str = "open_loop"
+    #: Closed loop: the controller's gains, designed for the nominal robot or for each run's.
+    design: Design = "nominal"
     plot_metric: str | None = None
     source: Path | None = None
+
+    @property
+    def closed_loop(self) -> bool:
+        return self.runner in CLOSED_LOOP_RUNNERS
 
     @property
     def swept(self) -> tuple[str, ...]:
@@ -565,8 +696,10 @@ def _generator(seed: int | None, name: str) -> np.random.Generator:
     return np.random.default_rng([seed, zlib.crc32(name.encode())])
 
 
-_TOP_KEYS = ("name", "title", "scenario", "stop_time", "step", "runner", "metrics", "start",
-             "grid", "random", "runs", "seed", "plot")
+_AnyScenario = TypeVar("_AnyScenario", Scenario, ClosedLoopScenario)
+
+_TOP_KEYS = ("name", "title", "scenario", "stop_time", "step", "runner", "design", "metrics",
+             "start", "grid", "random", "runs", "seed", "plot")
 
 
 def load_sweep(path: str | Path) -> Sweep:
@@ -596,27 +729,40 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | Non
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
         raise ValueError(f"name {name!r} must be a file-name-safe word (letters, digits, _ . -)")
+    runner = data.get("runner", "open_loop")
+    if runner not in RUNNERS:
+        raise ValueError(f"runner {runner!r} is not one of {', '.join(RUNNERS)}")
+    closed = runner in CLOSED_LOOP_RUNNERS
+    kind = "closed-loop scenario (scenarios/closed_loop/)" if closed else "scenario"
     if not isinstance(data.get("scenario"), str):
-        raise ValueError("scenario must be the path of a scenario file (.toml), relative to "
+        raise ValueError(f"scenario must be the path of a {kind} file (.toml), relative to "
                          "this file")
     scenario_path = (path.parent / data["scenario"]).resolve()
     try:
-        scenario = load_scenario(scenario_path)
-    except (ScenarioError, SsvError) as error:
-        raise ValueError(f"scenario {data['scenario']}: {error}") from None
+        scenario = (load_closed_loop if closed else load_scenario)(scenario_path)
+    except (ScenarioError, ClosedLoopScenarioError, SsvError) as error:
+        raise ValueError(f"scenario {data['scenario']} (the {runner} runner takes a {kind}): "
+                         f"{error}") from None
     except OSError as error:
         raise ValueError(f"scenario {data['scenario']}: {error.strerror}") from None
     scenario = _timing(scenario, data)
 
-    runner = data.get("runner", "open_loop")
-    if runner not in RUNNERS:
-        problems.append(f"runner {runner!r} is not one of {', '.join(RUNNERS)}")
+    design = data.get("design", "nominal")
+    if "design" in data and not closed:
+        runners = ", ".join(sorted(CLOSED_LOOP_RUNNERS))
+        problems.append(f"design (the controller's gains) applies to the runners {runners}, "
+                        f"not to {runner}")
+    elif design not in DESIGNS:
+        problems.append(f"design {design!r} is not one of {', '.join(DESIGNS)}")
     metrics = data.get("metrics")
     if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
         raise ValueError("metrics must be a non-empty list of metric names")
     for metric in metrics:
         if metric not in METRICS:
             problems.append(f"metrics: {_unknown(metric, METRICS, 'metric')}")
+        elif missing := sorted(set(METRICS[metric].needs) - _COLUMNS[closed]):
+            problems.append(f"metrics: {metric} needs {', '.join(missing)}, which the {runner} "
+                            "runner does not record")
     if len(set(metrics)) != len(metrics):
         problems.append(f"metrics: each metric once (one column each), not {metrics}")
 
@@ -668,12 +814,13 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | Non
         seed=seed if random else None,
         start=start,
         runner=runner,
+        design=design,
         plot_metric=plot_metric,
         source=path,
     )
 
 
-def _timing(scenario: Scenario, data: Mapping[str, Any]) -> Scenario:
+def _timing(scenario: _AnyScenario, data: Mapping[str, Any]) -> _AnyScenario:
     stop_time = _number(data.get("stop_time", scenario.stop_time), "stop_time")
     step = _number(data.get("step", scenario.step), "step")
     if not (stop_time > 0 and step > 0):
@@ -846,32 +993,55 @@ class SweepResult:
         return "\n".join(_summary_lines(self))
 
 
-def make_plan(sweep: Sweep, fmu: str | Path = DEFAULT_FMU,
-              runner: Runner | None = None) -> RunPlan:
-    """What every run of ``sweep`` shares. ``runner`` overrides the spec's named runner."""
+def make_plan(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, runner: Runner | None = None,
+              controller: str | Path = DEFAULT_CONTROLLER) -> RunPlan:
+    """What every run of ``sweep`` shares. ``runner`` overrides the spec's named runner;
+    ``controller`` is the controller FMU of a closed-loop sweep."""
     fmu = Path(fmu)
     if not fmu.is_file():
         raise FileNotFoundError(f"{fmu}: no such FMU (build it with `twip-fmu build -o {fmu}`)")
     scenario = sweep.scenario
     metrics = tuple(METRICS[m] for m in sweep.metrics)
     needed = {"fallen", *(n for m in metrics for n in m.needs)}
-    schedule = input_schedule(scenario)
-    return RunPlan(
-        fmu=FmuFile.read(fmu),
-        scenario=scenario,
-        starts={**scenario.parameters, **scenario.start, **sweep.start},
-        schedule=schedule,
-        fmpy_input=schedule.fmpy_input(),
-        outputs=tuple(n for n in _OUTPUT_NAMES if n in needed),
-        metrics=metrics,
-        runner=runner or RUNNERS[sweep.runner],
-    )
+    common = {
+        "fmu": FmuFile.read(fmu),
+        "metrics": metrics,
+        "outputs": tuple(n for n in _OUTPUT_NAMES if n in needed),
+        "runner": runner or RUNNERS[sweep.runner],
+    }
+    if isinstance(scenario, Scenario):
+        schedule = input_schedule(scenario)
+        return RunPlan(scenario=scenario, schedule=schedule, fmpy_input=schedule.fmpy_input(),
+                       starts={**scenario.parameters, **scenario.start, **sweep.start},
+                       **common)
+    controller = Path(controller)
+    if not controller.is_file():
+        raise FileNotFoundError(f"{controller}: no such controller FMU (build it with "
+                                f"`twip-fmu build-controller -o {controller}`)")
+    starts = {**scenario.plant_starts(), **sweep.start}
+    own = _plant_parameters(fmu)
+    # The nominal design, as `twip-fmu closed-loop` makes it for the scenario's robot.
+    nominal = design_lqr(parameters_from(starts, own), mode=scenario.mode,
+                         weights=scenario.weights, tau_max=scenario.tau_max)
+    return RunPlan(scenario=scenario, starts=starts, controller=FmuFile.read(controller),
+                   design=sweep.design, controller_starts=nominal.fmu_start_values(),
+                   plant_parameters=own, **common)
+
+
+def _plant_parameters(fmu: Path) -> Parameters:
+    """The plant FMU's parameters as built (its start values)."""
+    from fmpy import read_model_description
+
+    names = {f.name for f in fields(Parameters)}
+    return Parameters(**{v.name: float(v.start) for v in read_model_description(str(fmu))
+                         .modelVariables if v.name in names})
 
 
 def run_serial(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, *, progress: bool = False,
-               runner: Runner | None = None) -> SweepResult:
+               runner: Runner | None = None,
+               controller: str | Path = DEFAULT_CONTROLLER) -> SweepResult:
     """The same cases one after the other in this process, without Dask."""
-    plan = make_plan(sweep, fmu, runner)
+    plan = make_plan(sweep, fmu, runner, controller)
     cases = sweep.cases()
     start = perf_counter()
     with _progress(sweep, len(cases), progress) as bar:
@@ -913,12 +1083,13 @@ def run_sweep(
     progress: bool = True,
     batch: int | None = None,
     runner: Runner | None = None,
+    controller: str | Path = DEFAULT_CONTROLLER,
 ) -> SweepResult:
     """Run every case of ``sweep`` on Dask: on ``client``, else on the cluster whose scheduler
     is at ``scheduler`` (``tcp://host:port``), else on a new ``LocalCluster`` of ``workers``
     processes (default: one per core) that is closed afterwards. ``batch`` runs go to a worker
     per task (default: see :func:`_batch_size`); ``runner`` (importable on the workers)
-    overrides the spec's."""
+    overrides the spec's; ``controller`` is the controller FMU of a closed-loop sweep."""
     from distributed import Client
 
     if workers is not None and (client is not None or scheduler is not None):
@@ -927,7 +1098,7 @@ def run_sweep(
         raise SweepError(f"workers must be >= 1, not {workers}")
     if batch is not None and batch < 1:
         raise SweepError(f"batch must be >= 1, not {batch}")
-    plan = make_plan(sweep, fmu, runner)
+    plan = make_plan(sweep, fmu, runner, controller)
     cases = sweep.cases()
     with ExitStack() as stack:
         if client is not None:
@@ -1244,6 +1415,11 @@ def _summary_lines(result: SweepResult) -> list[str]:
         f"  {n} runs of {sweep.scenario.name} on {workers} ({result.where}) in "
         f"{result.elapsed:.2f} s ({rate:.1f} runs/s): {n - len(failed)} ok, {len(failed)} failed",
     ]
+    if isinstance(sweep.scenario, ClosedLoopScenario):
+        s = sweep.scenario
+        robot = "the nominal robot" if sweep.design == "nominal" else "each run's robot"
+        lines.append(f"  controller: LQR ({s.mode} tracking, tau_max = {s.tau_max:g} N.m), "
+                     f"designed for {robot}")
 
     def at(row: RunRow) -> str:
         return f"run {row.run}: " + ", ".join(f"{k} = {v:.6g}" for k, v in row.values.items())
@@ -1258,8 +1434,10 @@ def _summary_lines(result: SweepResult) -> list[str]:
         masked = np.where(good, values, np.nan)
         low, high = int(np.nanargmin(masked)), int(np.nanargmax(masked))
         none = int(np.count_nonzero(ok & ~np.isfinite(values)))
+        # The mean too: of a 0/1 metric (recovered, fallen) it is the share of the runs.
         spread = (f"min {_format(metric, values[low])} ({at(result.rows[low])}), median "
-                  f"{_format(metric, float(np.median(values[good])))}, max "
+                  f"{_format(metric, float(np.median(values[good])))}, mean "
+                  f"{_format(metric, float(np.mean(values[good])))}, max "
                   f"{_format(metric, values[high])} ({at(result.rows[high])})")
         if values[low] == values[high]:
             spread = f"{_format(metric, values[low])} in every run with a value"
@@ -1287,6 +1465,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     parser.add_argument("spec", type=Path, metavar="SPEC.toml")
     parser.add_argument("--fmu", type=Path, default=DEFAULT_FMU,
                         help=f"FMU to run (default {DEFAULT_FMU})")
+    parser.add_argument("--controller", type=Path, default=DEFAULT_CONTROLLER,
+                        help="controller FMU of a closed-loop sweep (default "
+                             f"{DEFAULT_CONTROLLER})")
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                         help="run on this Dask cluster instead of a local one")
     parser.add_argument("--workers", type=int, metavar="N",
@@ -1307,13 +1488,16 @@ def run(args: argparse.Namespace) -> int:
         return _fail(str(error))
     if not args.fmu.is_file():
         return _fail(f"{args.fmu}: no such FMU; build it first with `twip-fmu build -o {args.fmu}`")
+    if sweep.closed_loop and not args.controller.is_file():
+        return _fail(f"{args.controller}: no such controller FMU; build it first with "
+                     f"`twip-fmu build-controller -o {args.controller}`")
     if args.scheduler is not None and args.workers is not None:
         return _fail("--workers sizes the local cluster; a --scheduler's cluster has its own")
     if args.workers is not None and args.workers < 1:
         return _fail(f"--workers must be >= 1, not {args.workers}")
     try:
         result = run_sweep(sweep, args.fmu, scheduler=args.scheduler, workers=args.workers,
-                           progress=not args.no_progress)
+                           progress=not args.no_progress, controller=args.controller)
     except OSError as error:
         if args.scheduler is None:
             raise
