@@ -1,11 +1,13 @@
 """Throughput of a 200-run Monte Carlo sweep on Dask with 1 and 2 workers, against a plain loop.
 
 The sweep is ``scenarios/sweeps/tilt_monte_carlo.toml`` cut to 200 runs (the paper's tilt test,
-2.5 s at 1 ms communication steps, m_B, d and R drawn). The same 200 cases run four ways:
+2.5 s at 1 ms communication steps, m_B, d and R drawn). The same 200 cases run five ways:
 
 * a plain loop in a fresh process: one fmpy instance, ``reset`` and ``simulate_fmu`` per case,
   the same metric functions on each result; nothing of the sweep machinery;
 * ``twip_fmu.sweep.run_sweep`` on a ``LocalCluster`` of 1 worker, and of 2 workers;
+* the plain loop as one Dask task on the 1-worker cluster: what running inside a worker process
+  costs by itself (its event loop's threads, its larger heap), apart from the sweep's code;
 * the machine's own ceiling for two processes: the plain loop split over two fresh processes
   started together (multiprocessing, no Dask). On a shared virtual machine two busy processes
   may get less than two cores; this says how much less, so that the sweep's speed-up can be
@@ -138,12 +140,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     from distributed import Client
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=3,
-                        help="interleaved rounds; the best of each is reported (default 3)")
+    parser.add_argument("--repeats", type=int, default=5,
+                        help="interleaved rounds; the best of each is reported (default 5)")
     parser.add_argument("--runs", type=int, default=RUNS, help=f"runs per sweep (default {RUNS})")
     args = parser.parse_args(argv)
 
-    best: dict[str, float] = dict.fromkeys(("plain", "split", "1", "2"), math.inf)
+    best: dict[str, float] = dict.fromkeys(("plain", "task", "split", "1", "2"), math.inf)
     startup: dict[int, float] = {}
     busy: dict[int, float] = {}  # share of the best round's time its workers were computing
     rounds: list[dict[str, float]] = []
@@ -161,8 +163,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         n = args.runs
         print(f"{n} runs of {sweep.scenario.name} ({sweep.scenario.stop_time:g} s at "
               f"{sweep.scenario.step * 1e3:g} ms steps), runs/s:", flush=True)
-        ways = {"plain": "plain loop", "split": "2 processes", "1": "sweep, 1 worker",
-                "2": "sweep, 2 workers"}
+        ways = {"plain": "plain loop", "task": "loop as a task", "split": "2 processes",
+                "1": "sweep, 1 worker", "2": "sweep, 2 workers"}
         print(" " * 10 + "".join(f"{label:>{len(label) + 3}}" for label in ways.values()))
         # Rounds interleave the ways, so that a slow spell of this shared machine costs each of
         # them alike; the best round of each is its figure. Each round is printed: the spread
@@ -173,9 +175,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             shares: dict[int, float] = {}
             seconds["plain"], reference = plain_processes(sweep, fmu, 1)
             seconds["1"], shares[1], one_worker = dask_sweep(sweep, fmu, clients[1])
+            seconds["task"], in_worker = clients[1].submit(plain_loop, sweep, fmu,
+                                                           pure=False).result()
             seconds["split"], split = plain_processes(sweep, fmu, 2)
             seconds["2"], shares[2], two_workers = dask_sweep(sweep, fmu, clients[2])
-            agree = agree and all(_same(m, reference) for m in (split, one_worker, two_workers))
+            agree = agree and all(_same(m, reference)
+                                  for m in (in_worker, split, one_worker, two_workers))
             for workers in (1, 2):
                 if seconds[str(workers)] < best[str(workers)]:
                     busy[workers] = shares[workers]
@@ -185,7 +190,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 f"{n / seconds[way]:>{len(label) + 3}.2f}" for way, label in ways.items()),
                 flush=True)
 
-    plain, split, one, two = best["plain"], best["split"], best["1"], best["2"]
+    plain, task, split, one, two = (best[w] for w in ("plain", "task", "split", "1", "2"))
 
     def line(label: str, seconds: float, note: str = "") -> str:
         return f"  {label:<34}: {n / seconds:6.2f} runs/s  ({seconds / n * 1e3:6.1f} ms/run{note})"
@@ -196,6 +201,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     print(f"best of {args.repeats} interleaved rounds:")
     print(line("plain loop, 1 process", plain))
+    print(line("plain loop as a task in a worker", task))
     print(line("plain loop split over 2 processes", split))
     for workers, seconds in ((1, one), (2, two)):
         print(line(f"sweep, {workers} worker{'s' if workers > 1 else ''}", seconds,
@@ -207,6 +213,8 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"rounds: {each('plain', 'split')})")
     print(f"  sweep / plain loop, per run       : {one / plain:6.3f}  (target <= 1.1; "
           f"{(one - plain) / n * 1e3:+.2f} ms per run; rounds: {each('1', 'plain')})")
+    print(f"  of which the worker process itself: {task / plain:6.3f}  (the loop as a task / the "
+          f"loop; rounds: {each('task', 'plain')})")
     print(f"  sweep metrics equal the loop's    : {'yes' if agree else 'NO'}")
     return 0
 

@@ -82,6 +82,15 @@ d = { distribution = "uniform", low = 0.19, high = 0.235 }
 R = { distribution = "lognormal", median = 0.106, sigma = 0.02 }
 """
 
+#: A body mass of 1 +- 2 kg: about one draw in three is negative, which the FMU refuses.
+NEGATIVE_MASSES = """
+runs = 8
+seed = 3
+
+[random]
+m_B = { distribution = "normal", mean = 1.0, std = 2.0 }
+"""
+
 
 def metrics_of(result: sw.SweepResult) -> list[dict[str, float]]:
     return [dict(r.metrics) for r in result.rows]
@@ -149,14 +158,7 @@ def test_seeded_monte_carlo_is_reproducible(client: Client, fmu_path: Path,
 
 def test_a_run_the_fmu_rejects_is_a_row_with_its_message(client: Client, fmu_path: Path,
                                                          tmp_path: Path) -> None:
-    # A body mass of 1 +- 2 kg: about one draw in three is negative, which the FMU refuses.
-    sweep = load_sweep(spec(tmp_path, """
-runs = 8
-seed = 3
-
-[random]
-m_B = { distribution = "normal", mean = 1.0, std = 2.0 }
-"""))
+    sweep = load_sweep(spec(tmp_path, NEGATIVE_MASSES))
     negative = {c.run for c in sweep.cases() if c.values["m_B"] <= 0}
     assert 0 < len(negative) < 8  # the seed draws both kinds
     result = run_sweep(sweep, fmu_path, client=client, progress=False)
@@ -260,6 +262,11 @@ def closed_spec(tmp_path: Path, body: str, name: str = "closed") -> Path:
     return path
 
 
+def nominal_gains() -> dict[str, float | bool]:
+    """The controller's start values designed for the shipped scenario's robot (Table 1)."""
+    return design_lqr(TABLE1.replace(**read_ssv(PARAMS / "table1.ssv"))).fmu_start_values()
+
+
 def one_by_one(sweep: sw.Sweep, fmu: Path, controller: Path, values: Mapping[str, float],
                gains: Mapping[str, float | bool]) -> dict[str, float]:
     """A run as `twip-fmu closed-loop` makes it: new instances of both FMUs, then the metrics
@@ -286,7 +293,7 @@ def test_closed_loop_sweep_on_the_cluster_equals_cosimulations_one_by_one(
     after = client.run(sw.cache_info)
     assert all(r.status == "ok" for r in result.rows), result.summary()
     # The nominal design: the one the scenario's robot gets, the same for every run.
-    nominal = design_lqr(TABLE1.replace(**read_ssv(PARAMS / "table1.ssv"))).fmu_start_values()
+    nominal = nominal_gains()
     for row in result.rows:
         assert same(row.metrics, one_by_one(sweep, fmu_path, controller_fmu, row.values,
                                             nominal))
@@ -345,15 +352,10 @@ def test_matched_design_redesigns_the_gains_for_each_robot(fmu_path: Path, contr
 
 def test_a_closed_loop_run_the_plant_rejects_is_a_row(fmu_path: Path, controller_fmu: Path,
                                                      tmp_path: Path) -> None:
-    # As in the open loop: a body mass of 1 +- 2 kg, negative in about one draw in three.
-    sweep = load_sweep(closed_spec(tmp_path, """
-runs = 8
-seed = 3
-[random]
-m_B = { distribution = "normal", mean = 1.0, std = 2.0 }
-"""))
+    # As in the open loop.
+    sweep = load_sweep(closed_spec(tmp_path, NEGATIVE_MASSES))
     result = run_serial(sweep, fmu_path, controller=controller_fmu)
-    nominal = design_lqr(TABLE1.replace(**read_ssv(PARAMS / "table1.ssv"))).fmu_start_values()
+    nominal = nominal_gains()
     negative = [r for r in result.rows if r.values["m_B"] <= 0]
     assert 0 < len(negative) < 8
     for row in result.rows:

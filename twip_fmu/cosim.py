@@ -483,17 +483,11 @@ def _table(data: Mapping[str, Any], key: str) -> dict[str, Any]:
     return value
 
 
-def _check_keys(table: Mapping[str, object], valid: Sequence[str], where: str) -> None:
-    unknown = sorted(set(table) - set(valid))
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown}; valid: {', '.join(sorted(valid))}")
-
-
 def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopScenario:
-    from .scenario import SHAPES, Constant, finite_number
+    from .scenario import check_keys, finite_number, parse_signal
     from .ssv import SETTABLE, read_ssv
 
-    _check_keys(data, sorted(_TOP_KEYS), "scenario")
+    check_keys(data, sorted(_TOP_KEYS), "scenario")
     for key in ("title", "stop_time", "step"):
         if key not in data:
             raise ValueError(f"missing required key {key!r}")
@@ -527,7 +521,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
         parameters = read_ssv(parameter_file)
 
     controller = _table(data, "controller")
-    _check_keys(controller, ("mode", "tau_max", "weights"), "[controller]")
+    check_keys(controller, ("mode", "tau_max", "weights"), "[controller]")
     mode = controller.get("mode", "position")
     if mode not in MODES:
         raise ValueError(f"[controller] mode = {mode!r}; valid: {', '.join(MODES)}")
@@ -537,26 +531,17 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
     weight_table = controller.get("weights", {})
     if not isinstance(weight_table, dict):
         raise ValueError("[controller] weights must be a table")
-    _check_keys(weight_table, [f.name for f in fields(Weights)], "[controller] weights")
+    check_keys(weight_table, [f.name for f in fields(Weights)], "[controller] weights")
     weights = Weights(**{k: finite_number(v, f"[controller] weights {k}")
                          for k, v in weight_table.items()})
 
     def signals(key: str, names: Sequence[str]) -> dict[str, Any]:
         table = _table(data, key)
-        _check_keys(table, names, f"[{key}]")
+        check_keys(table, names, f"[{key}]")
         parsed: dict[str, Any] = {}
         for sig_name, spec in table.items():
             where = f"[{key}] {sig_name}"
-            if not isinstance(spec, dict):
-                parsed[sig_name] = Constant(finite_number(spec, where))
-                continue
-            shape = spec.get("shape")
-            if shape not in SHAPES:
-                raise ValueError(f"{where}: shape {shape!r} is not one of {', '.join(SHAPES)}")
-            cls = SHAPES[shape]
-            _check_keys(spec, ("shape", *(f.name for f in fields(cls))), f"{where} ({shape})")
-            signal = cls(**{k: finite_number(v, f"{where} {k}") for k, v in spec.items()
-                            if k != "shape"})
+            signal = parse_signal(spec, where, stop_time)
             for t in signal.events():
                 # The master samples signals at the communication points only.
                 if abs(round(t / step) * step - t) > _TIME_TOL * max(1.0, abs(t)):
@@ -572,7 +557,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
     for i, spec in enumerate(data.get("plot", []), start=1):
         if not isinstance(spec, dict):
             raise ValueError(f"[[plot]] {i} must be a table")
-        _check_keys(spec, ("variables", "title"), f"[[plot]] {i}")
+        check_keys(spec, ("variables", "title"), f"[[plot]] {i}")
         variables = spec.get("variables")
         if not isinstance(variables, list) or not variables or \
                 any(v not in plottable for v in variables):
@@ -581,7 +566,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
             raise ValueError(f"[[plot]] {i}: one panel, one unit; {variables} differ")
         panels.append(Panel(tuple(variables), str(spec.get("title", ""))))
     summary = _table(data, "summary")
-    _check_keys(summary, ("settle_from",), "[summary]")
+    check_keys(summary, ("settle_from",), "[summary]")
     settle_from = finite_number(summary.get("settle_from", 0.0), "[summary] settle_from")
     note = data.get("note")
     if note is not None and not isinstance(note, str):

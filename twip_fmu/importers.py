@@ -409,8 +409,8 @@ def run_libcosim_closed_loop(ssp: Path, run: Run, outputs: Sequence[str] = REAL_
     step and before the connections are transferred, so the plant's own ``tau_L`` would show
     the torque of the step before.
 
-    libcosim keeps a pythonfmu library it loaded mapped until the process exits; see
-    tests/test_closed_loop_ssp.py for why a test runs this in a child process.
+    libcosim keeps a pythonfmu library it loaded mapped until the process exits, where
+    pythonfmu's own teardown would use freed memory but for ``exit_guard`` (tests/test_exit.py).
     """
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution

@@ -338,14 +338,16 @@ def _names(value: object, where: str, valid: Iterable[str]) -> tuple[str, ...]:
     return tuple(value)
 
 
-def _check_keys(table: Mapping[str, object], valid: Iterable[str], where: str) -> None:
+def check_keys(table: Mapping[str, object], valid: Iterable[str], where: str) -> None:
+    """Refuse keys of ``table`` outside ``valid``, naming them and the valid ones (the scenario,
+    closed-loop scenario and sweep files share this)."""
     unknown = sorted(set(table) - set(valid))
     if unknown:
         raise ValueError(f"{where}: unknown key(s) {unknown}; valid: {', '.join(sorted(valid))}")
 
 
 def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Scenario:
-    _check_keys(data, _TOP_KEYS, "scenario")
+    check_keys(data, _TOP_KEYS, "scenario")
     for key in ("title", "stop_time", "step"):
         if key not in data:
             raise ValueError(f"missing required key {key!r}")
@@ -390,7 +392,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Scenario:
     outputs = _names(data.get("outputs", list(_OUTPUT_NAMES)), "outputs", _OUTPUT_NAMES)
     plots = tuple(_parse_panel(p, i) for i, p in enumerate(data.get("plot", []), start=1))
     summary = data.get("summary", {})
-    _check_keys(summary, ("peaks", "final"), "[summary]")
+    check_keys(summary, ("peaks", "final"), "[summary]")
     plottable = (*_INPUT_NAMES, *_OUTPUT_NAMES)
     peaks = _names(summary.get("peaks", []), "[summary] peaks", plottable)
     final = _names(summary.get("final", []), "[summary] final", plottable)
@@ -436,33 +438,35 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Scenario:
 def _parse_inputs(table: object, stop_time: float) -> dict[str, InputSignal]:
     if not isinstance(table, dict):
         raise ValueError("[inputs] must be a table")
-    _check_keys(table, (*_INPUT_NAMES, "table"), "[inputs]")
+    check_keys(table, (*_INPUT_NAMES, "table"), "[inputs]")
     if "table" in table:
         if set(table) != {"table"}:
             raise ValueError("[inputs]: give either a table of rows or per-input signals, not both")
         return _parse_table(table["table"])
-    signals: dict[str, InputSignal] = {}
-    for name, spec in table.items():
-        where = f"[inputs] {name}"
-        if not isinstance(spec, dict):
-            signals[name] = Constant(finite_number(spec, where))
-            continue
-        shape = spec.get("shape")
-        if shape not in SHAPES:
-            raise ValueError(f"{where}: shape {shape!r} is not one of {', '.join(SHAPES)}")
-        cls = SHAPES[shape]
-        parameters = {f.name: f for f in fields(cls)}
-        _check_keys(spec, ("shape", *parameters), f"{where} ({shape})")
-        missing = [n for n, f in parameters.items() if f.default is MISSING and n not in spec]
-        if missing:
-            raise ValueError(f"{where} ({shape}): missing {', '.join(missing)}")
-        values = {k: finite_number(v, f"{where} {k}") for k, v in spec.items() if k != "shape"}
-        if values.get("duration", 1.0) <= 0 or values.get("frequency", 1.0) <= 0:
-            raise ValueError(f"{where}: duration and frequency must be > 0")
-        if not 0.0 <= values.get("start", 0.0) <= stop_time:
-            raise ValueError(f"{where}: start must lie in [0, stop_time]")
-        signals[name] = cls(**values)
-    return signals
+    return {name: parse_signal(spec, f"[inputs] {name}", stop_time)
+            for name, spec in table.items()}
+
+
+def parse_signal(spec: object, where: str, stop_time: float) -> InputSignal:
+    """A signal from its file form: a number (a constant) or ``{ shape = ..., ... }`` with the
+    fields of one of ``SHAPES``; ``where`` names it in errors."""
+    if not isinstance(spec, dict):
+        return Constant(finite_number(spec, where))
+    shape = spec.get("shape")
+    if shape not in SHAPES:
+        raise ValueError(f"{where}: shape {shape!r} is not one of {', '.join(SHAPES)}")
+    cls = SHAPES[shape]
+    parameters = {f.name: f for f in fields(cls)}
+    check_keys(spec, ("shape", *parameters), f"{where} ({shape})")
+    missing = [n for n, f in parameters.items() if f.default is MISSING and n not in spec]
+    if missing:
+        raise ValueError(f"{where} ({shape}): missing {', '.join(missing)}")
+    values = {k: finite_number(v, f"{where} {k}") for k, v in spec.items() if k != "shape"}
+    if values.get("duration", 1.0) <= 0 or values.get("frequency", 1.0) <= 0:
+        raise ValueError(f"{where}: duration and frequency must be > 0")
+    if not 0.0 <= values.get("start", 0.0) <= stop_time:
+        raise ValueError(f"{where}: start must lie in [0, stop_time]")
+    return cls(**values)
 
 
 def _parse_table(rows: object) -> dict[str, InputSignal]:
@@ -486,7 +490,7 @@ def _parse_panel(spec: object, index: int) -> Panel:
     where = f"[[plot]] {index}"
     if not isinstance(spec, dict):
         raise ValueError(f"{where} must be a table")
-    _check_keys(spec, ("variables", "title"), where)
+    check_keys(spec, ("variables", "title"), where)
     variables = _names(spec.get("variables"), f"{where} variables", (*_INPUT_NAMES, *_OUTPUT_NAMES))
     if not variables:
         raise ValueError(f"{where}: no variables")
@@ -505,12 +509,12 @@ def _parse_hypothesis(spec: object, index: int) -> Hypothesis:
     where = f"[[hypothesis]] {index}"
     if not isinstance(spec, dict) or not isinstance(spec.get("label"), str):
         raise ValueError(f"{where} must be a table with a label")
-    _check_keys(spec, ("label", "change", "params", "distance"), where)
+    check_keys(spec, ("label", "change", "params", "distance"), where)
     changes = []
     for change in spec.get("change", []):
         if not isinstance(change, dict):
             raise ValueError(f"{where}: change must be a list of tables")
-        _check_keys(change, ("equation", "term", "coefficient"), f"{where} change")
+        check_keys(change, ("equation", "term", "coefficient"), f"{where} change")
         equation = change.get("equation")
         if equation not in (28, 29, 30):
             raise ValueError(f"{where}: equation must be 28, 29 or 30, not {equation!r}")

@@ -138,6 +138,8 @@ from .scenario import (
     InputSchedule,
     Scenario,
     ScenarioError,
+    check_keys,
+    finite_number,
     input_schedule,
     load_scenario,
     result_table,
@@ -725,7 +727,7 @@ def load_sweep(path: str | Path) -> Sweep:
 
 
 def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | None:
-    _check_keys(data, _TOP_KEYS, "sweep")
+    check_keys(data, _TOP_KEYS, "sweep")
     name = data.get("name", path.stem)
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
         raise ValueError(f"name {name!r} must be a file-name-safe word (letters, digits, _ . -)")
@@ -793,7 +795,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | Non
     plot = data.get("plot", {})
     if not isinstance(plot, dict):
         raise ValueError("[plot] must be a table")
-    _check_keys(plot, ("metric",), "[plot]")
+    check_keys(plot, ("metric",), "[plot]")
     plot_metric = plot.get("metric")
     if plot_metric is not None and plot_metric not in metrics:
         problems.append(f"[plot] metric {plot_metric!r} is not one of the sweep's metrics "
@@ -821,8 +823,8 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | Non
 
 
 def _timing(scenario: _AnyScenario, data: Mapping[str, Any]) -> _AnyScenario:
-    stop_time = _number(data.get("stop_time", scenario.stop_time), "stop_time")
-    step = _number(data.get("step", scenario.step), "step")
+    stop_time = finite_number(data.get("stop_time", scenario.stop_time), "stop_time")
+    step = finite_number(data.get("step", scenario.step), "step")
     if not (stop_time > 0 and step > 0):
         raise ValueError("stop_time and step must be > 0")
     steps = round(stop_time / step)
@@ -830,20 +832,6 @@ def _timing(scenario: _AnyScenario, data: Mapping[str, Any]) -> _AnyScenario:
         # fmpy steps on k * step; a partial last step would need the grid to end off it.
         raise ValueError(f"stop_time = {stop_time} must be an integer multiple of step = {step}")
     return replace(scenario, stop_time=stop_time, step=step)
-
-
-def _number(value: object, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{where} must be a number, not {value!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"{where} = {value!r} is not finite")
-    return float(value)
-
-
-def _check_keys(table: Mapping[str, object], valid: Iterable[str], where: str) -> None:
-    unknown = sorted(set(table) - set(valid))
-    if unknown:
-        raise ValueError(f"{where}: unknown key(s) {unknown}; valid: {', '.join(sorted(valid))}")
 
 
 def _unknown(name: str, valid: Iterable[str], what: str) -> str:
@@ -881,7 +869,7 @@ def _values(table: object, where: str, problems: list[str]) -> dict[str, float]:
     values: dict[str, float] = {}
     for name, value in table.items():
         variable = _variable(name, where, problems)
-        number = _number(value, f"{where} {name}")
+        number = finite_number(value, f"{where} {name}")
         if variable is not None:
             _checked(variable, number, where, problems)
             values[name] = number
@@ -896,7 +884,7 @@ def _grid(table: object, problems: list[str]) -> dict[str, tuple[float, ...]]:
         where = f"[grid] {name}"
         variable = _variable(name, "[grid]", problems)
         if isinstance(spec, list):
-            values = tuple(_number(v, where) for v in spec)
+            values = tuple(finite_number(v, where) for v in spec)
         elif isinstance(spec, dict):
             values = _spaced(spec, where)
         else:
@@ -913,11 +901,12 @@ def _grid(table: object, problems: list[str]) -> dict[str, tuple[float, ...]]:
 
 
 def _spaced(spec: Mapping[str, object], where: str) -> tuple[float, ...]:
-    _check_keys(spec, ("start", "stop", "num", "spacing"), where)
+    check_keys(spec, ("start", "stop", "num", "spacing"), where)
     missing = [k for k in ("start", "stop", "num") if k not in spec]
     if missing:
         raise ValueError(f"{where}: missing {', '.join(missing)}")
-    start, stop = _number(spec["start"], f"{where} start"), _number(spec["stop"], f"{where} stop")
+    start = finite_number(spec["start"], f"{where} start")
+    stop = finite_number(spec["stop"], f"{where} stop")
     num = spec["num"]
     if isinstance(num, bool) or not isinstance(num, int) or num < 1:
         raise ValueError(f"{where}: num must be an integer >= 1, not {num!r}")
@@ -943,11 +932,11 @@ def _random(table: object, problems: list[str]) -> dict[str, Distribution]:
                              f"of {', '.join(DISTRIBUTIONS)}")
         cls = DISTRIBUTIONS[spec["distribution"]]
         arguments = tuple(f.name for f in fields(cls))
-        _check_keys(spec, ("distribution", *arguments), f"{where} ({spec['distribution']})")
+        check_keys(spec, ("distribution", *arguments), f"{where} ({spec['distribution']})")
         missing = [a for a in arguments if a not in spec]
         if missing:
             raise ValueError(f"{where} ({spec['distribution']}): missing {', '.join(missing)}")
-        numbers = {a: _number(spec[a], f"{where} {a}") for a in arguments}
+        numbers = {a: finite_number(spec[a], f"{where} {a}") for a in arguments}
         dist = cls(**numbers)
         if isinstance(dist, Normal) and not dist.std > 0:
             problems.append(f"{where}: std must be > 0")
