@@ -562,6 +562,30 @@ def test_command_line_on_an_existing_cluster(client: Client, fmu_path: Path, tmp
     assert "scenario must be the path" in capsys.readouterr().err
 
 
+def test_command_line_closed_loop_sweep(fmu_path: Path, controller_fmu: Path, tmp_path: Path,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    parser = argparse.ArgumentParser(prog="twip-fmu")
+    sw.add_parser(parser.add_subparsers(dest="command", required=True))
+    path = closed_spec(tmp_path, "[grid]\nphi = [0.1, 0.3]\n", "cli_closed")
+    out = tmp_path / "out"
+
+    def run(controller: Path) -> int:
+        args = parser.parse_args(["sweep", str(path), "--fmu", str(fmu_path), "--controller",
+                                  str(controller), "--workers", "1", "--out", str(out),
+                                  "--no-progress"])
+        return int(args.run(args))
+
+    assert run(tmp_path / "missing.fmu") == 2
+    assert "missing.fmu: no such controller FMU; build it first with `twip-fmu " \
+        "build-controller" in capsys.readouterr().err
+    assert run(controller_fmu) == 0
+    printed = capsys.readouterr().out
+    assert "2 runs of balance_recovery on 1 worker" in printed and "2 ok, 0 failed" in printed
+    assert "recovered: 1 in every run with a value" in printed
+    with (out / "cli_closed.csv").open(encoding="utf-8") as file:
+        assert next(csv.reader(file)) == ["run", "phi", *CLOSED_METRICS, "status", "error"]
+
+
 def test_metrics_registry_follows_the_variable_table() -> None:
     from twip_fmu.variables import INPUTS, OUTPUTS
 
