@@ -50,6 +50,7 @@ sweep: fmu
 	$(BIN)/twip-fmu sweep scenarios/sweeps/fall_time_grid.toml --out out/sweeps
 	$(BIN)/twip-fmu sweep scenarios/sweeps/tilt_monte_carlo.toml --out out/sweeps
 	$(BIN)/twip-fmu sweep scenarios/sweeps/recovery_monte_carlo.toml --out out/sweeps
+	$(BIN)/twip-fmu sweep scenarios/sweeps/recovery_torque_grid.toml --out out/sweeps
 
 bench-sweep: fmu
 	$(BIN)/python benchmarks/bench_sweep.py

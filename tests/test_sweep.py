@@ -350,6 +350,29 @@ def test_matched_design_redesigns_the_gains_for_each_robot(fmu_path: Path, contr
     assert "designed for each run's robot" in b.summary()
 
 
+def test_the_torque_limit_varies_like_a_parameter(fmu_path: Path, controller_fmu: Path,
+                                                  tmp_path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    sweep = load_sweep(closed_spec(tmp_path, "[grid]\ntau_max = [2.0, 15.0]\n[start]\nphi = 0.3\n"))
+    result = run_serial(sweep, fmu_path, controller=controller_fmu)
+    for row in result.rows:
+        alone = one_by_one(sweep, fmu_path, controller_fmu, {"phi": 0.3},
+                           {**nominal_gains(), "tau_max": row.values["tau_max"]})
+        assert same(row.metrics, alone)
+    weak, strong = result.rows
+    assert weak.metrics["peak_torque"] == 2.0 and weak.metrics["fallen"] == 1.0
+    assert strong.metrics["recovered"] == 1.0
+    assert "tau_max swept" in result.summary()
+    table = pq.read_table(write_outputs(result, tmp_path / "out").files["Parquet"])
+    assert table.schema.field("tau_max").metadata[b"unit"] == b"N.m"
+    # The open loop has no controller to limit.
+    open_spec = spec(tmp_path, "[grid]\ntau_max = [2.0]\n", "open")
+    with pytest.raises(SweepError, match="'tau_max' is a setting of the controller: it can vary "
+                                         "with the runners closed_loop"):
+        load_sweep(open_spec)
+
+
 def test_a_closed_loop_run_the_plant_rejects_is_a_row(fmu_path: Path, controller_fmu: Path,
                                                      tmp_path: Path) -> None:
     # As in the open loop.
@@ -487,8 +510,10 @@ def test_the_shipped_specs_load() -> None:
     assert recovery.closed_loop and recovery.design == "nominal"
     assert isinstance(recovery.scenario, ClosedLoopScenario) and len(recovery.cases()) == 200
     assert recovery.swept == ("phi", "m_B", "d", "R", "I_2")
+    torque = load_sweep(SWEEP_DIR / "recovery_torque_grid.toml")
+    assert torque.swept == ("tau_max", "phi") and len(torque.cases()) == 56
     assert {f.stem for f in SWEEP_DIR.glob("*.toml")} == {
-        "fall_time_grid", "tilt_monte_carlo", "recovery_monte_carlo"}
+        "fall_time_grid", "tilt_monte_carlo", "recovery_monte_carlo", "recovery_torque_grid"}
 
 
 def test_the_spec_format_in_the_docstring_is_a_valid_spec(tmp_path: Path) -> None:

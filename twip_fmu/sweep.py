@@ -33,7 +33,9 @@ Closed loop: ``runner = "closed_loop"`` takes a closed-loop scenario (``scenario
 ``dist/TWIP_LQR.fmu``) through the same master as ``twip-fmu closed-loop``. ``design =
 "nominal"`` (the default) designs the gains once, for the robot of the scenario and the sweep's
 ``[start]``, and keeps them for every run: how robust is that controller? ``design = "matched"``
-designs them for each run's robot: what could a perfectly identified robot achieve? Metrics
+designs them for each run's robot: what could a perfectly identified robot achieve? The
+controller's torque limit ``tau_max`` [N.m] may be given in ``[start]`` or varied like a
+parameter (the gains do not depend on it): which motors does the robot need? Metrics
 for the closed loop: ``recovered``, ``settling_time`` (counted from the scenario's
 ``settle_from``), ``saturation_time``, and any metric whose columns the closed loop records
 (``peak_torque`` is then over the applied torque, command plus disturbance).
@@ -118,6 +120,7 @@ from typing import TYPE_CHECKING, Any, Literal, TypeVar
 import numpy as np
 
 from .control import PHI_SETTLED, design_lqr
+from .controller_variables import CONTROLLER_BY_NAME
 from .cosim import COLUMNS as CLOSED_LOOP_COLUMNS
 from .cosim import (
     DEFAULT_CONTROLLER,
@@ -154,6 +157,8 @@ SWEEP_DIR = SCENARIO_DIR / "sweeps"
 
 #: Variables a sweep may vary or start: the parameters and the states.
 SWEEPABLE: dict[str, Variable] = {n: v for n, v in SETTABLE.items() if v.causality != "input"}
+#: And in a closed loop, the controller's settings that are not its design: its torque limit.
+CONTROLLER_SWEEPABLE: dict[str, Variable] = {"tau_max": CONTROLLER_BY_NAME["tau_max"]}
 
 _INPUT_NAMES = tuple(v.name for v in INPUTS)
 _OUTPUT_NAMES = tuple(v.name for v in OUTPUTS)
@@ -517,12 +522,15 @@ def closed_loop(plant: FmuInstance, plan: RunPlan, starts: Mapping[str, float]) 
     if not isinstance(scenario, ClosedLoopScenario) or plan.controller is None:
         raise SweepError("the closed-loop runner needs a closed-loop scenario and a controller")
     controller = _ready(plan.controller)
+    settings = {n: v for n, v in starts.items() if n in CONTROLLER_SWEEPABLE}
+    starts = {n: v for n, v in starts.items() if n not in CONTROLLER_SWEEPABLE}
     gains = plan.controller_starts
     if plan.design == "matched":
         assert plan.plant_parameters is not None
         gains = design_lqr(parameters_from(starts, plan.plant_parameters), mode=scenario.mode,
                            weights=scenario.weights, tau_max=scenario.tau_max) \
             .fmu_start_values()
+    gains = {**gains, **settings}  # the LQR gains do not depend on the torque limit
     try:
         table = drive(Port(plant.fmu, plant.model_description),
                       Port(controller.fmu, controller.model_description),
@@ -768,9 +776,10 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | Non
     if len(set(metrics)) != len(metrics):
         problems.append(f"metrics: each metric once (one column each), not {metrics}")
 
-    start = _values(data.get("start", {}), "[start]", problems)
-    grid = _grid(data.get("grid", {}), problems)
-    random = _random(data.get("random", {}), problems)
+    sweepable = {**SWEEPABLE, **CONTROLLER_SWEEPABLE} if closed else SWEEPABLE
+    start = _values(data.get("start", {}), "[start]", problems, sweepable)
+    grid = _grid(data.get("grid", {}), problems, sweepable)
+    random = _random(data.get("random", {}), problems, sweepable)
     tables = {"[start]": start, "[grid]": grid, "[random]": random}
     for a, b in itertools.combinations(tables, 2):
         for both in sorted(set(tables[a]) & set(tables[b])):
@@ -845,16 +854,24 @@ def _unknown(name: str, valid: Iterable[str], what: str) -> str:
     return f"{name!r} is not a {what}; {hint}"
 
 
-def _variable(name: str, where: str, problems: list[str]) -> Variable | None:
-    variable = SWEEPABLE.get(name)
+def _variable(name: str, where: str, problems: list[str],
+              sweepable: Mapping[str, Variable]) -> Variable | None:
+    variable = sweepable.get(name)
     if variable is not None:
         return variable
     if name in BY_NAME:
         why = ("is an input: torques are signals of the scenario's [inputs]"
                if BY_NAME[name].causality == "input" else "is a calculated output of the FMU")
-        problems.append(f"{where}: {name!r} {why}; sweepable: {', '.join(SWEEPABLE)}")
+        problems.append(f"{where}: {name!r} {why}; sweepable: {', '.join(sweepable)}")
+    elif name in CONTROLLER_SWEEPABLE:
+        runners = ", ".join(sorted(CLOSED_LOOP_RUNNERS))
+        problems.append(f"{where}: {name!r} is a setting of the controller: it can vary with the "
+                        f"runners {runners}")
     else:
-        problems.append(f"{where}: {_unknown(name, SWEEPABLE, 'parameter or state of the FMU')}")
+        what = "parameter or state of the FMU" + (
+            " or setting of the controller" if CONTROLLER_SWEEPABLE.keys() <= sweepable.keys()
+            else "")
+        problems.append(f"{where}: {_unknown(name, sweepable, what)}")
     return None
 
 
@@ -863,12 +880,13 @@ def _checked(variable: Variable, value: float, where: str, problems: list[str]) 
         problems.append(f"{where}: {why}")
 
 
-def _values(table: object, where: str, problems: list[str]) -> dict[str, float]:
+def _values(table: object, where: str, problems: list[str],
+            sweepable: Mapping[str, Variable]) -> dict[str, float]:
     if not isinstance(table, dict):
         raise ValueError(f"{where} must be a table of variable = value")
     values: dict[str, float] = {}
     for name, value in table.items():
-        variable = _variable(name, where, problems)
+        variable = _variable(name, where, problems, sweepable)
         number = finite_number(value, f"{where} {name}")
         if variable is not None:
             _checked(variable, number, where, problems)
@@ -876,13 +894,14 @@ def _values(table: object, where: str, problems: list[str]) -> dict[str, float]:
     return values
 
 
-def _grid(table: object, problems: list[str]) -> dict[str, tuple[float, ...]]:
+def _grid(table: object, problems: list[str],
+          sweepable: Mapping[str, Variable]) -> dict[str, tuple[float, ...]]:
     if not isinstance(table, dict):
         raise ValueError("[grid] must be a table of variable = values")
     grid: dict[str, tuple[float, ...]] = {}
     for name, spec in table.items():
         where = f"[grid] {name}"
-        variable = _variable(name, "[grid]", problems)
+        variable = _variable(name, "[grid]", problems, sweepable)
         if isinstance(spec, list):
             values = tuple(finite_number(v, where) for v in spec)
         elif isinstance(spec, dict):
@@ -920,13 +939,14 @@ def _spaced(spec: Mapping[str, object], where: str) -> tuple[float, ...]:
     raise ValueError(f"{where}: spacing must be 'linear' or 'log', not {spacing!r}")
 
 
-def _random(table: object, problems: list[str]) -> dict[str, Distribution]:
+def _random(table: object, problems: list[str],
+            sweepable: Mapping[str, Variable]) -> dict[str, Distribution]:
     if not isinstance(table, dict):
         raise ValueError("[random] must be a table of variable = { distribution = ... }")
     random: dict[str, Distribution] = {}
     for name, spec in table.items():
         where = f"[random] {name}"
-        variable = _variable(name, "[random]", problems)
+        variable = _variable(name, "[random]", problems, sweepable)
         if not isinstance(spec, dict) or spec.get("distribution") not in DISTRIBUTIONS:
             raise ValueError(f"{where} must be {{ distribution = ..., ... }} with a distribution "
                              f"of {', '.join(DISTRIBUTIONS)}")
@@ -1191,10 +1211,14 @@ class Written:
         return "\n".join(lines)
 
 
+def _described(name: str) -> Metric | Variable | None:
+    """What a column is: a metric, a variable of the plant or a setting of the controller."""
+    return METRICS.get(name) or BY_NAME.get(name) or CONTROLLER_SWEEPABLE.get(name)
+
+
 def _unit_of(name: str) -> str:
-    if name in METRICS:
-        return METRICS[name].unit
-    return (BY_NAME[name].unit or "") if name in BY_NAME else ""
+    described = _described(name)
+    return (described.unit or "") if described is not None else ""
 
 
 def _cell(value: float) -> str:
@@ -1226,8 +1250,9 @@ def write_parquet(result: SweepResult, path: Path) -> None:
         return pa.array([None if math.isnan(v) else float(v) for v in values], pa.float64())
 
     def meta(name: str) -> dict[str, str]:
-        described = METRICS[name] if name in METRICS else BY_NAME[name]
-        return {"unit": _unit_of(name), "description": described.description}
+        described = _described(name)
+        return {"unit": _unit_of(name),
+                "description": described.description if described is not None else ""}
 
     fields_ = [pa.field("run", pa.int64())]
     arrays = [pa.array([r.run for r in result.rows], pa.int64())]
@@ -1407,8 +1432,9 @@ def _summary_lines(result: SweepResult) -> list[str]:
     if isinstance(sweep.scenario, ClosedLoopScenario):
         s = sweep.scenario
         robot = "the nominal robot" if sweep.design == "nominal" else "each run's robot"
-        lines.append(f"  controller: LQR ({s.mode} tracking, tau_max = {s.tau_max:g} N.m), "
-                     f"designed for {robot}")
+        limit = ("tau_max swept" if "tau_max" in sweep.swept else
+                 f"tau_max = {sweep.start.get('tau_max', s.tau_max):g} N.m")
+        lines.append(f"  controller: LQR ({s.mode} tracking, {limit}), designed for {robot}")
 
     def at(row: RunRow) -> str:
         return f"run {row.run}: " + ", ".join(f"{k} = {v:.6g}" for k, v in row.values.items())
