@@ -55,6 +55,19 @@ def client() -> Iterator[Client]:
         yield c
 
 
+def _worker_config() -> list[object]:
+    import dask
+
+    return [dask.config.get(k) for k in ("distributed.worker.profile.enabled",
+                                         "distributed.admin.tick.interval",
+                                         "distributed.admin.system-monitor.interval")]
+
+
+def test_local_cluster_workers_leave_the_gil_to_the_runs(client: Client) -> None:
+    # local_cluster's settings reach the worker processes (what bench_sweep.py measures).
+    assert list(client.run(_worker_config).values()) == [[False, "1s", "5s"]] * 2
+
+
 def spec(tmp_path: Path, body: str, name: str = "spec", scenario: str = TILT,
          stop_time: float = 2.5) -> Path:
     path = tmp_path / f"{name}.toml"

@@ -1077,8 +1077,16 @@ def local_cluster(workers: int | None = None) -> LocalCluster:
         scheduler_kwargs={"allowed_failures": 0},
         preload=[__name__],  # the imports happen at start-up, not in the first runs
         # The statistical profiler feeds only the dashboard, and it takes the GIL from the runs
-        # every 10 ms to walk their stacks (fmpy, ctypes, the slave: deep ones).
-        config={"distributed.worker.profile.enabled": False},
+        # every 10 ms to walk their stacks (fmpy, ctypes, the slave: deep ones). The event
+        # loop's tick (20 ms: it only measures the loop's own latency) and the system monitor
+        # (0.5 s: dashboard figures) take it too; slowed down, a plain loop of runs costs the
+        # same inside a worker as in a fresh process (medians of 6 rounds: 1.10 before, 1.00
+        # after). The memory monitor, which guards the workers, keeps its pace.
+        config={
+            "distributed.worker.profile.enabled": False,
+            "distributed.admin.tick.interval": "1s",
+            "distributed.admin.system-monitor.interval": "5s",
+        },
     )
 
 
