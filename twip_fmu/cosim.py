@@ -256,6 +256,13 @@ class CosimResult:
         return float(self.result["time"][fallen[0]]) if len(fallen) else None
 
 
+def built_parameters(plant_md: Any) -> Parameters:
+    """The parameters a plant FMU was built with: the start values in its model description."""
+    names = {p.name for p in PARAMETERS}
+    return Parameters(**{v.name: float(v.start) for v in plant_md.modelVariables
+                         if v.name in names})
+
+
 class ClosedLoop:
     """The plant and the controller FMU, unzipped once, for any number of runs."""
 
@@ -286,9 +293,7 @@ class ClosedLoop:
 
     def plant_parameters(self, starts: Mapping[str, float] | None = None) -> Parameters:
         """The parameters the plant runs with: its start values, then ``starts``."""
-        own = {v.name: float(v.start) for v in self.plant_md.modelVariables
-               if v.name in {p.name for p in PARAMETERS}}
-        return parameters_from(starts or {}, Parameters(**own))
+        return parameters_from(starts or {}, built_parameters(self.plant_md))
 
     def run(
         self,

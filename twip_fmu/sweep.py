@@ -127,6 +127,7 @@ from .cosim import (
     ClosedLoopScenario,
     ClosedLoopScenarioError,
     Port,
+    built_parameters,
     drive,
     instantiate,
     load_closed_loop,
@@ -333,6 +334,7 @@ class FmuInstance:
         # One logger per instance: a plant and a controller (or several FMUs) share a thread.
         self.fmu = instantiate(unzipdir, model_description,
                                model_description.coSimulation.modelIdentifier, self._logged)
+        self.port = Port(self.fmu, model_description)  # for cosim.drive: its variable maps
         self._used = False
         _COUNTS["instantiations"] += 1
 
@@ -532,8 +534,7 @@ def closed_loop(plant: FmuInstance, plan: RunPlan, starts: Mapping[str, float]) 
             .fmu_start_values()
     gains = {**gains, **settings}  # the LQR gains do not depend on the torque limit
     try:
-        table = drive(Port(plant.fmu, plant.model_description),
-                      Port(controller.fmu, controller.model_description),
+        table = drive(plant.port, controller.port,
                       stop_time=scenario.stop_time, step=scenario.step, plant_starts=starts,
                       controller_starts=gains, references=scenario.reference_functions(),
                       disturbance=scenario.disturbance_functions())
@@ -1028,22 +1029,15 @@ def make_plan(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, runner: Runner | None
         raise FileNotFoundError(f"{controller}: no such controller FMU (build it with "
                                 f"`twip-fmu build-controller -o {controller}`)")
     starts = {**scenario.plant_starts(), **sweep.start}
-    own = _plant_parameters(fmu)
+    from fmpy import read_model_description
+
+    own = built_parameters(read_model_description(str(fmu)))
     # The nominal design, as `twip-fmu closed-loop` makes it for the scenario's robot.
     nominal = design_lqr(parameters_from(starts, own), mode=scenario.mode,
                          weights=scenario.weights, tau_max=scenario.tau_max)
     return RunPlan(scenario=scenario, starts=starts, controller=FmuFile.read(controller),
                    design=sweep.design, controller_starts=nominal.fmu_start_values(),
                    plant_parameters=own, **common)
-
-
-def _plant_parameters(fmu: Path) -> Parameters:
-    """The plant FMU's parameters as built (its start values)."""
-    from fmpy import read_model_description
-
-    names = {f.name for f in fields(Parameters)}
-    return Parameters(**{v.name: float(v.start) for v in read_model_description(str(fmu))
-                         .modelVariables if v.name in names})
 
 
 def run_serial(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, *, progress: bool = False,
