@@ -81,6 +81,7 @@ from .controller_variables import (
 )
 from .linearize import parameters_from
 from .physics import Parameters
+from .timegrid import TIME_TOL, grid_steps
 from .variables import BY_NAME, PARAMETERS
 
 DEFAULT_PLANT = Path("dist") / "TWIP.fmu"
@@ -94,7 +95,6 @@ DISTURBED = ("tau_L", "tau_R")
 #: Columns held over each communication step (drawn as steps).
 _HELD = (*REFERENCES, *COMMANDS, "saturated", "d_tau_L", "d_tau_R")
 _FMI2_ERROR = 3
-_TIME_TOL = 1e-9
 
 
 class CosimError(RuntimeError):
@@ -193,10 +193,7 @@ def drive(
     ``stop_time`` as the module docstring says; return the table ``time`` and ``COLUMNS``, up to
     the first fallen point with ``stop_on_fall``. An FMU's refusal raises fmpy's
     ``FMICallException``; the instances are left to the caller, to free or to reset."""
-    n = round(stop_time / step)
-    if not (step > 0 and n >= 1 and abs(n * step - stop_time) <= _TIME_TOL * stop_time):
-        raise ValueError(f"stop_time = {stop_time} must be a positive integer multiple of "
-                         f"step = {step}")
+    n = grid_steps(stop_time, step)
     refs = _signals(references, REFERENCES, "references")
     dist = _signals(disturbance, DISTURBED, "disturbance")
     out = np.zeros(n + 1, dtype=[("time", np.float64)] + [(c, np.float64) for c in COLUMNS])
@@ -503,10 +500,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
         raise ValueError("title must be a string")
     stop_time = finite_number(data["stop_time"], "stop_time")
     step = finite_number(data["step"], "step")
-    steps = round(stop_time / step) if step > 0 else 0
-    if steps < 1 or abs(steps * step - stop_time) > _TIME_TOL * stop_time:
-        raise ValueError(f"stop_time = {stop_time} must be a positive integer multiple of "
-                         f"step = {step}")
+    grid_steps(stop_time, step)
 
     starts: dict[str, float] = {}
     for key, value in _table(data, "start").items():
@@ -549,7 +543,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
             signal = parse_signal(spec, where, stop_time)
             for t in signal.events():
                 # The master samples signals at the communication points only.
-                if abs(round(t / step) * step - t) > _TIME_TOL * max(1.0, abs(t)):
+                if abs(round(t / step) * step - t) > TIME_TOL * max(1.0, abs(t)):
                     problems.append(f"{where}: the jump at t = {t} is not a communication "
                                     f"point (a multiple of step = {step})")
             parsed[sig_name] = signal

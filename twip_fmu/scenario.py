@@ -85,6 +85,7 @@ from .reference import (
     simulate_reference,
 )
 from .ssv import SETTABLE, SsvError, read_ssv
+from .timegrid import TIME_TOL, grid_steps
 from .variables import BY_NAME, INPUTS, OUTPUTS, PARAMETERS
 
 #: The shipped scenarios (a source checkout's ``scenarios/``), the paper's tests first.
@@ -94,7 +95,6 @@ DEFAULT_FMU = Path("dist") / "TWIP.fmu"
 DEFAULT_OUT = Path("out")
 
 #: Relative closeness under which two times are the same instant; fmpy's ``isclose`` uses it.
-_TIME_TOL = 1e-9
 _INPUT_NAMES = tuple(v.name for v in INPUTS)
 _OUTPUT_NAMES = tuple(v.name for v in OUTPUTS)
 FALL_LOG = re.compile(r"reached the ground at t = ([-+0-9.eE]+) s")
@@ -113,7 +113,7 @@ class ScenarioError(ValueError):
 
 def _reached(t: float, t0: float) -> bool:
     """``t >= t0`` up to the time tolerance: an edge on a grid point belongs to that point."""
-    return t >= t0 - _TIME_TOL * max(1.0, abs(t0))
+    return t >= t0 - TIME_TOL * max(1.0, abs(t0))
 
 
 @dataclass(frozen=True)
@@ -356,12 +356,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Scenario:
         raise ValueError(f"name {name!r} must be a file-name-safe word (letters, digits, _ . -)")
     stop_time = finite_number(data["stop_time"], "stop_time")
     step = finite_number(data["step"], "step")
-    if not (step > 0 and stop_time > 0):
-        raise ValueError("stop_time and step must be > 0")
-    steps = round(stop_time / step)
-    if steps < 1 or abs(steps * step - stop_time) > _TIME_TOL * stop_time:
-        # fmpy steps on k * step; a partial last step would need the grid to end off it.
-        raise ValueError(f"stop_time = {stop_time} must be an integer multiple of step = {step}")
+    grid_steps(stop_time, step)
 
     start = data.get("start", {})
     if not isinstance(start, dict):
@@ -597,9 +592,9 @@ def input_schedule(scenario: Scenario) -> InputSchedule:
     for name in _INPUT_NAMES:
         for t in scenario.signal(name).events():
             k = round(t / scenario.step)
-            if abs(k * scenario.step - t) <= _TIME_TOL * max(1.0, abs(t)):
+            if abs(k * scenario.step - t) <= TIME_TOL * max(1.0, abs(t)):
                 t = k * scenario.step  # onto the grid: no sliver step next to a grid point
-            if t > 0.0 and t < stop and not math.isclose(t, stop, rel_tol=_TIME_TOL):
+            if t > 0.0 and t < stop and not math.isclose(t, stop, rel_tol=TIME_TOL):
                 events.add(t)
     points = np.array(sorted(set(grid) | events))
     values = {

@@ -149,6 +149,7 @@ from .scenario import (
     result_table,
 )
 from .ssv import SETTABLE, SsvError
+from .timegrid import grid_steps
 from .variables import BY_NAME, INPUTS, OUTPUTS, Variable
 
 if TYPE_CHECKING:
@@ -166,8 +167,6 @@ _OUTPUT_NAMES = tuple(v.name for v in OUTPUTS)
 #: fmi2Discard: the first status that means the FMU did not do what it was asked.
 _FMI2_DISCARD, _FMI2_FATAL = 2, 4
 #: The plant's log line at the fall (twip_fmu.slave.TWIP.do_step), with its located instant.
-#: Relative closeness under which stop_time counts as a multiple of step (as in scenarios).
-_TIME_TOL = 1e-9
 
 
 class SweepError(ValueError):
@@ -835,12 +834,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | Non
 def _timing(scenario: _AnyScenario, data: Mapping[str, Any]) -> _AnyScenario:
     stop_time = finite_number(data.get("stop_time", scenario.stop_time), "stop_time")
     step = finite_number(data.get("step", scenario.step), "step")
-    if not (stop_time > 0 and step > 0):
-        raise ValueError("stop_time and step must be > 0")
-    steps = round(stop_time / step)
-    if steps < 1 or abs(steps * step - stop_time) > _TIME_TOL * stop_time:
-        # fmpy steps on k * step; a partial last step would need the grid to end off it.
-        raise ValueError(f"stop_time = {stop_time} must be an integer multiple of step = {step}")
+    grid_steps(stop_time, step)
     return replace(scenario, stop_time=stop_time, step=step)
 
 
