@@ -1,47 +1,68 @@
-# The two README commands: `make run` (set up, build the FMU, run the tilt scenarios) and
-# `make test` (set up, lint, run the tests). Both create the virtual environment when needed.
-# Ecos (ecospy) needs Debian's libtbb12, installed here when missing, and its bundled runner
-# binaries may come without the execute bit. The native FMU's tests cross-compile a win64 DLL
-# (gcc-mingw-w64) and run it under Wine, and run valgrind: installed when missing.
+# The two README commands:
+#   make run   set up .venv (runtime dependencies only), build the FMUs and the SSP packages,
+#              run the shipped scenarios and closed loops. No root, no Debian package.
+#   make test  set up .venv with the test extras, check (as root: install) the Debian packages
+#              the tests need (tests/system_packages.py names them), lint, run the whole suite.
+# The FMUs are real targets: a second `make run` rebuilds only what a changed source needs.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
+RUN_STAMP := $(VENV)/.installed-run
+TEST_STAMP := $(VENV)/.installed-test
+# Whatever an FMU is generated from: the package's code, C sources and the docs it embeds.
+SOURCES := $(shell find twip_fmu -name '*.py' -o -name '*.c' -o -name '*.h') docs/importing.md
+FMUS := dist/TWIP.fmu dist/TWIP_LQR.fmu dist/TWIP.ssp dist/TWIP_closed_loop.ssp
 
-.PHONY: run test fmu native bench soak sweep bench-sweep lint clean
+.PHONY: run test fmu native system-packages bench soak sweep bench-sweep lint clean
 
-$(STAMP): pyproject.toml
+$(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(RUN_STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e .
+	touch $@
+
+# Ecos's bundled runner binaries may come without the execute bit.
+$(TEST_STAMP): pyproject.toml $(RUN_STAMP)
 	$(BIN)/python -m pip install --quiet -e '.[test]'
-	$(BIN)/python -c 'import ctypes.util, sys; sys.exit(ctypes.util.find_library("tbb") is None)' \
-	    || { apt-get update -qq && apt-get install -y -qq libtbb12; }
 	ECOS_BIN=$$($(BIN)/python -c 'import importlib.util, pathlib; print(pathlib.Path(importlib.util.find_spec("ecospy").origin).parent / "binaries")') \
 	    && chmod +x "$$ECOS_BIN/ecos" "$$ECOS_BIN/proxyfmu"
-	command -v x86_64-w64-mingw32-gcc >/dev/null && command -v wine64 >/dev/null \
-	    && command -v valgrind >/dev/null \
-	    || { apt-get update -qq && apt-get install -y -qq gcc-mingw-w64-x86-64 wine64 valgrind; }
-	touch $(STAMP)
+	touch $@
 
-fmu: $(STAMP)
-	$(BIN)/python build_fmu.py
-	$(BIN)/twip-fmu build-controller -o dist/TWIP_LQR.fmu
-	$(BIN)/python -m twip_fmu.ssp --controller dist/TWIP_LQR.fmu
+system-packages: | $(BIN)/python
+	$(BIN)/python tests/system_packages.py
 
-native: $(STAMP)
-	$(BIN)/python build_fmu.py --native
+dist/TWIP.fmu: $(RUN_STAMP) $(SOURCES)
+	$(BIN)/python build_fmu.py -o $@
+
+dist/TWIP_LQR.fmu: $(RUN_STAMP) $(SOURCES)
+	$(BIN)/twip-fmu build-controller -o $@
+
+dist/TWIP.ssp: dist/TWIP.fmu
+	$(BIN)/python -m twip_fmu.ssp --fmu dist/TWIP.fmu -o $@
+
+dist/TWIP_closed_loop.ssp: dist/TWIP.fmu dist/TWIP_LQR.fmu
+	$(BIN)/python -m twip_fmu.ssp --fmu dist/TWIP.fmu --controller dist/TWIP_LQR.fmu -o $@
+
+fmu: $(FMUS)
+
+dist/TWIP_native.fmu: $(RUN_STAMP) $(SOURCES)
+	$(BIN)/python build_fmu.py --native -o $@
+
+native: dist/TWIP_native.fmu
 
 run: fmu
 	$(BIN)/twip-fmu run-all --out out
 	$(BIN)/twip-fmu closed-loop scenarios/closed_loop --out out/closed_loop
 
-lint: $(STAMP)
+lint: $(TEST_STAMP)
 	$(BIN)/ruff check .
 
-test: lint
+test: $(TEST_STAMP) system-packages lint
 	$(BIN)/python -m pytest
 
-bench: fmu
+bench: fmu native $(TEST_STAMP)
 	$(BIN)/python benchmarks/bench_fmpy.py --callgrind
 	$(BIN)/python benchmarks/bench_importers.py
 	$(BIN)/python benchmarks/bench_native.py --callgrind

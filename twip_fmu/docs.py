@@ -74,10 +74,19 @@ zero), <code>fallen</code> becomes true and the states stay until fmi2Reset.</p>
 """
 
 
-#: Generated blocks of the README, between ``<!-- NAME:begin -->`` and ``<!-- NAME:end -->``.
-def readme_blocks() -> dict[str, str]:
+#: The documentation pages with generated blocks, between ``<!-- NAME:begin -->`` and
+#: ``<!-- NAME:end -->``, relative to the repository root, and the blocks each holds.
+GENERATED_PAGES: dict[str, tuple[str, ...]] = {
+    "docs/fmu.md": ("variables",),
+    "docs/closed-loop.md": ("controller-variables",),
+    "docs/physics.md": ("paper-comparison",),
+}
+
+
+def generated_blocks() -> dict[str, str]:
+    """Every generated block's current content, by block name."""
     from .control import controller_variable_table_markdown
-    from .paper import comparison_markdown  # sympy: only when the README is regenerated
+    from .paper import comparison_markdown  # sympy: only when the pages are regenerated
 
     return {
         "variables": variable_table_markdown(),
@@ -86,27 +95,30 @@ def readme_blocks() -> dict[str, str]:
     }
 
 
-def render_readme(text: str, blocks: dict[str, str]) -> str:
+def render_page(text: str, blocks: dict[str, str]) -> str:
     """``text`` with every generated block replaced by its current content."""
     for name, content in blocks.items():
         begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
         head, sep, rest = text.partition(begin)
         if not sep or end not in rest:
-            raise ValueError(f"README lacks the markers {begin} ... {end}")
+            raise ValueError(f"the page lacks the markers {begin} ... {end}")
         _, _, tail = rest.partition(end)
         text = f"{head}{begin}\n{content.strip()}\n{end}{tail}"
     return text
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m twip_fmu.docs [README.md]``: regenerate the README's generated blocks."""
+    """``python -m twip_fmu.docs [ROOT]``: regenerate the generated blocks of the pages under
+    the repository root ``ROOT`` (default: the current directory)."""
     import sys
-    from pathlib import Path
 
-    path = Path((argv if argv is not None else sys.argv[1:] or ["README.md"])[0])
-    path.write_text(render_readme(path.read_text(encoding="utf-8"), readme_blocks()),
-                    encoding="utf-8")
-    print(f"updated {path}")
+    root = Path((argv if argv is not None else sys.argv[1:] or ["."])[0])
+    blocks = generated_blocks()
+    for page, names in GENERATED_PAGES.items():
+        path = root / page
+        text = path.read_text(encoding="utf-8")
+        path.write_text(render_page(text, {n: blocks[n] for n in names}), encoding="utf-8")
+        print(f"updated {path}")
     return 0
 
 
