@@ -40,10 +40,10 @@ dist/TWIP_LQR.fmu: $(RUN_STAMP) $(SOURCES)
 	$(BIN)/twip-fmu build-controller -o $@
 
 dist/TWIP.ssp: dist/TWIP.fmu
-	$(BIN)/python -m twip_fmu.ssp --fmu dist/TWIP.fmu -o $@
+	$(BIN)/python -m twip_fmu.build.ssp --fmu dist/TWIP.fmu -o $@
 
 dist/TWIP_closed_loop.ssp: dist/TWIP.fmu dist/TWIP_LQR.fmu
-	$(BIN)/python -m twip_fmu.ssp --fmu dist/TWIP.fmu --controller dist/TWIP_LQR.fmu -o $@
+	$(BIN)/python -m twip_fmu.build.ssp --fmu dist/TWIP.fmu --controller dist/TWIP_LQR.fmu -o $@
 
 fmu: $(FMUS)
 
@@ -77,7 +77,7 @@ bench-sweep: fmu
 	$(BIN)/python benchmarks/bench_sweep.py
 
 soak: fmu
-	$(BIN)/python -m twip_fmu.soak --steps 1000000 --cycles 1000
+	$(BIN)/python -m twip_fmu.simulate.soak --steps 1000000 --cycles 1000
 
 clean:
 	rm -rf dist out build .pytest_cache

@@ -5,9 +5,9 @@ import sys
 if __name__ == "__main__":
     argv = sys.argv[1:]
     if "--native" in argv:
-        from twip_fmu.native.build import main as native_main
+        from twip_fmu.build.native.build import main as native_main
 
         raise SystemExit(native_main([a for a in argv if a != "--native"]))
-    from twip_fmu.build import main
+    from twip_fmu.build.fmu import main
 
     raise SystemExit(main(argv))

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from fmpy import extract, simulate_fmu
 
-from twip_fmu.build import build_fmu
+from twip_fmu.build.fmu import build_fmu
 
 STEP = 1e-3
 LONG, SHORT = 2.05, 0.05

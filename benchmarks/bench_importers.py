@@ -2,7 +2,7 @@
 
 Two figures per host, each the minimum over ``--repeats`` runs, all in one process and one run:
 
-* "recorded": the adapter of ``twip_fmu.importers`` end to end: load (unzip) the FMU, instantiate,
+* "recorded": the adapter of ``twip_fmu.simulate.importers`` end to end: load (unzip) the FMU, instantiate,
   initialize, 2500 steps reading all 12 Real outputs after every step, free. For the Ecos runner
   it is the child process's whole life plus packing the SSP it runs and reading its CSV.
 * "steps only": the same host stepping to 2.5 s without reading anything per step
@@ -22,8 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from twip_fmu.build import build_fmu
-from twip_fmu.importers import (
+from twip_fmu.build.fmu import build_fmu
+from twip_fmu.build.ssp import COMPONENT, build_ssp
+from twip_fmu.io.ssv import write_ssv
+from twip_fmu.model.variables import VALUE_REFERENCE
+from twip_fmu.simulate.importers import (
     REAL_OUTPUTS,
     Result,
     Run,
@@ -34,9 +37,6 @@ from twip_fmu.importers import (
     run_fmpy,
     run_libcosim,
 )
-from twip_fmu.ssp import COMPONENT, build_ssp
-from twip_fmu.ssv import write_ssv
-from twip_fmu.variables import VALUE_REFERENCE
 
 TILT = Run(2.5, 1e-3, starts={"phi": 1e-4})
 

@@ -30,10 +30,10 @@ from pathlib import Path
 from bench_fmpy import LONG, SHORT, STEP, per_step
 from fmpy import extract, read_model_description
 
-from twip_fmu.build import build_fmu
-from twip_fmu.importers import host_python_environment
-from twip_fmu.native.build import C_DIR, build_native_fmu
-from twip_fmu.variables import VALUE_REFERENCE, VARIABLES
+from twip_fmu.build.fmu import build_fmu
+from twip_fmu.build.native.build import C_DIR, build_native_fmu
+from twip_fmu.model.variables import VALUE_REFERENCE, VARIABLES
+from twip_fmu.simulate.importers import host_python_environment
 
 HOST_SOURCE = Path(__file__).with_name("host_loop.c")
 HOST_STEPS = round(LONG / STEP)

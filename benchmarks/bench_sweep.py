@@ -5,7 +5,7 @@ The sweep is ``scenarios/sweeps/tilt_monte_carlo.toml`` cut to 200 runs (the pap
 
 * a plain loop in a fresh process: one fmpy instance, ``reset`` and ``simulate_fmu`` per case,
   the same metric functions on each result; nothing of the sweep machinery;
-* ``twip_fmu.sweep.run_sweep`` on a ``LocalCluster`` of 1 worker, and of 2 workers;
+* ``twip_fmu.sweep.core.run_sweep`` on a ``LocalCluster`` of 1 worker, and of 2 workers;
 * the plain loop as one Dask task on the 1-worker cluster: what running inside a worker process
   costs by itself (its event loop's threads, its larger heap), apart from the sweep's code;
 * the machine's own ceiling for two processes: the plain loop split over two fresh processes
@@ -39,8 +39,8 @@ from typing import TYPE_CHECKING, Any
 
 from fmpy import extract, instantiate_fmu, read_model_description, simulate_fmu
 
-from twip_fmu.build import build_fmu
-from twip_fmu.sweep import (
+from twip_fmu.build.fmu import build_fmu
+from twip_fmu.sweep.core import (
     SWEEP_DIR,
     Case,
     RunOutput,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from twip_fmu.build import build_fmu
+from twip_fmu.build.fmu import build_fmu
 
 #: Set by tests/test_native.py's sanitizer test for the child pytest it starts: the path of an
 #: AddressSanitizer build of the native FMU, used instead of building one.
@@ -22,7 +22,7 @@ def fmu_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def controller_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The LQR controller FMU with its default design (Table 1, default weights)."""
-    from twip_fmu.control import build_controller_fmu
+    from twip_fmu.control.lqr import build_controller_fmu
 
     return build_controller_fmu(tmp_path_factory.mktemp("controller") / "TWIP_LQR.fmu")
 
@@ -36,7 +36,7 @@ def unzipped(fmu_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="session")
 def native_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from twip_fmu.native.build import MODEL_IDENTIFIER, build_native_fmu
+    from twip_fmu.build.native.build import MODEL_IDENTIFIER, build_native_fmu
 
     if SANITIZED:
         return Path(SANITIZED)

@@ -13,7 +13,7 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
 )
 
-from twip_fmu.variables import VALUE_REFERENCE
+from twip_fmu.model.variables import VALUE_REFERENCE
 
 VR = VALUE_REFERENCE
 FMI2_OK, FMI2_DISCARD, FMI2_ERROR = 0, 2, 3

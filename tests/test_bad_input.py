@@ -1,7 +1,7 @@
 """Bad input never crashes the host: it is rejected, logged with the variable and valid range.
 
 pythonfmu maps every Python exception to fmi2Fatal, so the slave reports a rejected value by an
-fmi2Error log message and refuses the next doStep with fmi2Discard (see twip_fmu/slave.py).
+fmi2Error log message and refuses the next doStep with fmi2Discard (see twip_fmu/fmu/plant.py).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from harness import FMI2_DISCARD, VR, Harness
 
-from twip_fmu.physics import TABLE1
+from twip_fmu.model.physics import TABLE1
 
 
 @pytest.fixture

@@ -8,8 +8,8 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from twip_fmu.build import main
-from twip_fmu.ssv import read_ssv
+from twip_fmu.build.fmu import main
+from twip_fmu.io.ssv import read_ssv
 
 PARAMS = Path(__file__).resolve().parents[1] / "scenarios" / "params"
 

@@ -5,7 +5,7 @@ a child process (this file run as a script), so that a crash of the host would s
 exit code instead of taking pytest down; the child prints what it saw as one JSON line and the
 test asserts on that.
 
-The FMU's contract (README "Bad input", twip_fmu/slave.py): a rejected call is logged as
+The FMU's contract (README "Bad input", twip_fmu/fmu/plant.py): a rejected call is logged as
 ``fmi2Error`` and the next ``doStep`` returns ``fmi2Discard`` with the reason; pythonfmu turns a
 Python exception into ``fmi2Fatal``, so the slave must never raise.
 """
@@ -252,7 +252,7 @@ def _child(name: str, unzipped: str) -> None:
     SEQUENCES[name](host)
     print(json.dumps({"calls": host.calls, "values": host.values}), flush=True)
     # The child then exits normally, through the interpreter's shutdown and the C exit handlers,
-    # where pythonfmu 0.7.0's own teardown used to corrupt the heap (twip_fmu/exit_guard.py):
+    # where pythonfmu 0.7.0's own teardown used to corrupt the heap (twip_fmu/fmu/exit_guard.py):
     # its exit code covers that too.
 
 

@@ -1,14 +1,14 @@
 """The closed loop as one SSP package: plant and LQR controller run by libcosim and by Ecos.
 
 The case is the shipped balance recovery (scenarios/closed_loop/balance_recovery.toml: phi0 =
-0.1 rad, 5 s at 1 ms, the default design for Table 1). Reference: twip_fmu.cosim's fmpy master
+0.1 rad, 5 s at 1 ms, the default design for Table 1). Reference: twip_fmu.simulate.cosim's fmpy master
 on the same two FMUs. The controller delays its command by one communication step, so a Jacobi
 master (libcosim, Ecos) and fmpy's compute the same sequence: every plant state and command
 must agree to 1e-9 at every communication point, and the robot must settle.
 
 libcosim runs in this process. It keeps the pythonfmu libraries it loaded mapped until the
 process exits, which used to make pythonfmu's exit-time defect abort the test session after
-every test had passed (twip_fmu/exit_guard.py; tests/test_exit.py).
+every test had passed (twip_fmu/fmu/exit_guard.py; tests/test_exit.py).
 """
 
 from __future__ import annotations
@@ -21,28 +21,7 @@ import numpy as np
 import pytest
 from lxml import etree
 
-from twip_fmu.control import (
-    PHI_SETTLED,
-    LqrDesign,
-    Weights,
-    design_lqr,
-    settling_time,
-)
-from twip_fmu.controller_variables import (
-    COMMANDS,
-    CONTROLLER_VARIABLES,
-    DEFAULT_TAU_MAX,
-    MEASURED,
-)
-from twip_fmu.cosim import CLOSED_LOOP_DIR, ClosedLoop, ClosedLoopScenario, load_closed_loop
-from twip_fmu.importers import (
-    Result,
-    Run,
-    run_ecos_closed_loop,
-    run_libcosim_closed_loop,
-)
-from twip_fmu.linearize import parameters_from
-from twip_fmu.ssp import (
+from twip_fmu.build.ssp import (
     COMPONENT,
     CONTROLLER_COMPONENT,
     CONTROLLER_RESOURCE,
@@ -53,8 +32,34 @@ from twip_fmu.ssp import (
     build_closed_loop_ssp,
     controller_set_resource,
 )
-from twip_fmu.ssv import SSC_NS, read_ssv
-from twip_fmu.variables import BASE_UNITS, VARIABLES, Variable
+from twip_fmu.control.lqr import (
+    PHI_SETTLED,
+    LqrDesign,
+    Weights,
+    design_lqr,
+    settling_time,
+)
+from twip_fmu.io.ssv import SSC_NS, read_ssv
+from twip_fmu.model.controller_variables import (
+    COMMANDS,
+    CONTROLLER_VARIABLES,
+    DEFAULT_TAU_MAX,
+    MEASURED,
+)
+from twip_fmu.model.variables import BASE_UNITS, VARIABLES, Variable
+from twip_fmu.simulate.cosim import (
+    CLOSED_LOOP_DIR,
+    ClosedLoop,
+    ClosedLoopScenario,
+    load_closed_loop,
+)
+from twip_fmu.simulate.importers import (
+    Result,
+    Run,
+    run_ecos_closed_loop,
+    run_libcosim_closed_loop,
+)
+from twip_fmu.symbolic.linearize import parameters_from
 
 PARAMS = Path(__file__).resolve().parents[1] / "scenarios" / "params"
 SCENARIO = load_closed_loop(CLOSED_LOOP_DIR / "balance_recovery.toml")

@@ -15,18 +15,18 @@ import pytest
 import scipy.linalg
 import sympy as sp
 
-from twip_fmu import derivation as dv
-from twip_fmu import linearize as lin
-from twip_fmu.control import (
+from twip_fmu.control.lqr import (
     PHI_SETTLED,
     Weights,
     design_lqr,
     settling_time,
 )
-from twip_fmu.controller_slave import Law, wheel_torques
-from twip_fmu.controller_variables import GAINS
-from twip_fmu.physics import TABLE1, Coefficients, Parameters, derivatives
-from twip_fmu.ssv import read_ssv
+from twip_fmu.fmu.controller import Law, wheel_torques
+from twip_fmu.io.ssv import read_ssv
+from twip_fmu.model.controller_variables import GAINS
+from twip_fmu.model.physics import TABLE1, Coefficients, Parameters, derivatives
+from twip_fmu.symbolic import derivation as dv
+from twip_fmu.symbolic import linearize as lin
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 HEAVY = lin.parameters_from(read_ssv(SCENARIOS / "params" / "heavy_payload.ssv"))

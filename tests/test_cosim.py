@@ -1,6 +1,6 @@
 """The controller FMU and the closed loop: plant and controller FMUs co-simulated with fmpy.
 
-The design's prediction for the balance test (stated in twip_fmu/control.py): the linear plant
+The design's prediction for the balance test (stated in twip_fmu/control/lqr.py): the linear plant
 under the same sampled controller (``LqrDesign.predict``) settles from phi0 = 0.1 rad at t_lin,
 and the sampled loop's modes bound that by ``LqrDesign.settling_envelope``. The nonlinear loop
 through the two FMUs must settle within that bound, and within 1 % of t_lin.
@@ -19,19 +19,17 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.validation import validate_fmu
 
-from twip_fmu.control import (
-    CONTROLLER_MODULES,
-    design_lqr,
-    settling_time,
-)
-from twip_fmu.controller_slave import Law, wheel_torques
-from twip_fmu.controller_variables import (
+from twip_fmu.build.fmu import bundled_files
+from twip_fmu.control.lqr import design_lqr, settling_time
+from twip_fmu.fmu.controller import Law, wheel_torques
+from twip_fmu.model.controller_variables import (
     CONTROLLER_VALUE_REFERENCE,
     CONTROLLER_VARIABLES,
     MEASURED,
     REFERENCES,
 )
-from twip_fmu.cosim import (
+from twip_fmu.model.physics import Coefficients, accelerations
+from twip_fmu.simulate.cosim import (
     CLOSED_LOOP_DIR,
     ClosedLoop,
     ClosedLoopScenarioError,
@@ -40,7 +38,6 @@ from twip_fmu.cosim import (
     recovered,
     run_closed_loop,
 )
-from twip_fmu.physics import Coefficients, accelerations
 
 VR = CONTROLLER_VALUE_REFERENCE
 FMI2_DISCARD, FMI2_ERROR = 2, 3
@@ -91,14 +88,16 @@ def test_controller_model_description_comes_from_the_table_and_design(
     assert all(not u.dependencies for u in md.outputs)
 
 
-def test_controller_fmu_runs_on_the_standard_library_only() -> None:
-    """The bundled modules import nothing the importing host may lack (numpy, scipy, sympy)."""
+def test_bundled_packages_run_on_the_standard_library_only() -> None:
+    """What the Python FMUs bundle imports nothing the importing host may lack: the standard
+    library, pythonfmu and the bundle itself (relative imports) only."""
     import ast
     import sys
 
-    package = Path(__file__).resolve().parent.parent / "twip_fmu"
-    for module in CONTROLLER_MODULES:
-        tree = ast.parse((package / module).read_text(encoding="utf-8"))
+    files = bundled_files()
+    assert {f.parent.name for f in files} == {"model", "fmu"}
+    for path in files:
+        tree = ast.parse(path.read_text(encoding="utf-8"))
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom) and node.level == 0:
                 names = [node.module or ""]
@@ -109,7 +108,7 @@ def test_controller_fmu_runs_on_the_standard_library_only() -> None:
             for name in names:
                 top = name.split(".")[0]
                 assert top in sys.stdlib_module_names or top in ("__future__", "pythonfmu"), \
-                    f"{module} imports {name}"
+                    f"{path.name} imports {name}"
 
 
 class Harness:
@@ -351,7 +350,7 @@ def test_closed_loop_command_reports_missing_fmus(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     import argparse
 
-    from twip_fmu import cosim
+    from twip_fmu.simulate import cosim
 
     parser = argparse.ArgumentParser()
     cosim.add_parser(parser.add_subparsers(dest="command"))

@@ -1,4 +1,4 @@
-"""Processes that ran the pythonfmu FMUs exit cleanly (twip_fmu/exit_guard.py).
+"""Processes that ran the pythonfmu FMUs exit cleanly (twip_fmu/fmu/exit_guard.py).
 
 pythonfmu 0.7.0's binary decrements a reference count inside a block that glibc's exit handlers
 have already freed. The control is a plain pythonfmu FMU (no twip-fmu code in it), built here:
@@ -85,7 +85,7 @@ def test_project_fmus_exit_without_touching_freed_memory(fmu_path: Path, control
                                                           tmp_path: Path) -> None:
     status, stderr, memcheck = _run(f"""
         from fmpy import simulate_fmu
-        from twip_fmu.cosim import cosimulate
+        from twip_fmu.simulate.cosim import cosimulate
         r = simulate_fmu({str(fmu_path)!r}, stop_time=0.01, output_interval=0.001)
         c = cosimulate({str(fmu_path)!r}, {str(controller_fmu)!r}, stop_time=0.01, step=0.001,
                        plant_starts={{"phi": 0.1}})
@@ -99,13 +99,13 @@ def test_project_fmus_exit_without_touching_freed_memory(fmu_path: Path, control
 
 def test_libcosim_then_fmpy_closed_loop_exits_normally(fmu_path: Path, controller_fmu: Path,
                                                        tmp_path: Path) -> None:
-    from twip_fmu.ssp import build_closed_loop_ssp
+    from twip_fmu.build.ssp import build_closed_loop_ssp
 
     ssp = build_closed_loop_ssp(fmu_path, controller_fmu, tmp_path / "loop.ssp")
     status, stderr, _ = _run(f"""
         from pathlib import Path
-        from twip_fmu.cosim import cosimulate
-        from twip_fmu.importers import Run, run_libcosim_closed_loop
+        from twip_fmu.simulate.cosim import cosimulate
+        from twip_fmu.simulate.importers import Run, run_libcosim_closed_loop
         host = run_libcosim_closed_loop(Path({str(ssp)!r}), Run(0.5, 1e-3, starts={{"phi": 0.1}}))
         ours = cosimulate({str(fmu_path)!r}, {str(controller_fmu)!r}, stop_time=0.5, step=1e-3,
                           plant_starts={{"phi": 0.1}})
@@ -121,7 +121,7 @@ def test_the_remedy_is_registered_once_per_library(fmu_path: Path, controller_fm
     status, stderr, _ = _run(f"""
         import sys
         from fmpy import simulate_fmu
-        from twip_fmu.cosim import cosimulate
+        from twip_fmu.simulate.cosim import cosimulate
         for _ in range(3):
             simulate_fmu({str(fmu_path)!r}, stop_time=0.01, output_interval=0.001)
         cosimulate({str(fmu_path)!r}, {str(controller_fmu)!r}, stop_time=0.01, step=0.001)

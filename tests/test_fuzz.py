@@ -17,8 +17,8 @@ from harness import FMI2_ERROR, FMI2_OK, VR, Harness
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from twip_fmu.physics import Parameters
-from twip_fmu.variables import BY_NAME, VARIABLES
+from twip_fmu.model.physics import Parameters
+from twip_fmu.model.variables import BY_NAME, VARIABLES
 
 SPECIAL = [0.0, -0.0, -1.0, 1e-300, 1e300, -1e300, math.nan, math.inf, -math.inf]
 REAL_NAMES = [v.name for v in VARIABLES if v.type == "Real"]
@@ -67,7 +67,7 @@ def apply(h: Harness, model: Model, op: tuple, native: bool = False) -> None:  #
     """Perform ``op`` on the FMU and check it against the model.
 
     The native FMU returns fmi2Error from the refused call itself; the pythonfmu FMU can only
-    log the error and refuse the next step (see twip_fmu/slave.py).
+    log the error and refuse the next step (see twip_fmu/fmu/plant.py).
     """
     errors_before = len(h.errors())
     kind = op[0]

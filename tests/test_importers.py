@@ -19,7 +19,12 @@ import numpy as np
 import pytest
 from lxml import etree
 
-from twip_fmu.importers import (
+from twip_fmu.build.ssp import COMPONENT, FMU_RESOURCE, SSD_FILE, SSD_NS, build_ssp
+from twip_fmu.fmu.plant import DEFAULT_TOLERANCE
+from twip_fmu.io.ssv import SSC_NS, SsvError, parameters_from_values, read_ssv, write_ssv
+from twip_fmu.model.physics import STATE_NAMES, TABLE1, Coefficients, Parameters
+from twip_fmu.model.variables import BASE_UNITS, VARIABLES
+from twip_fmu.simulate.importers import (
     REAL_OUTPUTS,
     ImporterError,
     Result,
@@ -32,12 +37,7 @@ from twip_fmu.importers import (
     run_fmpy,
     run_libcosim,
 )
-from twip_fmu.physics import STATE_NAMES, TABLE1, Coefficients, Parameters
-from twip_fmu.reference import Reference, initial_state, simulate_reference
-from twip_fmu.slave import DEFAULT_TOLERANCE
-from twip_fmu.ssp import COMPONENT, FMU_RESOURCE, SSD_FILE, SSD_NS, build_ssp
-from twip_fmu.ssv import SSC_NS, SsvError, parameters_from_values, read_ssv, write_ssv
-from twip_fmu.variables import BASE_UNITS, VARIABLES
+from twip_fmu.simulate.reference import Reference, initial_state, simulate_reference
 
 PARAMS = Path(__file__).resolve().parents[1] / "scenarios" / "params"
 PHI0 = 1e-4

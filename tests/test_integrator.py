@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 from scipy.integrate import DOP853
 
-from twip_fmu import _dop853
-from twip_fmu.codegen_dop853 import TARGET, generate
-from twip_fmu.integrator import Dop853
-from twip_fmu.physics import TABLE1, Coefficients, derivatives
+from twip_fmu.build.codegen_dop853 import TARGET, generate
+from twip_fmu.model import _dop853
+from twip_fmu.model.integrator import Dop853
+from twip_fmu.model.physics import TABLE1, Coefficients, derivatives
 
 
 def test_generated_module_is_current() -> None:
     assert TARGET.read_text(encoding="utf-8") == generate(), (
-        "run: python -m twip_fmu.codegen_dop853"
+        "run: python -m twip_fmu.build.codegen_dop853"
     )
 
 

@@ -1,8 +1,8 @@
-"""The native FMU (twip_fmu.native): validated, cross-checked, its state, bad input, sanitizers.
+"""The native FMU (twip_fmu.build.native): validated, cross-checked, its state, bad input, sanitizers.
 
 Cross-checks: Co-Simulation through fmpy and Model Exchange through fmpy's CVode against the
 Python FMU (dist/TWIP.fmu, built by the session fixture ``fmu_path``) and against
-``twip_fmu.reference`` (scipy's DOP853 at rtol 1e-12), on the paper's tilt test and on torque
+``twip_fmu.simulate.reference`` (scipy's DOP853 at rtol 1e-12), on the paper's tilt test and on torque
 scenarios, to 1e-9; Co-Simulation also through two hosts without Python: Ecos's command-line
 runner and benchmarks/host_loop.c.
 
@@ -42,13 +42,20 @@ from harness import Harness
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from twip_fmu.native.build import C_DIR, FLOOR_IDENTIFIER, MODEL_IDENTIFIER, build_native_fmu
-from twip_fmu.native.model_description import DERIVATIVE_VR, DERIVATIVES
-from twip_fmu.physics import STATE_NAMES, TABLE1, Coefficients, derivatives, energy, wheel_angles
-from twip_fmu.reference import Reference, simulate_reference
-from twip_fmu.scenario import SCENARIO_DIR, input_schedule, load_scenario
-from twip_fmu.slave import DEFAULT_TOLERANCE
-from twip_fmu.variables import VALUE_REFERENCE, VARIABLES
+from twip_fmu.build.native.build import C_DIR, FLOOR_IDENTIFIER, MODEL_IDENTIFIER, build_native_fmu
+from twip_fmu.build.native.model_description import DERIVATIVE_VR, DERIVATIVES
+from twip_fmu.fmu.plant import DEFAULT_TOLERANCE
+from twip_fmu.model.physics import (
+    STATE_NAMES,
+    TABLE1,
+    Coefficients,
+    derivatives,
+    energy,
+    wheel_angles,
+)
+from twip_fmu.model.variables import VALUE_REFERENCE, VARIABLES
+from twip_fmu.simulate.reference import Reference, simulate_reference
+from twip_fmu.simulate.scenario import SCENARIO_DIR, input_schedule, load_scenario
 
 VR = VALUE_REFERENCE
 FMI2_OK, FMI2_WARNING, FMI2_DISCARD, FMI2_ERROR = 0, 1, 2, 3
@@ -223,7 +230,7 @@ def test_binaries_and_sources_are_inside(native_fmu: Path) -> None:
 
 
 def test_guid_is_a_hash_of_the_sources() -> None:
-    from twip_fmu.native.build import generate_sources
+    from twip_fmu.build.native.build import generate_sources
 
     guid, files = generate_sources()
     assert generate_sources() == (guid, files)
@@ -524,7 +531,7 @@ def test_cs_two_instances_stay_independent(native_unzipped: Path) -> None:
 def test_ecos_runner_without_python(native_fmu: Path, tmp_path: Path) -> None:
     """Ecos's command-line runner (a C++ program, no Python) simulates the native FMU with no
     libpython preloaded, and prints what fmpy computes (six decimals: the runner's %f)."""
-    from twip_fmu.importers import (
+    from twip_fmu.simulate.importers import (
         ImporterError,
         Run,
         ecos_executable,
@@ -872,7 +879,7 @@ def _sanitizer_runtime(name: str) -> str:
 @pytest.mark.skipif(bool(SANITIZED), reason="already the sanitized run")
 def test_sanitizers(native_fmu: Path, tmp_path: Path) -> None:
     """The API tests of this module, in a child pytest, on an ASan + UBSan build of sources/."""
-    from twip_fmu.native.build import compile_binary
+    from twip_fmu.build.native.build import compile_binary
 
     libasan = _sanitizer_runtime("libasan.so")
     unzipped = Path(extract(str(native_fmu), str(tmp_path / "fmu")))
@@ -901,8 +908,8 @@ def test_sanitizers(native_fmu: Path, tmp_path: Path) -> None:
 def test_build_time_parameters_reach_xml_and_c(tmp_path: Path) -> None:
     """`build_fmu.py --native --params FILE.ssv`: the set's values are the XML's start values and
     the C code's defaults, and the physics follows them."""
-    from twip_fmu.native.build import main
-    from twip_fmu.ssv import read_ssv
+    from twip_fmu.build.native.build import main
+    from twip_fmu.io.ssv import read_ssv
 
     ssv = Path(__file__).resolve().parents[1] / "scenarios" / "params" / "heavy_payload.ssv"
     path = tmp_path / "heavy.fmu"

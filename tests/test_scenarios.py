@@ -15,10 +15,11 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.util import read_csv
 
-from twip_fmu import cli
-from twip_fmu.physics import TABLE1, Coefficients
-from twip_fmu.reference import initial_state, simulate_reference
-from twip_fmu.scenario import (
+from twip_fmu.cli import main as cli
+from twip_fmu.io.ssv import read_ssv, write_ssv
+from twip_fmu.model.physics import TABLE1, Coefficients
+from twip_fmu.simulate.reference import initial_state, simulate_reference
+from twip_fmu.simulate.scenario import (
     HYPOTHESIS_HORIZON,
     SCENARIO_DIR,
     SHIPPED,
@@ -36,7 +37,6 @@ from twip_fmu.scenario import (
     run_scenario,
     scenario_files,
 )
-from twip_fmu.ssv import read_ssv, write_ssv
 
 TABLE1_SSV = SCENARIO_DIR / "params" / "table1.ssv"
 
@@ -238,7 +238,7 @@ def test_cli_ssv_write_and_build_delegate(tmp_path: Path, monkeypatch: pytest.Mo
     assert cli.main(["ssv-write", str(path)]) == 0
     assert read_ssv(path) == read_ssv(TABLE1_SSV)
     seen: list[list[str]] = []
-    monkeypatch.setattr("twip_fmu.build.main", lambda argv: seen.append(list(argv)) or 0)
+    monkeypatch.setattr("twip_fmu.build.fmu.main", lambda argv: seen.append(list(argv)) or 0)
     assert cli.main(["build", "-o", "x.fmu", "--params", str(path)]) == 0
     assert seen == [["-o", "x.fmu", "--params", str(path)]]
 
@@ -318,7 +318,7 @@ def test_stop_time_must_be_a_multiple_of_the_step(tmp_path: Path) -> None:
 
 
 def test_hypothesis_terms_are_checked_and_parsed_safely() -> None:
-    from twip_fmu.scenario import _hypothesis_model
+    from twip_fmu.simulate.scenario import _hypothesis_model
 
     def model(term: str, coefficient: str) -> object:
         h = Hypothesis("h", (TermChange(28, term, coefficient),))
@@ -330,7 +330,7 @@ def test_hypothesis_terms_are_checked_and_parsed_safely() -> None:
         model("x_ddot", "__import__('os').system('true')")
     # An unchanged coefficient gives the FMU's equations back.
     acc = model("x_ddot", "-(m_B + 3*m_W)")
-    from twip_fmu.physics import accelerations
+    from twip_fmu.model.physics import accelerations
 
     expected = accelerations(Coefficients.of(TABLE1), 0.3, 0.1, 0.2, -0.4, 0.5, 0.7)
     np.testing.assert_allclose(acc(0.0, 0.3, (0.1, 0.2, -0.4), (0.5, 0.7)), expected,
@@ -338,7 +338,7 @@ def test_hypothesis_terms_are_checked_and_parsed_safely() -> None:
 
 
 def test_a_bad_parameter_file_in_a_scenario_raises_ssv_error(tmp_path: Path) -> None:
-    from twip_fmu.ssv import SsvError
+    from twip_fmu.io.ssv import SsvError
 
     (tmp_path / "bad.ssv").write_text("<ssv:ParameterSet")
     path = _write(tmp_path, 'parameters = "bad.ssv"\n')

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from harness import VR
 
-from twip_fmu.soak import cycles, exact_yaw, soak
+from twip_fmu.simulate.soak import cycles, exact_yaw, soak
 
 
 def test_soak_keeps_memory_flat_and_matches_the_closed_form(unzipped: Path) -> None:

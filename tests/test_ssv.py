@@ -15,8 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from twip_fmu.physics import TABLE1, Parameters
-from twip_fmu.ssv import (
+from twip_fmu.io.ssv import (
     BUILTIN_UNITS,
     SETTABLE,
     SSC_NS,
@@ -26,7 +25,8 @@ from twip_fmu.ssv import (
     read_ssv,
     write_ssv,
 )
-from twip_fmu.variables import BASE_UNITS, BY_NAME, INPUTS, PARAMETERS, STATES, Variable
+from twip_fmu.model.physics import TABLE1, Parameters
+from twip_fmu.model.variables import BASE_UNITS, BY_NAME, INPUTS, PARAMETERS, STATES, Variable
 
 PARAMS_DIR = Path(__file__).resolve().parents[1] / "scenarios" / "params"
 TABLE1_VALUES = asdict(TABLE1)

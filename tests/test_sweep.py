@@ -20,15 +20,15 @@ import numpy as np
 import pytest
 from distributed import Client
 
-from twip_fmu import sweep as sw
-from twip_fmu.control import design_lqr
-from twip_fmu.controller_variables import DEFAULT_TAU_MAX
-from twip_fmu.cosim import CLOSED_LOOP_DIR, ClosedLoopScenario, cosimulate
-from twip_fmu.physics import TABLE1
-from twip_fmu.reference import initial_state, simulate_reference
-from twip_fmu.scenario import SCENARIO_DIR, run_scenario
-from twip_fmu.ssv import read_ssv
-from twip_fmu.sweep import (
+from twip_fmu.control.lqr import design_lqr
+from twip_fmu.io.ssv import read_ssv
+from twip_fmu.model.controller_variables import DEFAULT_TAU_MAX
+from twip_fmu.model.physics import TABLE1
+from twip_fmu.simulate.cosim import CLOSED_LOOP_DIR, ClosedLoopScenario, cosimulate
+from twip_fmu.simulate.reference import initial_state, simulate_reference
+from twip_fmu.simulate.scenario import SCENARIO_DIR, run_scenario
+from twip_fmu.sweep import core as sw
+from twip_fmu.sweep.core import (
     METRICS,
     SWEEP_DIR,
     RunOutput,
@@ -625,7 +625,7 @@ def test_command_line_closed_loop_sweep(fmu_path: Path, controller_fmu: Path, tm
 
 
 def test_metrics_registry_follows_the_variable_table() -> None:
-    from twip_fmu.variables import INPUTS, OUTPUTS
+    from twip_fmu.model.variables import INPUTS, OUTPUTS
 
     for v in (*INPUTS, *OUTPUTS):
         if v.type == "Real":

@@ -5,7 +5,7 @@ from __future__ import annotations
 import html
 from pathlib import Path
 
-from .variables import VARIABLES
+from twip_fmu.model.variables import VARIABLES
 
 
 def _start(var_start: float | bool, initial: str | None) -> str:
@@ -85,8 +85,10 @@ GENERATED_PAGES: dict[str, tuple[str, ...]] = {
 
 def generated_blocks() -> dict[str, str]:
     """Every generated block's current content, by block name."""
-    from .control import controller_variable_table_markdown
-    from .paper import comparison_markdown  # sympy: only when the pages are regenerated
+    from twip_fmu.control.lqr import controller_variable_table_markdown
+    from twip_fmu.paper.claims import (
+        comparison_markdown,  # sympy: only when the pages are regenerated
+    )
 
     return {
         "variables": variable_table_markdown(),

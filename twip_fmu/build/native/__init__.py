@@ -1,0 +1,43 @@
+"""The native TWIP FMU: C generated from the derivation, FMI 2.0 Co-Simulation and Model Exchange.
+
+``python -m twip_fmu.build.native.build`` (or ``build.build_native_fmu(path)``) writes
+``dist/TWIP_native.fmu``: a binary for linux64 (and win64 when gcc-mingw-w64 is installed) and
+the C sources, for hosts that have no Python. Its variables, names, units, value references and
+sign conventions are those of ``dist/TWIP.fmu``; the state derivatives ``der(x)`` ... ``der(Y)``
+(Model Exchange) follow them, value references 23 to 30.
+
+Where the code comes from
+-------------------------
+* ``codegen``: the equations of motion (``twip_fmu.symbolic.derivation.accelerations()``), the energy and
+  the wheel angles become C through sympy's C99 printer, their parameter-only coefficients
+  computed once per parameter set; the variable table becomes a C table; DOP853's step and dense
+  output are unrolled from scipy's tableau in the same order of operations as the Python FMU's.
+* ``c/``: hand-written and physics-free: ``twip_fmi2.c`` (the FMI functions), ``twip_solver.c``
+  (a port of ``twip_fmu.model.integrator.Dop853``: PI step control, stepping ahead with dense output,
+  restart on an input change, Illinois location of the fall), and the FMI 2.0 headers of
+  modelica/fmi-standard v2.0.5 (BSD 2-clause, ``c/LICENSE-fmi-standard.txt``).
+* ``model_description``: ``twip_fmu.build.model_description.build_model_description`` with Model
+  Exchange added (derivatives, ``ModelStructure/Derivatives``, one event indicator).
+
+Contract
+--------
+Co-Simulation is the Python FMU's step contract (README, "Step contract"): inputs held over a
+step, DOP853 at the ``fmi2SetupExperiment`` tolerance (else 1e-10), the fall located to ~1e-13 s,
+then ``phi = +-pi/2`` exactly, speeds 0, ``fallen`` true and the states frozen until
+``fmi2Reset``. Same tolerance, same steps: the two FMUs agree to ~1e-13. Model Exchange gives the
+importer's integrator the derivatives and the event indicator ``pi/2 - |phi|`` (1 once fallen);
+``fmi2NewDiscreteStates`` at its zero rests the body on the ground as above.
+
+Differences from the pythonfmu FMU, all where pythonfmu cannot do better:
+
+* a rejected value (out of range, non-finite, a fixed parameter or a state after
+  initialization, a calculated output, an unknown value reference) makes ``fmi2SetReal`` return
+  ``fmi2Error`` at once, with the Python FMU's message word for word; the value is not applied
+  and every later ``fmi2DoStep`` returns ``fmi2Error`` with that reason, until ``fmi2Reset`` or
+  ``fmi2SetFMUstate`` with a state saved before. (pythonfmu can only log and return ``fmi2OK``;
+  its next step returns ``fmi2Discard``.) A refused ``fmi2DoStep`` argument (step size, wrong
+  communication point, wrong phase) returns ``fmi2Discard`` and changes nothing, as in Python;
+* errors and warnings reach the logger even with ``loggingOn = fmi2False``;
+* the FMU state is the whole instance as plain data, solver internals included; serialized, it
+  carries the FMU's GUID and is accepted only by the same build.
+"""

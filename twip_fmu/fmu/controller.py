@@ -1,0 +1,137 @@
+"""The LQR balancing controller: its control law (pure) and its pythonfmu slave ``TWIP_LQR``.
+
+Control law
+-----------
+State feedback on the errors from the references, in the plant's decoupled inputs
+``tau_sum = tau_L + tau_R`` (forward and tilt) and ``tau_diff = tau_R - tau_L`` (yaw)::
+
+    tau_sum  = -(K_x (x - x_ref) + K_phi phi + K_x_dot (x_dot - v_ref) + K_phi_dot phi_dot)
+    tau_diff = -(K_psi (psi - psi_ref) + K_psi_dot psi_dot)
+
+With ``track_speed`` the position term is dropped (``x``, ``x_ref`` ignored) and the law tracks
+``v_ref``. Saturation: ``|tau_sum|`` is limited to ``2 tau_max`` first, then ``|tau_diff|`` to
+what is left, ``2 tau_max - |tau_sum|``, so both wheels stay within ``+-tau_max`` and the yaw
+command yields before the balance command does. The gains come from ``twip_fmu.control.lqr`` (LQR).
+
+Step contract
+-------------
+The controller is a sampled state feedback with one communication step of computation delay,
+like a digital controller that computes while the last command is applied: ``doStep(t, h)``
+reads the inputs set before it (the measurements and references at ``t``), computes the
+command, and outputs it at ``t + h``; the outputs change only in ``doStep`` (no direct
+feedthrough, as the model description's ``ModelStructure`` declares). At
+``exitInitializationMode`` the first command is computed from the inputs set during
+initialization, so a master that sets the plant's initial states there starts with the right
+torque. The result is the same whatever order a master steps the FMUs in (Jacobi or
+Gauss-Seidel).
+
+Errors
+------
+As in the plant's slave (``twip_fmu.fmu.plant``), nothing raises (pythonfmu would turn it into
+``fmi2Fatal``): a rejected value (a non-finite measurement or reference, a tilt beyond +-pi/2, a
+``tau_max <= 0``, a parameter set after initialization, an output set) is not applied, an
+``fmi2Error`` message naming the variable and its valid range is logged, and every following
+``doStep`` returns ``fmi2Discard`` with that message until ``fmi2Reset``: a controller must not
+keep commanding torques from a measurement it could not use.
+
+This module is bundled inside the controller FMU and imports only the standard library,
+pythonfmu and its sibling modules.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import NamedTuple
+
+from ..model.controller_variables import (
+    COMMANDS,
+    CONTROLLER_VALUE_REFERENCE,
+    CONTROLLER_VARIABLES,
+    GAINS,
+    MEASURED,
+    REFERENCES,
+)
+from .table_slave import TableSlave
+
+
+class Law(NamedTuple):
+    """The controller's parameters: gains (names of ``controller_variables.GAINS``), limit, mode."""
+
+    K_x: float
+    K_phi: float
+    K_x_dot: float
+    K_phi_dot: float
+    K_psi: float
+    K_psi_dot: float
+    tau_max: float
+    track_speed: bool
+
+
+def wheel_torques(
+    law: Law, measured: Sequence[float], references: Sequence[float]
+) -> tuple[float, float, bool]:
+    """``(tau_L, tau_R, saturated)`` for ``measured = (x, psi, phi, x_dot, psi_dot, phi_dot)`` and
+    ``references = (x_ref, v_ref, psi_ref)``: the law of the module docstring."""
+    x, psi, phi, x_dot, psi_dot, phi_dot = measured
+    x_ref, v_ref, psi_ref = references
+    position_error = 0.0 if law.track_speed else x - x_ref
+    tau_sum = -(law.K_x * position_error + law.K_phi * phi + law.K_x_dot * (x_dot - v_ref)
+                + law.K_phi_dot * phi_dot)
+    tau_diff = -(law.K_psi * (psi - psi_ref) + law.K_psi_dot * psi_dot)
+    limit = 2.0 * law.tau_max
+    saturated = False
+    if abs(tau_sum) > limit:
+        tau_sum, saturated = math.copysign(limit, tau_sum), True
+    room = limit - abs(tau_sum)
+    if abs(tau_diff) > room:
+        tau_diff, saturated = math.copysign(room, tau_diff), True
+    # The clamp only removes the rounding of the half-sums at the limit.
+    tau_max = law.tau_max
+    tau_L = min(max(0.5 * (tau_sum - tau_diff), -tau_max), tau_max)
+    tau_R = min(max(0.5 * (tau_sum + tau_diff), -tau_max), tau_max)
+    return tau_L, tau_R, saturated
+
+
+_VR = CONTROLLER_VALUE_REFERENCE
+_LAW_VR = tuple(_VR[n] for n in (*GAINS, "tau_max", "track_speed"))
+_MEASURED_VR = tuple(_VR[n] for n in MEASURED)
+_REFERENCE_VR = tuple(_VR[n] for n in REFERENCES)
+_TAU_L, _TAU_R = (_VR[n] for n in COMMANDS)
+_SATURATED = _VR["saturated"]
+
+# The class name is the FMU's model identifier, hence not CapWords.
+class TWIP_LQR(TableSlave):
+    author = "twip-fmu"
+    description = (
+        "LQR state-feedback controller for the TWIP plant: balance, position or speed tracking "
+        "and yaw; measured states and references in, saturated wheel torques out"
+    )
+    TABLE = CONTROLLER_VARIABLES
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(**kwargs)
+        self._law = self._read_law()
+
+    def _read_law(self) -> Law:
+        values = self._values
+        return Law._make([*(float(values[vr]) for vr in _LAW_VR[:-1]),
+                          bool(values[_LAW_VR[-1]])])
+
+    def _initialize(self) -> None:
+        self._law = self._read_law()
+        self._command()
+
+    def _step(self, current_time: float, step_size: float) -> bool:
+        self._command()
+        return True
+
+    def _command(self) -> None:
+        """The command from the inputs as they are now, published as the outputs."""
+        values = self._values
+        tau_L, tau_R, saturated = wheel_torques(
+            self._law,
+            [values[vr] for vr in _MEASURED_VR],  # type: ignore[misc]
+            [values[vr] for vr in _REFERENCE_VR],  # type: ignore[misc]
+        )
+        values[_TAU_L], values[_TAU_R], values[_SATURATED] = tau_L, tau_R, saturated

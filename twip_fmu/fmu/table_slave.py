@@ -1,0 +1,227 @@
+"""A pythonfmu slave driven by a variable table: the FMI 2.0 bookkeeping both FMUs share.
+
+``TableSlave`` registers the table in order (position = value reference), loads the start values
+(with the build's ``start_values.json``), follows the co-simulation state machine, rejects bad
+values and calls with a logged reason, and checks every ``doStep``. Subclasses say what a step
+does (``_step``) and what initialization computes (``_initialize``).
+
+pythonfmu turns any Python exception into ``fmi2Fatal`` and discards the Python object, so
+nothing here raises: a rejected value is not applied, an ``fmi2Error`` message naming the
+variable and its valid range is logged, and the instance is marked failed (the first failure is
+kept as the cause), so every following ``doStep`` returns ``fmi2Discard`` until ``fmi2Reset``.
+
+Bundled inside the FMUs: standard library, pythonfmu and sibling modules only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from typing import ClassVar
+
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
+
+from ..model.variables import Variable, load_start_values
+from .exit_guard import guard
+
+# FMI 2.0 co-simulation states of an instance (spec section 4.2.4).
+INSTANTIATED, INITIALIZING, STEPPING, TERMINATED = range(4)
+PHASE_NAME = ("instantiated", "initialization mode", "step mode", "terminated")
+
+#: The longest communication step accepted [s]: it bounds the work of one doStep, so an absurd
+#: step size gets an error instead of hanging the host.
+MAX_STEP_SIZE = 1e4
+
+
+class TableSlave(Fmi2Slave):
+    #: The FMU's variable table, in value-reference order.
+    TABLE: ClassVar[Sequence[Variable]] = ()
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__(**kwargs)
+        # pythonfmu's binary corrupts the heap at process exit unless its global is reset first.
+        guard(self.resources, self.modelName)  # pythonfmu: modelName is the model identifier
+        table = self.TABLE
+        self._values = load_start_values(self.resources, table)
+        self._phase = INSTANTIATED
+        self._failure: str | None = None
+        self._set_time(0.0)
+        self._real_vrs = frozenset(i for i, v in enumerate(table) if v.type == "Real")
+        self._boolean_vrs = frozenset(i for i, v in enumerate(table) if v.type == "Boolean")
+        for vr, var in enumerate(table):
+            kind = Real if var.type == "Real" else Boolean
+            self.register_variable(
+                kind(
+                    var.name,
+                    causality=Fmi2Causality[var.causality],
+                    variability=Fmi2Variability[var.variability],
+                    initial=None if var.initial is None else Fmi2Initial[var.initial],
+                    description=var.description,
+                    getter=lambda vr=vr: self._values[vr],
+                    setter=lambda value, vr=vr: self._set(vr, value),
+                )
+            )
+
+    # -- what subclasses define --------------------------------------------------------------
+
+    def _initialize(self) -> None:
+        """exitInitializationMode: the values are final; prepare the first step."""
+
+    def _step(self, current_time: float, step_size: float) -> bool:
+        """One checked communication step; ``False`` fails it (after logging why)."""
+        raise NotImplementedError
+
+    # -- values ------------------------------------------------------------------------------
+
+    def _reject(self, message: str) -> None:
+        # The first failure is the cause; later refusals follow from it.
+        if self._failure is None:
+            self._failure = message
+        self.log(message, Fmi2Status.error)
+
+    def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category: str | None = None,
+            debug: object = None) -> None:
+        # FMI 2.0 defines the logger's message as a printf format string, and native hosts
+        # (libcosim, Ecos) format it: a "%" from a value or a state would read stray arguments.
+        super().log(msg.replace("%", "%%"), status, category)
+
+    def _settable(self, var: Variable) -> str | None:
+        """Why ``var`` cannot be set in the current phase, or ``None`` if it can."""
+        if var.causality == "input":
+            return None if self._phase != TERMINATED else f"{var.name}: the instance is terminated"
+        if var.causality == "parameter" or var.initial == "exact":
+            if self._phase in (INSTANTIATED, INITIALIZING):
+                return None
+            return (
+                f"{var.name} can only be set before exitInitializationMode "
+                f"(it is {'a fixed parameter' if var.causality == 'parameter' else 'a state'}); "
+                f"the instance is in {PHASE_NAME[self._phase]}"
+            )
+        return f"{var.name} is a calculated output and cannot be set"
+
+    def _set(self, vr: int, value: float | bool, function: str = "setReal") -> None:
+        var = self.TABLE[vr]
+        why = self._settable(var)
+        if why is None:
+            problem = var.check(value)  # type: ignore[arg-type]
+            if problem is None:
+                self._values[vr] = value
+                return
+            why = problem
+        self._reject(f"{function} rejected: {why}")
+
+    def set_real(self, vrs: Iterable[int], values: Iterable[float]) -> None:
+        for vr, value in zip(vrs, values, strict=False):
+            if vr in self._real_vrs:
+                self._set(vr, value)
+            else:
+                self._reject(f"setReal rejected: value reference {vr} is not a Real variable")
+
+    def set_boolean(self, vrs: Iterable[int], values: Iterable[bool]) -> None:
+        for vr, value in zip(vrs, values, strict=False):
+            if vr in self._boolean_vrs:
+                self._set(vr, bool(value), "setBoolean")
+            else:
+                self._reject(f"setBoolean rejected: value reference {vr} is not a Boolean "
+                             "variable")
+
+    def set_integer(self, vrs: Iterable[int], values: Iterable[int]) -> None:
+        for vr in vrs:
+            self._reject(f"setInteger rejected: value reference {vr}: this FMU has no Integer")
+
+    def set_string(self, vrs: Iterable[int], values: Iterable[str]) -> None:
+        for vr in vrs:
+            self._reject(f"setString rejected: value reference {vr}: this FMU has no String")
+
+    def get_real(self, vrs: Iterable[int]) -> list[float]:
+        values = self._values
+        try:
+            if self._real_vrs.issuperset(vrs):
+                return [values[vr] for vr in vrs]  # type: ignore[misc]
+        except TypeError:
+            pass
+        self.log(f"getReal: value references {list(vrs)} include a non-Real variable",
+                 Fmi2Status.error)
+        return [values[vr] if vr in self._real_vrs else 0.0 for vr in vrs]  # type: ignore[misc]
+
+    def get_boolean(self, vrs: Iterable[int]) -> list[bool]:
+        values = self._values
+        if not self._boolean_vrs.issuperset(vrs):
+            self.log(f"getBoolean: value references {list(vrs)} include a non-Boolean variable",
+                     Fmi2Status.error)
+        return [bool(values[vr]) if vr in self._boolean_vrs else False for vr in vrs]
+
+    def get_integer(self, vrs: Iterable[int]) -> list[int]:
+        self.log(f"getInteger: value references {list(vrs)}: this FMU has no Integer",
+                 Fmi2Status.error)
+        return [0 for _ in vrs]
+
+    def get_string(self, vrs: Iterable[int]) -> list[str]:
+        self.log(f"getString: value references {list(vrs)}: this FMU has no String",
+                 Fmi2Status.error)
+        return ["" for _ in vrs]
+
+    # -- life cycle --------------------------------------------------------------------------
+
+    def setup_experiment(
+        self, start_time: float, stop_time: float | None, tolerance: float | None
+    ) -> None:
+        if self._phase != INSTANTIATED:
+            self._reject(f"setupExperiment called in {PHASE_NAME[self._phase]}")
+            return
+        if not math.isfinite(start_time):
+            self._reject(f"setupExperiment: startTime = {start_time!r} is not finite")
+            return
+        self._set_time(start_time)
+
+    def enter_initialization_mode(self) -> None:
+        if self._phase != INSTANTIATED:
+            self._reject(f"enterInitializationMode called in {PHASE_NAME[self._phase]}")
+            return
+        self._phase = INITIALIZING
+
+    def exit_initialization_mode(self) -> None:
+        if self._phase != INITIALIZING:
+            self._reject(f"exitInitializationMode called in {PHASE_NAME[self._phase]}")
+            return
+        self._phase = STEPPING
+        self._initialize()
+
+    def terminate(self) -> None:
+        self._phase = TERMINATED
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        # The checks are written out (no property, no abs/max/isfinite calls): this is the hot
+        # path of every co-simulation, and each call costs about as much as a comparison.
+        if self._phase != STEPPING or self._failure is not None:
+            return self._refuse_step()
+        if not 0.0 < step_size <= MAX_STEP_SIZE:  # NaN fails both comparisons
+            self.log(f"doStep rejected: communicationStepSize = {step_size!r}; valid: "
+                     f"0 < step size <= {MAX_STEP_SIZE:g} s", Fmi2Status.error)
+            return False
+        lag = current_time - self._time
+        if not -self._time_slack <= lag <= self._time_slack:  # NaN fails too
+            self.log(f"doStep rejected: currentCommunicationPoint = {current_time!r}, but the "
+                     f"last step ended at {self._time!r}", Fmi2Status.error)
+            return False
+        if not self._step(current_time, step_size):
+            return False
+        self._set_time(current_time + step_size)
+        return True
+
+    def _refuse_step(self) -> bool:
+        if self._phase == TERMINATED:
+            self.log("doStep rejected: the instance is terminated (fmi2Reset starts it anew)",
+                     Fmi2Status.error)
+        elif self._phase != STEPPING:
+            self.log(f"doStep rejected: the instance is in {PHASE_NAME[self._phase]}, "
+                     "not in step mode (call exitInitializationMode first)", Fmi2Status.error)
+        else:
+            self.log(f"doStep refused: an earlier call failed: {self._failure}", Fmi2Status.error)
+        return False
+
+    def _set_time(self, t: float) -> None:
+        self._time = t
+        # Masters compute communication points in their own arithmetic: accept round-off.
+        self._time_slack = 1e-9 * (t if t > 1.0 else (-t if t < -1.0 else 1.0))

@@ -1,0 +1,530 @@
+"""Parameter overrides as SSP 1.0 parameter value files (``.ssv``).
+
+A ``.ssv`` file (SSP 1.0, "SystemStructureParameterValues") looks like::
+
+    <ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+                      xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
+                      version="1.0" name="heavy_payload">
+      <ssv:Parameters>
+        <ssv:Parameter name="m_B"><ssv:Real value="25000" unit="g"/></ssv:Parameter>
+      </ssv:Parameters>
+      <ssv:Units>
+        <ssc:Unit name="g"><ssc:BaseUnit kg="1" factor="0.001"/></ssc:Unit>
+      </ssv:Units>
+    </ssv:ParameterSet>
+
+Contract of :func:`read_ssv`:
+
+* Settable are the variables of ``twip_fmu.model.variables.VARIABLES`` that take a start value:
+  parameters, inputs and the states (outputs with ``initial="exact"``, e.g. an initial tilt
+  ``phi``). Every settable variable is a Real, so only ``ssv:Real`` is accepted.
+* Values are returned in the table's unit. A value in another unit is converted when the unit's
+  SI base-unit exponents equal those of the table's unit: ``SI = factor * value + offset``, as in
+  SSP and FMI. Unit names resolve first to the file's ``ssv:Units`` (the standard requires that),
+  then to :data:`BUILTIN_UNITS`, a small set of common names, so hand-written files may omit the
+  definitions. A file-defined unit that contradicts the built-in meaning of its name (``mm``
+  without ``factor="0.001"``) is an error rather than a silent factor of 1000. A value without a
+  ``unit`` attribute is in the table's unit.
+* The file is parsed with defusedxml and any DTD is rejected, so entity expansion ("billion
+  laughs") and external entities (XXE) never happen: the attack is refused at ``<!DOCTYPE``.
+* All problems of a file are collected and raised together as one :class:`SsvError`; either every
+  value is valid and returned, or nothing is.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+import textwrap
+import xml.etree.ElementTree as ET
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from decimal import Decimal, localcontext
+from pathlib import Path
+
+import defusedxml
+import defusedxml.ElementTree as SafeET
+
+from twip_fmu.model.physics import TABLE1, Parameters
+from twip_fmu.model.variables import BASE_UNITS, BY_NAME, VARIABLES, Variable
+
+SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
+SSV_VERSION = "1.0"
+
+#: Variables a parameter file may set, in table order.
+SETTABLE: dict[str, Variable] = {
+    v.name: v
+    for v in VARIABLES
+    if v.causality in ("parameter", "input") or v.initial == "exact"
+}
+
+#: Base units of ``ssc:BaseUnit``, in the schema's order (``rad`` is SSP's derived extra).
+_BASE_NAMES = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+#: The value types of ``ssv:Parameter`` in SSP 1.0.
+_VALUE_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
+# xs:double's lexical space. Python's float() also takes "1_000", "infinity" and "nan" in any
+# case, which other SSP tools would reject; a file should mean the same everywhere.
+_XS_DOUBLE = re.compile(r"[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?|[+-]?INF|NaN")
+_XS_INT = re.compile(r"[+-]?\d+")
+
+
+def _q(namespace: str, local: str) -> str:
+    return f"{{{namespace}}}{local}"
+
+
+@dataclass(frozen=True)
+class Unit:
+    """A unit as SSP defines it: ``SI = factor * value + offset`` in ``kg^e0 m^e1 ...``."""
+
+    exponents: tuple[int, ...]  # in _BASE_NAMES order
+    factor: Decimal = Decimal(1)
+    offset: Decimal = Decimal(0)
+
+    @classmethod
+    def of(cls, exponents: Mapping[str, int], factor: str = "1", offset: str = "0") -> Unit:
+        powers = tuple(exponents.get(b, 0) for b in _BASE_NAMES)
+        return cls(powers, Decimal(factor), Decimal(offset))
+
+    def dimension(self) -> str:
+        """The SI base units, e.g. ``kg m2 s-2``; ``1`` if dimensionless."""
+        pairs = zip(_BASE_NAMES, self.exponents, strict=True)
+        parts = [b if e == 1 else f"{b}{e}" for b, e in pairs if e]
+        return " ".join(parts) or "1"
+
+    def describe(self) -> str:
+        text = self.dimension()
+        if self.factor != 1:
+            text = f"{self.factor} {text}"
+        if self.offset:
+            text += f" + {self.offset}"
+        return text
+
+    def same_as(self, other: Unit) -> bool:
+        # Factors like pi/180 are written with finitely many digits; 1e-12 tells a rounded
+        # definition of the same unit from a different unit.
+        return (
+            self.exponents == other.exponents
+            and math.isclose(self.factor, other.factor, rel_tol=1e-12)
+            and math.isclose(self.offset, other.offset, rel_tol=1e-12)
+        )
+
+
+def _builtin_units() -> dict[str, Unit]:
+    # The table's units are coherent SI (BASE_UNITS lists exponents only): factor 1, offset 0.
+    units = {name: Unit.of(exponents) for name, exponents in BASE_UNITS.items()}
+    # Common non-SI names, each defined relative to a table unit so that no exponent is declared
+    # twice. Factors are decimal strings: converted with Decimal, "420 g" reads as exactly 0.42.
+    deg = repr(math.pi / 180)
+    rpm = repr(math.pi / 30)
+    for name, (si_name, factor) in {
+        "g": ("kg", "0.001"),
+        "mm": ("m", "0.001"),
+        "cm": ("m", "0.01"),
+        "km": ("m", "1000"),
+        "deg": ("rad", deg),
+        "deg/s": ("rad/s", deg),
+        "rpm": ("rad/s", rpm),
+        "mm/s": ("m/s", "0.001"),
+        "km/h": ("m/s", repr(1 / 3.6)),
+        "cm/s2": ("m/s2", "0.01"),
+        "mm/s2": ("m/s2", "0.001"),
+        "g.cm2": ("kg.m2", "1e-7"),
+        "g.mm2": ("kg.m2", "1e-9"),
+        "kg.cm2": ("kg.m2", "1e-4"),
+        "kg.mm2": ("kg.m2", "1e-6"),
+        "mN.m": ("N.m", "0.001"),
+        "N.mm": ("N.m", "0.001"),
+        "N.cm": ("N.m", "0.01"),
+    }.items():
+        units[name] = Unit(units[si_name].exponents, Decimal(factor))
+    return units
+
+
+#: Unit names understood without an ``ssv:Units`` definition in the file.
+BUILTIN_UNITS: dict[str, Unit] = _builtin_units()
+
+
+class SsvError(ValueError):
+    """A parameter file is invalid; ``problems`` lists every problem found, one per entry."""
+
+    def __init__(self, path: str | Path, problems: Iterable[str]) -> None:
+        self.path = str(path)
+        self.problems = tuple(problems)
+        count = f"{len(self.problems)} problem{'s' if len(self.problems) != 1 else ''}"
+        lines = "\n".join(f"  - {p}" for p in self.problems)
+        super().__init__(f"{self.path}: {count} in SSP parameter file:\n{lines}")
+
+
+def read_ssv(path: str | Path) -> dict[str, float]:
+    """Read a ``.ssv`` file: ``{variable name: value in the table's unit}``, in file order.
+
+    Raises :class:`SsvError` listing every problem if anything in the file is invalid (see the
+    module docstring); ``OSError`` if the file cannot be read.
+    """
+    data = Path(path).read_bytes()
+    try:
+        # forbid_dtd rejects the DOCTYPE itself: no entity is ever declared, let alone expanded,
+        # and no external DTD or entity is fetched.
+        root = SafeET.fromstring(data, forbid_dtd=True)
+    except defusedxml.DTDForbidden as exc:
+        raise SsvError(path, [
+            f"a document type declaration (<!DOCTYPE {exc.name} ...>) is not allowed: DTDs "
+            "enable entity-expansion and external-entity attacks, and SSP files need none; "
+            "remove it"
+        ]) from None
+    except defusedxml.DefusedXmlException as exc:
+        # Defence in depth: without a DTD no entity or external reference can be declared.
+        raise SsvError(path, [f"forbidden XML construct: {exc}"]) from None
+    except ET.ParseError as exc:
+        raise SsvError(path, [f"not well-formed XML: {exc}"]) from None
+    reader = _Reader()
+    values = reader.parameter_set(root)
+    if reader.problems:
+        raise SsvError(path, reader.problems)
+    return values
+
+
+class _Reader:
+    """Walks a parsed ``ssv:ParameterSet``, collecting problems instead of stopping at the first."""
+
+    def __init__(self) -> None:
+        self.problems: list[str] = []
+        #: Entry index of each parameter name's first occurrence, to report duplicates.
+        self.seen: dict[str, int] = {}
+
+    def parameter_set(self, root: ET.Element) -> dict[str, float]:
+        expected = _q(SSV_NS, "ParameterSet")
+        if root.tag != expected:
+            self.problems.append(
+                f"root element is <{_pretty(root.tag)}>, expected <ssv:ParameterSet> in "
+                f"namespace {SSV_NS} (SSP 1.0 parameter values)"
+            )
+            return {}  # nothing below a foreign root can be interpreted
+        version = root.get("version")
+        if version != SSV_VERSION:
+            got = "no version attribute" if version is None else f"version={version!r}"
+            self.problems.append(f"ssv:ParameterSet has {got}; valid: version=\"{SSV_VERSION}\"")
+        if root.get("name") is None:
+            self.problems.append("ssv:ParameterSet has no name attribute (required by SSP)")
+
+        allowed = {_q(SSV_NS, n) for n in ("Parameters", "Enumerations", "Units", "Annotations")}
+        for child in root:
+            if child.tag is ET.Comment or child.tag is ET.ProcessingInstruction:
+                continue
+            if child.tag not in allowed:
+                self.problems.append(
+                    f"unexpected element <{_pretty(child.tag)}> in ssv:ParameterSet; allowed: "
+                    "ssv:Parameters, ssv:Enumerations, ssv:Units, ssv:Annotations"
+                )
+        units = self.units(root.findall(_q(SSV_NS, "Units")))
+        parameter_lists = root.findall(_q(SSV_NS, "Parameters"))
+        if len(parameter_lists) != 1:
+            self.problems.append(
+                f"ssv:ParameterSet has {len(parameter_lists)} ssv:Parameters elements; "
+                "it needs exactly one"
+            )
+        values: dict[str, float] = {}
+        for parameters in parameter_lists:
+            for index, element in enumerate(_elements(parameters), start=1):
+                if element.tag != _q(SSV_NS, "Parameter"):
+                    self.problems.append(
+                        f"entry {index}: unexpected element <{_pretty(element.tag)}> in "
+                        "ssv:Parameters; only ssv:Parameter is allowed"
+                    )
+                    continue
+                self.parameter(index, element, units, values)
+        return values
+
+    def units(self, unit_lists: list[ET.Element]) -> dict[str, Unit]:
+        """The file's ``ssv:Units`` on top of :data:`BUILTIN_UNITS`."""
+        units = dict(BUILTIN_UNITS)
+        defined: set[str] = set()
+        for element in (u for unit_list in unit_lists for u in _elements(unit_list)):
+            name = element.get("name")
+            where = f"ssv:Units: unit {name!r}"
+            if element.tag != _q(SSC_NS, "Unit") or name is None:
+                self.problems.append(
+                    f"ssv:Units: unexpected <{_pretty(element.tag)}>; expected <ssc:Unit name=...>"
+                )
+                continue
+            if name in defined:
+                self.problems.append(f"{where} is defined more than once")
+                continue
+            defined.add(name)
+            base = element.find(_q(SSC_NS, "BaseUnit"))
+            if base is None:
+                self.problems.append(f"{where} has no ssc:BaseUnit child")
+                continue
+            unit = self.base_unit(where, base)
+            if unit is None:
+                continue
+            builtin = BUILTIN_UNITS.get(name)
+            if builtin is not None and not unit.same_as(builtin):
+                self.problems.append(
+                    f"{where} is defined as {unit.describe()}, but {name!r} means "
+                    f"{builtin.describe()}; correct the definition or use another name"
+                )
+                continue
+            units[name] = unit
+        return units
+
+    def base_unit(self, where: str, base: ET.Element) -> Unit | None:
+        ok = True
+        exponents: dict[str, int] = {}
+        numbers: dict[str, str] = {"factor": "1", "offset": "0"}
+        for attribute, text in base.attrib.items():
+            text = text.strip()
+            if attribute in _BASE_NAMES and _XS_INT.fullmatch(text):
+                exponents[attribute] = int(text)
+            elif attribute in numbers and _is_finite_double(text):
+                numbers[attribute] = text
+            elif attribute in _BASE_NAMES or attribute in numbers:
+                kind = "an integer exponent" if attribute in _BASE_NAMES else "a finite number"
+                self.problems.append(f"{where}: {attribute}={text!r} is not {kind}")
+                ok = False
+            elif not attribute.startswith("{"):  # foreign-namespace attributes are extensions
+                self.problems.append(
+                    f"{where}: unexpected attribute {attribute!r} on ssc:BaseUnit; allowed: "
+                    f"{', '.join((*_BASE_NAMES, 'factor', 'offset'))}"
+                )
+                ok = False
+        if ok and Decimal(numbers["factor"]) == 0:
+            self.problems.append(f"{where}: factor must not be 0")
+            ok = False
+        return Unit.of(exponents, numbers["factor"], numbers["offset"]) if ok else None
+
+    def parameter(
+        self, index: int, element: ET.Element, units: Mapping[str, Unit], values: dict[str, float]
+    ) -> None:
+        name = element.get("name")
+        if name is None:
+            self.problems.append(f"entry {index}: ssv:Parameter has no name attribute")
+            return
+        where = f"parameter {name!r}"
+        first = self.seen.setdefault(name, index)
+        if first != index:
+            self.problems.append(
+                f"{where}: given more than once (entries {first} and {index}); "
+                "each variable may be set once"
+            )
+            return
+        variable = SETTABLE.get(name)
+        if variable is None:
+            self.problems.append(f"{where}: {_unknown_name(name)}")
+            return
+        value_tags = {_q(SSV_NS, t) for t in _VALUE_TYPES}
+        typed = []
+        for child in _elements(element):
+            if child.tag in value_tags:
+                typed.append(child)
+            elif child.tag != _q(SSV_NS, "Annotations"):
+                self.problems.append(
+                    f"{where}: unexpected element <{_pretty(child.tag)}> in ssv:Parameter"
+                )
+        hint = f'<ssv:{variable.type} value="..." unit="{variable.unit or ""}"/>'
+        if len(typed) != 1:
+            self.problems.append(
+                f"{where}: has {len(typed)} value elements, needs exactly one: {hint}"
+            )
+            return
+        kind = typed[0].tag.rpartition("}")[2]
+        if kind != variable.type:
+            self.problems.append(
+                f"{where}: ssv:{kind} given, but {name} is a {variable.type} variable; "
+                f"use {hint}"
+            )
+            return
+        value = self.real(where, variable, typed[0], units)
+        if value is not None:
+            values[name] = value
+
+    def real(
+        self, where: str, variable: Variable, element: ET.Element, units: Mapping[str, Unit]
+    ) -> float | None:
+        extra = sorted(a for a in element.attrib if a not in ("value", "unit"))
+        if extra:
+            # A misspelt "unit" would otherwise read "420" as 420 kg without a word.
+            self.problems.append(
+                f"{where}: unexpected attribute(s) {', '.join(map(repr, extra))} on ssv:Real; "
+                "allowed: value, unit"
+            )
+            return None
+        text = element.get("value")
+        if text is None:
+            self.problems.append(f"{where}: ssv:Real has no value attribute")
+            return None
+        text = text.strip()  # xs:double collapses whitespace
+        if not _XS_DOUBLE.fullmatch(text):
+            self.problems.append(
+                f"{where}: value {text!r} is not a number (xs:double, e.g. 0.25 or 2.5e-1); "
+                f"valid: {variable.valid_range()}"
+            )
+            return None
+        if not _is_finite_double(text):
+            self.problems.append(
+                f"{where}: value {text!r} is not a finite number; valid: {variable.valid_range()}"
+            )
+            return None
+        target = Unit.of(BASE_UNITS[variable.unit] if variable.unit else {})
+        unit_name = element.get("unit")
+        if unit_name is None or unit_name == variable.unit:
+            unit = target
+        elif unit_name in units:
+            unit = units[unit_name]
+        else:
+            self.problems.append(
+                f"{where}: unit {unit_name!r} is neither defined in the file's ssv:Units nor a "
+                f"built-in unit; {_unit_choices(variable, target)}"
+            )
+            return None
+        if unit.exponents != target.exponents:
+            self.problems.append(
+                f"{where}: unit {unit_name!r} ({unit.dimension()}) cannot be converted to "
+                f"{variable.name}'s unit {variable.unit!r} ({target.dimension()}); "
+                f"{_unit_choices(variable, target)}"
+            )
+            return None
+        value = _to_table_unit(text, unit)
+        problem = variable.check(value)
+        if problem is not None:
+            given = f" (given as {text} {unit_name})" if unit is not target else ""
+            self.problems.append(f"{where}: {problem}{given}")
+            return None
+        return value
+
+
+def _to_table_unit(text: str, unit: Unit) -> float:
+    # Exact decimal arithmetic, rounded once: "106 mm" gives the same double as "0.106".
+    with localcontext() as context:
+        context.prec = 80
+        context.traps = dict.fromkeys(context.traps, False)
+        value = Decimal(text) * unit.factor
+        # Adding a zero offset would turn -0.0 into 0.0; write -> read keeps the sign.
+        return float(value + unit.offset if unit.offset else value)
+
+
+def _is_finite_double(text: str) -> bool:
+    return bool(_XS_DOUBLE.fullmatch(text)) and math.isfinite(float(text))
+
+
+def _elements(parent: ET.Element) -> list[ET.Element]:
+    return [c for c in parent if c.tag is not ET.Comment and c.tag is not ET.ProcessingInstruction]
+
+
+def _pretty(tag: str) -> str:
+    """``{ns}Local`` as ``ssv:Local``/``ssc:Local`` when the namespace is known."""
+    prefixes = {SSV_NS: "ssv", SSC_NS: "ssc"}
+    if tag.startswith("{"):
+        namespace, _, local = tag[1:].partition("}")
+        prefix = prefixes.get(namespace)
+        return f"{prefix}:{local}" if prefix else f"{local} (namespace {namespace})"
+    return f"{tag} (no namespace)"
+
+
+def _unknown_name(name: str) -> str:
+    if name in BY_NAME:
+        return (
+            f"{name} is a calculated output of the FMU and takes no start value; settable: "
+            f"{', '.join(SETTABLE)}"
+        )
+    # Case-insensitive, so that "mb" finds "m_B"; "x" and "X" share a key and are both offered.
+    lowered: dict[str, list[str]] = {}
+    for candidate in SETTABLE:
+        lowered.setdefault(candidate.lower(), []).append(candidate)
+    matches = difflib.get_close_matches(name.lower(), list(lowered), n=3)
+    close = [n for match in matches for n in lowered[match]]
+    if close:
+        return f"the FMU has no variable {name!r}; did you mean {' or '.join(close)}?"
+    return f"the FMU has no variable {name!r}; settable: {', '.join(SETTABLE)}"
+
+
+def _unit_choices(variable: Variable, target: Unit) -> str:
+    convertible = sorted(n for n, u in BUILTIN_UNITS.items() if u.exponents == target.exponents)
+    return (
+        f"give {variable.name} in {variable.unit!r} or a unit of the same dimension "
+        f"({', '.join(convertible)}, or one defined in ssv:Units)"
+    )
+
+
+def write_ssv(
+    path: str | Path,
+    values: Mapping[str, float],
+    name: str | None = None,
+    comment: str | None = None,
+) -> None:
+    """Write ``values`` (table units) as a ``.ssv`` file that :func:`read_ssv` reads back exactly.
+
+    Entries are written in table order with ``repr`` precision, each in its table unit, and
+    ``ssv:Units`` defines every unit used. ``name`` is the parameter set's name (default: the file
+    stem); ``comment`` becomes an XML comment at the top, wrapped to 94 columns. Invalid values
+    raise :class:`SsvError` and no file is written.
+    """
+    problems: list[str] = []
+    for key, value in values.items():
+        variable = SETTABLE.get(key)
+        if variable is None:
+            problems.append(f"parameter {key!r}: {_unknown_name(key)}")
+        elif (problem := variable.check(float(value))) is not None:
+            problems.append(f"parameter {key!r}: {problem}")
+    if comment is not None and ("--" in comment or comment.endswith("-")):
+        problems.append("the comment must not contain '--' or end in '-' (XML comment syntax)")
+    if problems:
+        raise SsvError(path, problems)
+
+    path = Path(path)
+    root = ET.Element(_q(SSV_NS, "ParameterSet"), {
+        "version": SSV_VERSION,
+        "name": path.stem if name is None else name,
+        "generationTool": "twip-fmu",
+    })
+    if comment is not None:
+        # No breaks at hyphens: the wrapped text then reads back (whitespace-normalized) as is.
+        lines = textwrap.wrap(comment, width=94, break_on_hyphens=False, break_long_words=False)
+        root.append(ET.Comment("".join(f"\n    {line}" for line in lines) + "\n  "))
+    parameters = ET.SubElement(root, _q(SSV_NS, "Parameters"))
+    used_units: list[str] = []
+    for variable in SETTABLE.values():  # table order: the same values give the same file
+        if variable.name not in values:
+            continue
+        attributes = {"value": repr(float(values[variable.name]))}
+        if variable.unit is not None:
+            attributes["unit"] = variable.unit
+            if variable.unit not in used_units:
+                used_units.append(variable.unit)
+        parameter = ET.SubElement(parameters, _q(SSV_NS, "Parameter"), {"name": variable.name})
+        ET.SubElement(parameter, _q(SSV_NS, "Real"), attributes)
+    if used_units:
+        # SSP requires every unit referenced by a value to be defined in the file.
+        units = ET.SubElement(root, _q(SSV_NS, "Units"))
+        for unit_name in used_units:
+            unit = ET.SubElement(units, _q(SSC_NS, "Unit"), {"name": unit_name})
+            exponents = BASE_UNITS[unit_name]
+            ET.SubElement(unit, _q(SSC_NS, "BaseUnit"), {
+                b: str(exponents[b]) for b in _BASE_NAMES if exponents.get(b)
+            })
+    # The prefixes the standard uses; registering maps only these two URIs, for all writers.
+    ET.register_namespace("ssv", SSV_NS)
+    ET.register_namespace("ssc", SSC_NS)
+    tree = ET.ElementTree(root)
+    ET.indent(tree, space="  ")
+    with path.open("wb") as file:
+        tree.write(file, encoding="UTF-8", xml_declaration=True)
+        file.write(b"\n")
+
+
+def parameters_from_values(values: Mapping[str, float], base: Parameters = TABLE1) -> Parameters:
+    """``base`` (Table 1) with the parameter entries of ``values`` applied.
+
+    Start values of inputs and states (``phi``, ``tau_L`` ...) are not physical parameters and are
+    left for the caller to pass to the FMU; a name the FMU does not have raises ``KeyError``.
+    """
+    unknown = sorted(set(values) - set(BY_NAME))
+    if unknown:
+        raise KeyError(f"unknown variable(s) {unknown}; settable: {', '.join(SETTABLE)}")
+    return base.replace(**{
+        key: float(value)
+        for key, value in values.items()
+        if BY_NAME[key].causality == "parameter"
+    })

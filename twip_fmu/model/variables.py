@@ -1,0 +1,173 @@
+"""The one table of the FMU's variables.
+
+Every interface of the plant is generated from ``VARIABLES``: the pythonfmu slave's registration,
+``modelDescription.xml`` (with ``UnitDefinitions``, ``ModelStructure``), the start values the slave
+uses internally, parameter-file validation and the README's variable table. The position of a
+variable in the tuple is its value reference.
+
+This module is bundled inside the FMU: it imports nothing outside the standard library and
+``twip_fmu.model.physics``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+from .physics import TABLE1
+
+Causality = Literal["parameter", "input", "output"]
+Variability = Literal["fixed", "continuous", "discrete"]
+
+
+@dataclass(frozen=True)
+class Variable:
+    name: str
+    causality: Causality
+    variability: Variability
+    start: float | bool
+    description: str
+    unit: str | None = None
+    type: Literal["Real", "Boolean"] = "Real"
+    #: ``"exact"`` for states (their start value is the initial condition), ``"calculated"`` for
+    #: outputs computed from the states; ``None`` where FMI 2.0 allows no ``initial`` attribute.
+    initial: Literal["exact", "calculated"] | None = None
+    min: float | None = None
+    max: float | None = None
+    #: The lower bound itself is invalid (masses, lengths and inertias must be > 0). FMI 2.0's
+    #: ``min`` is inclusive, so the XML carries ``min="0"`` and the description says "> 0".
+    min_exclusive: bool = False
+
+    def check(self, value: float) -> str | None:
+        """``None`` if ``value`` is valid here, else a message naming the variable and the range."""
+        if self.type == "Boolean":
+            return None
+        if not math.isfinite(value):
+            return f"{self.name} = {value!r} is not a finite number; valid: {self.valid_range()}"
+        low_bad = self.min is not None and (
+            value <= self.min if self.min_exclusive else value < self.min
+        )
+        high_bad = self.max is not None and value > self.max
+        if low_bad or high_bad:
+            return (
+                f"{self.name} = {value!r} [{self.unit}] is out of range; "
+                f"valid: {self.valid_range()}"
+            )
+        return None
+
+    def valid_range(self) -> str:
+        unit = f" {self.unit}" if self.unit else ""
+        if self.min is None and self.max is None:
+            return f"any finite value{unit}"
+        low = "" if self.min is None else f"{self.min:g} {'<' if self.min_exclusive else '<='} "
+        high = "" if self.max is None else f" <= {self.max:g}"
+        return f"{low}{self.name}{high}{unit}"
+
+
+def _parameter(name: str, unit: str, description: str, positive: bool = True) -> Variable:
+    return Variable(
+        name=name,
+        causality="parameter",
+        variability="fixed",
+        start=getattr(TABLE1, name),
+        description=description,
+        unit=unit,
+        min=0.0,
+        min_exclusive=positive,
+    )
+
+
+def _state(name: str, unit: str, description: str) -> Variable:
+    return Variable(name, "output", "continuous", 0.0, description, unit, initial="exact")
+
+
+VARIABLES: tuple[Variable, ...] = (
+    _parameter("m_B", "kg", "Mass of the body (> 0), paper Table 1"),
+    _parameter("m_W", "kg", "Mass of each wheel, a uniform disc (> 0), paper Table 1"),
+    _parameter("L", "m", "Half the distance between the wheels (> 0), paper Table 1"),
+    _parameter("R", "m", "Radius of each wheel (> 0), paper Table 1"),
+    _parameter("I_1", "kg.m2", "Body inertia about its forward (roll) axis through G (> 0); "
+               "not in Table 1, I_1 = I_2 reproduces the paper's equations"),
+    _parameter("I_2", "kg.m2", "Body inertia about its up (yaw) axis through G (> 0), Table 1"),
+    _parameter("I_3", "kg.m2", "Body inertia about the axle (pitch) direction through G (> 0), "
+               "paper Table 1"),
+    _parameter("g", "m/s2", "Gravitational acceleration (>= 0), paper Table 1", positive=False),
+    _parameter("d", "m", "Distance from the axle centre C to the centre of gravity G (> 0), "
+               "paper Table 1"),
+    Variable("tau_L", "input", "continuous", 0.0,
+             "Motor torque on the left wheel, reacting on the body; > 0 drives forward", "N.m"),
+    Variable("tau_R", "input", "continuous", 0.0,
+             "Motor torque on the right wheel, reacting on the body; > 0 drives forward", "N.m"),
+    _state("x", "m", "Distance travelled by the axle centre along its heading"),
+    _state("psi", "rad", "Yaw; > 0 is a left turn (counter-clockwise seen from above)"),
+    Variable("phi", "output", "continuous", 0.0,
+             "Tilt of the body from upright; > 0 leans forward (+x); +-pi/2 is on the ground",
+             "rad", initial="exact", min=-math.pi / 2, max=math.pi / 2),
+    _state("x_dot", "m/s", "Forward speed of the axle centre"),
+    _state("psi_dot", "rad/s", "Yaw rate"),
+    _state("phi_dot", "rad/s", "Tilt rate"),
+    _state("X", "m", "Ground-plane position of the axle centre, along the initial heading"),
+    _state("Y", "m", "Ground-plane position of the axle centre, left of the initial heading"),
+    Variable("theta_L", "output", "continuous", 0.0,
+             "Rolling angle of the left wheel, zero at x = psi = 0 (an encoder on the body reads "
+             "theta_L - phi)", "rad", initial="calculated"),
+    Variable("theta_R", "output", "continuous", 0.0,
+             "Rolling angle of the right wheel, zero at x = psi = 0 (an encoder on the body reads "
+             "theta_R - phi)", "rad", initial="calculated"),
+    Variable("E", "output", "continuous", 0.0,
+             "Total mechanical energy, zero potential at axle height", "J", initial="calculated"),
+    Variable("fallen", "output", "discrete", False,
+             "True once the body has reached the ground (|phi| = pi/2); the motion then stops",
+             type="Boolean", initial="calculated"),
+)
+
+BY_NAME: dict[str, Variable] = {v.name: v for v in VARIABLES}
+VALUE_REFERENCE: dict[str, int] = {v.name: i for i, v in enumerate(VARIABLES)}
+PARAMETERS = tuple(v for v in VARIABLES if v.causality == "parameter")
+INPUTS = tuple(v for v in VARIABLES if v.causality == "input")
+OUTPUTS = tuple(v for v in VARIABLES if v.causality == "output")
+STATES = tuple(v for v in OUTPUTS if v.initial == "exact")
+
+#: SI base-unit exponents of every unit in the table, for ``UnitDefinitions`` and for converting
+#: parameter files. Keys are the unit strings used above.
+BASE_UNITS: dict[str, dict[str, int]] = {
+    "kg": {"kg": 1},
+    "m": {"m": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "m/s2": {"m": 1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "rad": {"rad": 1},
+    "m/s": {"m": 1, "s": -1},
+    "rad/s": {"rad": 1, "s": -1},
+    "J": {"kg": 1, "m": 2, "s": -2},
+    # The controller FMU's state-feedback gains (torque per error).
+    "N.m/m": {"kg": 1, "m": 1, "s": -2},
+    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+    "N.m.s/m": {"kg": 1, "m": 1, "s": -1},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+}
+
+
+#: Written into an FMU by ``build_fmu.py --params`` (and the controller's build): start values
+#: that replace the table's, read by the slave at instantiation.
+START_VALUES_FILE = "start_values.json"
+
+
+def load_start_values(
+    resources: str | None, variables: Sequence[Variable] = VARIABLES
+) -> list[float | bool]:
+    """Start values by value reference: the table's, with the FMU's build-time overrides."""
+    values: list[float | bool] = [v.start for v in variables]
+    if resources:
+        path = os.path.join(resources, START_VALUES_FILE)
+        if os.path.exists(path):
+            index = {v.name: i for i, v in enumerate(variables)}
+            with open(path, encoding="utf-8") as f:
+                for name, value in json.load(f).items():
+                    vr = index[name]
+                    values[vr] = bool(value) if variables[vr].type == "Boolean" else float(value)
+    return values

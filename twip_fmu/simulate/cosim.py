@@ -1,0 +1,831 @@
+"""Closed-loop co-simulation: the plant FMU and the LQR controller FMU stepped together by fmpy.
+
+The master (``ClosedLoop.run``) instantiates both FMUs with fmpy's ``FMU2Slave`` and steps them at
+one fixed communication step ``h``. At each communication point ``t_k = k h``:
+
+1. it reads the plant's states ``y(t_k)`` and the controller's command ``u_k``;
+2. it records the row ``t_k``: references, command, disturbance, states (the command and the
+   disturbance are what the plant holds over ``[t_k, t_k + h]``);
+3. it sets the plant's ``tau_L``, ``tau_R`` to ``u_k + d(t_k)`` (``d``: a disturbance torque),
+   and the controller's inputs to ``y(t_k)`` and the references ``r(t_k)``;
+4. it steps both from ``t_k`` to ``t_k + h``.
+
+The controller outputs at ``t_k + h`` the command computed from its inputs at ``t_k`` (one step
+of delay, ``controller_slave``), so the order of the two ``doStep`` calls does not matter; the
+first command is computed in its initialization mode from the plant's initial states.
+References and disturbances are functions of time sampled at the communication points; their
+jumps must lie on them.
+
+Closed-loop scenarios (``scenarios/closed_loop/*.toml``) name the plant's start values, the
+controller's mode, weights and torque limit (the master designs the LQR for the plant's
+parameters and sets the gains as the controller FMU's start values), the references, a
+disturbance, and what to plot::
+
+    title = "Balance recovery from phi0 = 0.1 rad"
+    stop_time = 5.0                       # [s], an integer multiple of step
+    step = 0.001                          # [s], the communication step
+    parameters = "../params/table1.ssv"   # optional SSP parameter set of the plant
+    [start]                               # plant start values (states, parameters)
+    phi = 0.1
+    [controller]                          # all optional
+    mode = "position"                     # or "speed"
+    tau_max = 15.0                        # [N.m] a wheel
+    weights = { phi = 100.0 }             # fields of control.Weights
+    [references]                          # x_ref, v_ref, psi_ref: a constant or a shape
+    psi_ref = { shape = "step", start = 3.0, height = 1.5707963 }
+    [disturbance]                         # tau_L, tau_R added to the command at the plant
+    tau_R = { shape = "pulse", start = 1.0, duration = 0.1, amplitude = 10.0 }
+    [[plot]]                              # panels, variables of one unit
+    variables = ["phi"]
+    [summary]
+    settle_from = 1.0                     # settling time counted from here (default 0)
+
+Shapes are those of the plant's scenarios (``twip_fmu.simulate.scenario.SHAPES``: step, pulse, ramp,
+sine). ``run_closed_loop`` writes ``<out>/<name>.csv`` and ``<out>/<name>.png`` and summarises
+settling time (``|phi| < 0.002 rad``), peak tilt, peak torque and final errors, beside the
+linear prediction of the design (``control.LqrDesign.predict``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import shutil
+import tempfile
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twip_fmu.control.lqr import (
+    LOOP_COLUMNS,
+    MODES,
+    PHI_SETTLED,
+    LqrDesign,
+    Mode,
+    Signal,
+    Weights,
+    design_lqr,
+    settling_time,
+)
+from twip_fmu.model.controller_variables import (
+    COMMANDS,
+    CONTROLLER_BY_NAME,
+    DEFAULT_TAU_MAX,
+    MEASURED,
+    REFERENCES,
+)
+from twip_fmu.model.physics import Parameters
+from twip_fmu.model.variables import BY_NAME, PARAMETERS
+from twip_fmu.simulate.timegrid import TIME_TOL, grid_steps
+from twip_fmu.symbolic.linearize import parameters_from
+
+DEFAULT_PLANT = Path("dist") / "TWIP.fmu"
+DEFAULT_CONTROLLER = Path("dist") / "TWIP_LQR.fmu"
+DEFAULT_OUT = Path("out") / "closed_loop"
+CLOSED_LOOP_DIR = Path(__file__).resolve().parents[2] / "scenarios" / "closed_loop"
+#: Plant outputs recorded besides the measured states.
+PLANT_EXTRA = ("X", "Y", "E", "fallen")
+COLUMNS = (*LOOP_COLUMNS, *PLANT_EXTRA)
+DISTURBED = ("tau_L", "tau_R")
+#: Columns held over each communication step (drawn as steps).
+_HELD = (*REFERENCES, *COMMANDS, "saturated", "d_tau_L", "d_tau_R")
+_FMI2_ERROR = 3
+
+
+class CosimError(RuntimeError):
+    """An FMU refused a call during the co-simulation; the message has what it logged."""
+
+
+def column_unit(name: str) -> str:
+    """Unit of a result column."""
+    if name.startswith("d_tau_"):
+        return "N.m"
+    var = CONTROLLER_BY_NAME.get(name) if name not in BY_NAME else BY_NAME[name]
+    return (var.unit if var is not None else None) or ""
+
+
+# ---------------------------------------------------------------------------------------------
+# The master
+
+
+class Port:
+    """An instantiated FMU as the master drives it: fmpy's ``FMU2Slave`` and its variables.
+
+    ``ClosedLoop.run`` makes new ones per run; a caller that keeps instances across runs (the
+    sweeps' workers, which reset them between runs) wraps its own.
+    """
+
+    def __init__(self, fmu: Any, md: Any) -> None:
+        self.fmu = fmu
+        self.md = md
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.types = {v.name: v.type for v in md.modelVariables}
+
+    def set_starts(self, starts: Mapping[str, float | bool]) -> None:
+        unknown = sorted(set(starts) - set(self.vr))
+        if unknown:
+            raise KeyError(f"{self.md.modelName}: no variables {unknown}")
+        reals = {n: v for n, v in starts.items() if self.types[n] == "Real"}
+        booleans = {n: v for n, v in starts.items() if self.types[n] == "Boolean"}
+        if reals:
+            self.fmu.setReal([self.vr[n] for n in reals], [float(v) for v in reals.values()])
+        if booleans:
+            self.fmu.setBoolean([self.vr[n] for n in booleans],
+                                [bool(v) for v in booleans.values()])
+
+
+def instantiate(unzipped: str, md: Any, name: str, log: Callable[[int, str], None]) -> Any:
+    """A co-simulation instance through fmpy's ``FMU2Slave``, logging on, each message passed
+    to ``log(status, text)``.
+
+    Not fmpy's ``instantiate_fmu`` with a logger: its native logger proxy keeps one Python
+    logger per process (the last instance's), so the messages of several instances in one
+    process would all reach the last one. Without the proxy the message is the FMU's printf
+    format string; this project's slaves log no arguments and escape ``%`` as ``%%``, which
+    is undone here as printf would.
+    """
+    from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+
+    def logger(_env: object, _name: bytes, status: int, _cat: bytes, message: bytes) -> None:
+        log(int(status), message.decode(errors="replace").replace("%%", "%"))
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(logger)  # the structure keeps it alive
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    fmu.instantiate(callbacks=callbacks, loggingOn=True)  # fmpy keeps the callbacks
+    return fmu
+
+
+class _Instance(Port):
+    """A new instance, logging ``(label, status, text)`` into a shared list."""
+
+    def __init__(self, unzipped: str, md: Any, label: str,
+                 messages: list[tuple[str, int, str]]) -> None:
+        def log(status: int, text: str) -> None:
+            messages.append((label, status, text))
+
+        super().__init__(instantiate(unzipped, md, label, log), md)
+
+    def close(self) -> None:
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def drive(
+    plant: Port,
+    controller: Port,
+    *,
+    stop_time: float,
+    step: float,
+    plant_starts: Mapping[str, float] | None = None,
+    controller_starts: Mapping[str, float | bool] | None = None,
+    references: Mapping[str, Signal] | None = None,
+    disturbance: Mapping[str, Signal] | None = None,
+    stop_on_fall: bool = False,
+) -> np.ndarray:
+    """Initialize two freshly instantiated (or reset) FMUs and co-simulate them from 0 to
+    ``stop_time`` as the module docstring says; return the table ``time`` and ``COLUMNS``, up to
+    the first fallen point with ``stop_on_fall``. An FMU's refusal raises fmpy's
+    ``FMICallException``; the instances are left to the caller, to free or to reset."""
+    n = grid_steps(stop_time, step)
+    refs = _signals(references, REFERENCES, "references")
+    dist = _signals(disturbance, DISTURBED, "disturbance")
+    out = np.zeros(n + 1, dtype=[("time", np.float64)] + [(c, np.float64) for c in COLUMNS])
+    tolerance = plant.md.defaultExperiment.tolerance if plant.md.defaultExperiment else None
+    plant.fmu.setupExperiment(tolerance=float(tolerance) if tolerance else None, startTime=0.0)
+    plant.fmu.enterInitializationMode()
+    plant.set_starts(plant_starts or {})
+    plant.fmu.exitInitializationMode()
+    controller.fmu.setupExperiment(startTime=0.0)
+    controller.fmu.enterInitializationMode()
+    controller.set_starts(controller_starts or {})
+
+    plant_vrs = [plant.vr[v] for v in (*MEASURED, "X", "Y", "E")]
+    fallen_vr = [plant.vr["fallen"]]
+    torque_in = [plant.vr[v] for v in COMMANDS]
+    command_vrs = [controller.vr[v] for v in COMMANDS]
+    saturated_vr = [controller.vr["saturated"]]
+    controller_in = [controller.vr[v] for v in (*MEASURED, *REFERENCES)]
+    get_plant, get_fallen = plant.fmu.getReal, plant.fmu.getBoolean
+    get_command, get_saturated = controller.fmu.getReal, controller.fmu.getBoolean
+    set_torque, set_controller = plant.fmu.setReal, controller.fmu.setReal
+    step_plant, step_controller = plant.fmu.doStep, controller.fmu.doStep
+
+    y = get_plant(plant_vrs)
+    set_controller(controller_in, [*y[:6], *(f(0.0) for f in refs)])
+    controller.fmu.exitInitializationMode()
+    for k in range(n + 1):
+        t = k * step  # the products fmpy's own loop computes
+        y = get_plant(plant_vrs)
+        fallen = get_fallen(fallen_vr)[0]
+        u = get_command(command_vrs)
+        r = [f(t) for f in refs]
+        d = [f(t) for f in dist]
+        out[k] = (t, *r, *u, float(get_saturated(saturated_vr)[0]), *d, *y[:6], *y[6:],
+                  float(fallen))
+        if k == n or (fallen and stop_on_fall):
+            return out[:k + 1]
+        set_torque(torque_in, [u[0] + d[0], u[1] + d[1]])
+        set_controller(controller_in, [*y[:6], *r])
+        step_plant(t, step)
+        step_controller(t, step)
+    raise AssertionError("unreachable: the loop returns at k == n")
+
+
+@dataclass(frozen=True)
+class CosimResult:
+    """A co-simulation: ``result`` has ``time`` and ``COLUMNS`` (Booleans as 0.0/1.0), one row
+    per communication point; ``messages`` are the FMUs' log lines ``(fmu, status, text)``."""
+
+    result: np.ndarray
+    messages: tuple[tuple[str, int, str], ...]
+
+    @property
+    def fall_time(self) -> float | None:
+        """The first communication point at which the plant reports ``fallen``."""
+        fallen = np.flatnonzero(self.result["fallen"])
+        return float(self.result["time"][fallen[0]]) if len(fallen) else None
+
+
+def built_parameters(plant_md: Any) -> Parameters:
+    """The parameters a plant FMU was built with: the start values in its model description."""
+    names = {p.name for p in PARAMETERS}
+    return Parameters(**{v.name: float(v.start) for v in plant_md.modelVariables
+                         if v.name in names})
+
+
+class ClosedLoop:
+    """The plant and the controller FMU, unzipped once, for any number of runs."""
+
+    def __init__(self, plant: Path | str = DEFAULT_PLANT,
+                 controller: Path | str = DEFAULT_CONTROLLER) -> None:
+        from fmpy import extract, read_model_description
+
+        self._tmp = Path(tempfile.mkdtemp(prefix="twip_cosim_"))
+        self.paths = (Path(plant), Path(controller))
+        for p in self.paths:
+            if not p.is_file():
+                raise FileNotFoundError(f"{p}: no such FMU (build it with `twip-fmu build` / "
+                                        "`twip-fmu build-controller`)")
+        self._unzipped = tuple(
+            extract(str(p), str(self._tmp / name))
+            for p, name in zip(self.paths, ("plant", "controller"), strict=True)
+        )
+        self.plant_md, self.controller_md = (read_model_description(u) for u in self._unzipped)
+
+    def close(self) -> None:
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+    def __enter__(self) -> ClosedLoop:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.close()
+
+    def plant_parameters(self, starts: Mapping[str, float] | None = None) -> Parameters:
+        """The parameters the plant runs with: its start values, then ``starts``."""
+        return parameters_from(starts or {}, built_parameters(self.plant_md))
+
+    def run(
+        self,
+        *,
+        stop_time: float,
+        step: float = 1e-3,
+        plant_starts: Mapping[str, float] | None = None,
+        controller_starts: Mapping[str, float | bool] | None = None,
+        references: Mapping[str, Signal] | None = None,
+        disturbance: Mapping[str, Signal] | None = None,
+        stop_on_fall: bool = False,
+    ) -> CosimResult:
+        """Co-simulate from 0 to ``stop_time`` (the module docstring's step); with
+        ``stop_on_fall`` the result ends at the first point where the plant has fallen."""
+        messages: list[tuple[str, int, str]] = []
+        plant = _Instance(self._unzipped[0], self.plant_md, "plant", messages)
+        try:
+            controller = _Instance(self._unzipped[1], self.controller_md, "controller",
+                                   messages)
+        except Exception:
+            plant.close()
+            raise
+        from fmpy.fmi1 import FMICallException
+
+        try:
+            out = drive(plant, controller, stop_time=stop_time, step=step,
+                        plant_starts=plant_starts, controller_starts=controller_starts,
+                        references=references, disturbance=disturbance,
+                        stop_on_fall=stop_on_fall)
+        except FMICallException as error:
+            logged = [f"{fmu}: {text}" for fmu, status, text in messages
+                      if status >= _FMI2_ERROR]
+            raise CosimError(f"{error}; the FMUs logged: {' | '.join(logged) or 'nothing'}") \
+                from None
+        finally:
+            plant.close()
+            controller.close()
+        return CosimResult(out, tuple(messages))
+
+
+def cosimulate(plant: Path | str = DEFAULT_PLANT, controller: Path | str = DEFAULT_CONTROLLER,
+               **run: Any) -> CosimResult:
+    """One run of ``ClosedLoop(plant, controller).run(**run)``."""
+    with ClosedLoop(plant, controller) as loop:
+        return loop.run(**run)
+
+
+def _signals(signals: Mapping[str, Signal] | None, names: Sequence[str],
+             what: str) -> list[Signal]:
+    signals = dict(signals or {})
+    unknown = sorted(set(signals) - set(names))
+    if unknown:
+        raise KeyError(f"{what}: unknown {unknown}; valid: {', '.join(names)}")
+    return [signals.get(name, _zero) for name in names]
+
+
+def _zero(_t: float) -> float:
+    return 0.0
+
+
+# ---------------------------------------------------------------------------------------------
+# Recovery from an initial tilt
+
+
+def recovered(result: np.ndarray) -> bool:
+    """Upright (``|phi| < PHI_SETTLED``, staying so) at the end, never fallen."""
+    return not np.any(result["fallen"]) and settling_time(result["time"], result["phi"]) \
+        is not None
+
+
+@dataclass(frozen=True)
+class RecoveryLimit:
+    """Bisection result: recovers from ``recovers`` rad, falls (or does not settle) from
+    ``fails`` rad, ``fails - recovers <= tolerance``."""
+
+    recovers: float
+    fails: float
+    runs: int
+
+
+def largest_recoverable_tilt(loop: ClosedLoop, design: LqrDesign, *, step: float = 1e-3,
+                             horizon: float = 8.0, bracket: tuple[float, float] = (0.1, 1.5),
+                             tolerance: float = 1e-3) -> RecoveryLimit:
+    """The largest initial tilt (at rest, upright references) from which ``design`` with its
+    torque limit brings the nonlinear plant back upright within ``horizon``: bisection on the
+    co-simulation, assuming (and checking at the ends of ``bracket``) one change of outcome."""
+    starts = design.fmu_start_values()
+
+    def ok(phi0: float) -> bool:
+        r = loop.run(stop_time=horizon, step=step, plant_starts={"phi": phi0},
+                     controller_starts=starts, stop_on_fall=True)
+        return recovered(r.result)
+
+    lo, hi = bracket
+    if not ok(lo) or ok(hi):
+        raise ValueError(f"the bracket {bracket} does not contain the limit")
+    runs = 2
+    while hi - lo > tolerance:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+        runs += 1
+    return RecoveryLimit(lo, hi, runs)
+
+
+# ---------------------------------------------------------------------------------------------
+# Scenarios
+
+
+class ClosedLoopScenarioError(ValueError):
+    """A closed-loop scenario file is invalid; nothing has run."""
+
+
+@dataclass(frozen=True)
+class Panel:
+    variables: tuple[str, ...]
+    title: str = ""
+
+
+_DEFAULT_PANELS = (
+    Panel(("phi",), "Tilt"),
+    Panel(("x", "x_ref"), "Position"),
+    Panel(("tau_L", "tau_R"), "Wheel torques (controller)"),
+    Panel(("psi", "psi_ref"), "Yaw"),
+)
+
+
+@dataclass(frozen=True)
+class ClosedLoopScenario:
+    name: str
+    title: str
+    stop_time: float
+    step: float
+    start: Mapping[str, float] = field(default_factory=dict)
+    parameter_file: Path | None = None
+    parameters: Mapping[str, float] = field(default_factory=dict)
+    mode: Mode = "position"
+    tau_max: float = DEFAULT_TAU_MAX
+    weights: Weights = field(default_factory=Weights)
+    references: Mapping[str, Any] = field(default_factory=dict)
+    disturbance: Mapping[str, Any] = field(default_factory=dict)
+    plots: tuple[Panel, ...] = _DEFAULT_PANELS
+    settle_from: float = 0.0
+    note: str | None = None
+    source: Path | None = None
+
+    def plant_starts(self) -> dict[str, float]:
+        return {**self.parameters, **self.start}
+
+    def reference_functions(self) -> dict[str, Signal]:
+        return {n: s.value_at for n, s in self.references.items()}
+
+    def disturbance_functions(self) -> dict[str, Signal]:
+        return {n: s.value_at for n, s in self.disturbance.items()}
+
+
+_TOP_KEYS = {"name", "title", "stop_time", "step", "parameters", "start", "controller",
+             "references", "disturbance", "plot", "summary", "note"}
+
+
+def closed_loop_files(folder: Path = CLOSED_LOOP_DIR) -> list[Path]:
+    return sorted(folder.glob("*.toml"))
+
+
+def load_closed_loop(path: Path | str) -> ClosedLoopScenario:
+    """Read and check a closed-loop scenario; raises ``ClosedLoopScenarioError`` naming every
+    problem (or ``ssv.SsvError`` for its parameter file)."""
+    from twip_fmu.io.ssv import SsvError
+
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as error:
+        raise ClosedLoopScenarioError(f"{path}: not valid TOML: {error}") from None
+    problems: list[str] = []
+    try:
+        scenario = _parse(data, path, problems)
+    except SsvError:
+        raise
+    except (TypeError, ValueError, KeyError) as error:
+        problems.append(str(error))
+        scenario = None
+    if problems or scenario is None:
+        lines = "\n".join(f"  - {p}" for p in problems)
+        raise ClosedLoopScenarioError(f"{path}: invalid closed-loop scenario:\n{lines}")
+    return scenario
+
+
+def _table(data: Mapping[str, Any], key: str) -> dict[str, Any]:
+    value = data.get(key, {})
+    if not isinstance(value, dict):
+        raise ValueError(f"[{key}] must be a table")
+    return value
+
+
+def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopScenario:
+    from twip_fmu.io.ssv import SETTABLE, read_ssv
+    from twip_fmu.simulate.scenario import check_keys, finite_number, parse_signal
+
+    check_keys(data, sorted(_TOP_KEYS), "scenario")
+    for key in ("title", "stop_time", "step"):
+        if key not in data:
+            raise ValueError(f"missing required key {key!r}")
+    name = data.get("name", path.stem)
+    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+        raise ValueError(f"name {name!r} must be a file-name-safe word (letters, digits, _ . -)")
+    if not isinstance(data["title"], str):
+        raise ValueError("title must be a string")
+    stop_time = finite_number(data["stop_time"], "stop_time")
+    step = finite_number(data["step"], "step")
+    grid_steps(stop_time, step)
+
+    starts: dict[str, float] = {}
+    for key, value in _table(data, "start").items():
+        var = SETTABLE.get(key)
+        if var is None or var.causality == "input":
+            problems.append(f"[start]: {key!r} is not a parameter or state of the plant")
+            continue
+        starts[key] = finite_number(value, f"[start] {key}")
+        if (why := var.check(starts[key])) is not None:
+            problems.append(f"[start]: {why}")
+
+    parameter_file, parameters = None, {}
+    if "parameters" in data:
+        if not isinstance(data["parameters"], str):
+            raise ValueError("parameters must be the path of a .ssv file")
+        parameter_file = (path.parent / data["parameters"]).resolve()
+        parameters = read_ssv(parameter_file)
+
+    controller = _table(data, "controller")
+    check_keys(controller, ("mode", "tau_max", "weights"), "[controller]")
+    mode = controller.get("mode", "position")
+    if mode not in MODES:
+        raise ValueError(f"[controller] mode = {mode!r}; valid: {', '.join(MODES)}")
+    tau_max = finite_number(controller.get("tau_max", DEFAULT_TAU_MAX), "[controller] tau_max")
+    if (why := CONTROLLER_BY_NAME["tau_max"].check(tau_max)) is not None:
+        problems.append(f"[controller]: {why}")
+    weight_table = controller.get("weights", {})
+    if not isinstance(weight_table, dict):
+        raise ValueError("[controller] weights must be a table")
+    check_keys(weight_table, [f.name for f in fields(Weights)], "[controller] weights")
+    weights = Weights(**{k: finite_number(v, f"[controller] weights {k}")
+                         for k, v in weight_table.items()})
+
+    def signals(key: str, names: Sequence[str]) -> dict[str, Any]:
+        table = _table(data, key)
+        check_keys(table, names, f"[{key}]")
+        parsed: dict[str, Any] = {}
+        for sig_name, spec in table.items():
+            where = f"[{key}] {sig_name}"
+            signal = parse_signal(spec, where, stop_time)
+            for t in signal.events():
+                # The master samples signals at the communication points only.
+                if abs(round(t / step) * step - t) > TIME_TOL * max(1.0, abs(t)):
+                    problems.append(f"{where}: the jump at t = {t} is not a communication "
+                                    f"point (a multiple of step = {step})")
+            parsed[sig_name] = signal
+        return parsed
+
+    references = signals("references", REFERENCES)
+    disturbance = signals("disturbance", DISTURBED)
+    plottable = ("time", *COLUMNS)
+    panels = []
+    for i, spec in enumerate(data.get("plot", []), start=1):
+        if not isinstance(spec, dict):
+            raise ValueError(f"[[plot]] {i} must be a table")
+        check_keys(spec, ("variables", "title"), f"[[plot]] {i}")
+        variables = spec.get("variables")
+        if not isinstance(variables, list) or not variables or \
+                any(v not in plottable for v in variables):
+            raise ValueError(f"[[plot]] {i}: variables must be a list of {', '.join(COLUMNS)}")
+        if len({column_unit(v) for v in variables}) > 1:
+            raise ValueError(f"[[plot]] {i}: one panel, one unit; {variables} differ")
+        panels.append(Panel(tuple(variables), str(spec.get("title", ""))))
+    summary = _table(data, "summary")
+    check_keys(summary, ("settle_from",), "[summary]")
+    settle_from = finite_number(summary.get("settle_from", 0.0), "[summary] settle_from")
+    note = data.get("note")
+    if note is not None and not isinstance(note, str):
+        raise ValueError("note must be a string")
+    return ClosedLoopScenario(
+        name=name, title=data["title"], stop_time=stop_time, step=step, start=starts,
+        parameter_file=parameter_file, parameters=parameters, mode=mode, tau_max=tau_max,
+        weights=weights, references=references, disturbance=disturbance,
+        plots=tuple(panels) or _DEFAULT_PANELS, settle_from=settle_from,
+        note=" ".join(note.split()) if note else None, source=path,
+    )
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    scenario: ClosedLoopScenario
+    design: LqrDesign
+    run: CosimResult
+    #: The design's linear prediction of the same scenario (``LqrDesign.predict``).
+    prediction: np.ndarray
+    csv: Path
+    png: Path
+
+    @property
+    def result(self) -> np.ndarray:
+        return self.run.result
+
+    def settling_time(self) -> float | None:
+        r = self.result
+        if np.any(r["fallen"]):
+            return None
+        return settling_time(r["time"], r["phi"], start=self.scenario.settle_from)
+
+    def predicted_settling_time(self) -> float | None:
+        p = self.prediction
+        return settling_time(p["time"], p["phi"], start=self.scenario.settle_from)
+
+    def peak(self, name: str) -> tuple[float, float]:
+        """``(time, value)`` of the largest ``|name|``."""
+        values = self.result[name]
+        i = int(np.argmax(np.abs(values)))
+        return float(self.result["time"][i]), float(values[i])
+
+    def peak_torque(self) -> tuple[float, float]:
+        """``(time, value)`` of the largest controller torque on either wheel."""
+        left, right = self.peak("tau_L"), self.peak("tau_R")
+        return left if abs(left[1]) >= abs(right[1]) else right
+
+    def final_errors(self) -> dict[str, float]:
+        """At the stop time: ``x - x_ref`` (position mode) or ``x`` against the path of
+        ``v_ref``, ``x_dot - v_ref`` (speed mode), and ``psi - psi_ref``."""
+        r, last = self.result, self.result[-1]
+        errors: dict[str, float] = {}
+        if self.scenario.mode == "position":
+            errors["x - x_ref"] = float(last["x"] - last["x_ref"])
+        else:
+            # The path a robot that followed v_ref exactly would have taken from x0.
+            path = float(r["x"][0] + np.sum(r["v_ref"][:-1]) * self.scenario.step)
+            errors["x - (x0 + integral of v_ref)"] = float(last["x"]) - path
+            errors["x_dot - v_ref"] = float(last["x_dot"] - last["v_ref"])
+        errors["psi - psi_ref"] = float(last["psi"] - last["psi_ref"])
+        return errors
+
+    def summary(self) -> str:
+        s, d = self.scenario, self.design
+        t_s, t_p = self.settling_time(), self.predicted_settling_time()
+        since = f" after t = {s.settle_from:g} s" if s.settle_from else ""
+        t_tilt, tilt = self.peak("phi")
+        t_tau, tau = self.peak_torque()
+        fall = self.run.fall_time
+        lines = [
+            f"{s.name}: {s.title}",
+            f"  controller: LQR, {s.mode} tracking, tau_max = {s.tau_max:g} N.m; gains "
+            + ", ".join(f"{k} = {v:.4g}" for k, v in d.gains.items()),
+            f"  fallen at t = {fall:.3f} s" if fall is not None else "  did not fall",
+            f"  settling time (|phi| < {PHI_SETTLED:g} rad){since}: "
+            + ("not settled" if t_s is None else f"{t_s:.3f} s")
+            + "; linear prediction: " + ("not settled" if t_p is None else f"{t_p:.3f} s"),
+            f"  peak tilt: {tilt:+.4f} rad at t = {t_tilt:.3f} s; peak torque: {tau:+.3f} N.m at "
+            f"t = {t_tau:.3f} s ({100 * np.mean(self.result['saturated']):.1f} % of the steps "
+            "saturated)",
+            f"  at t = {float(self.result['time'][-1]):g} s: " + ", ".join(
+                f"{k} = {v:+.3e}" for k, v in self.final_errors().items()),
+        ]
+        if s.note:
+            lines.append(f"  note: {s.note}")
+        lines.append(f"  wrote {self.csv} and {self.png}")
+        return "\n".join(lines)
+
+
+def run_closed_loop(scenario: ClosedLoopScenario, *, plant: Path | str = DEFAULT_PLANT,
+                    controller: Path | str = DEFAULT_CONTROLLER,
+                    out_dir: Path | str = DEFAULT_OUT, show: bool = False) -> ClosedLoopResult:
+    """Design the LQR for the scenario's plant, co-simulate, predict, write CSV and PNG."""
+    from fmpy.util import write_csv
+
+    with ClosedLoop(plant, controller) as loop:
+        design = design_lqr(loop.plant_parameters(scenario.plant_starts()), mode=scenario.mode,
+                            weights=scenario.weights, tau_max=scenario.tau_max)
+        run = loop.run(
+            stop_time=scenario.stop_time, step=scenario.step,
+            plant_starts=scenario.plant_starts(), controller_starts=design.fmu_start_values(),
+            references=scenario.reference_functions(),
+            disturbance=scenario.disturbance_functions(),
+        )
+    errors = [f"{fmu}: {text}" for fmu, status, text in run.messages if status >= _FMI2_ERROR]
+    if errors:
+        raise CosimError("the FMUs reported: " + " | ".join(errors))
+    initial = {n: float(run.result[n][0]) for n in MEASURED}
+    prediction = design.predict(step=scenario.step, stop_time=scenario.stop_time,
+                                initial=initial, references=scenario.reference_functions(),
+                                disturbance=scenario.disturbance_functions())
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    csv, png = out / f"{scenario.name}.csv", out / f"{scenario.name}.png"
+    write_csv(csv, run.result)
+    outcome = ClosedLoopResult(scenario, design, run, prediction, csv, png)
+    _plot(outcome, show)
+    return outcome
+
+
+def _plot(r: ClosedLoopResult, show: bool) -> None:
+    from matplotlib.figure import Figure
+
+    s = r.scenario
+    size = (8.0, 1.0 + 2.2 * len(s.plots))
+    if show:
+        import matplotlib.pyplot as plt
+
+        fig = plt.figure(figsize=size, layout="constrained")
+    else:
+        fig = Figure(figsize=size, layout="constrained")  # no pyplot: no window, no registry
+    axes = fig.subplots(len(s.plots), 1, sharex=True, squeeze=False)[:, 0]
+    t, tp = r.result["time"], r.prediction["time"]
+    t_s = r.settling_time()
+    for ax, panel in zip(axes, s.plots, strict=True):
+        for name in panel.variables:
+            # References and disturbances are the master's own signals, not FMU outputs.
+            own = name in (*REFERENCES, "d_tau_L", "d_tau_R")
+            ax.plot(t, r.result[name], label=name if own else f"{name} (FMUs)",
+                    drawstyle="steps-post" if name in _HELD else "default")
+            # The prediction's references and disturbances are the same signals: not drawn.
+            if name in (*MEASURED, *COMMANDS, "saturated"):
+                ax.plot(tp, r.prediction[name], "--", linewidth=0.9,
+                        label=f"{name} (linear prediction)")
+        if "phi" in panel.variables:
+            for sign in (-1, 1):
+                ax.axhline(sign * PHI_SETTLED, color="grey", linewidth=0.6, linestyle=":")
+            if t_s is not None:
+                ax.axvline(s.settle_from + t_s, color="grey", linestyle="--", linewidth=0.8,
+                           label=f"settled, {t_s:.3f} s")
+        if any(n in ("tau_L", "tau_R") for n in panel.variables):
+            for sign in (-1, 1):
+                ax.axhline(sign * s.tau_max, color="tab:red", linewidth=0.6, linestyle=":")
+        u = column_unit(panel.variables[0])
+        ax.set_ylabel(", ".join(panel.variables) + (f" [{u}]" if u else ""))
+        if panel.title:
+            ax.set_title(panel.title, fontsize="medium")
+        if r.run.fall_time is not None:
+            ax.axvline(r.run.fall_time, color="black", linestyle=":", linewidth=1)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="x-small", loc="best")
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle(s.title, fontsize="medium")
+    fig.savefig(r.png, dpi=110)
+    if show:
+        import matplotlib.pyplot as plt
+
+        plt.show()
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line: ``twip-fmu closed-loop`` and ``twip-fmu recovery-limit``
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register ``closed-loop SCENARIO... [--plant] [--controller] [--out] [--show]`` and
+    ``recovery-limit [--plant] [--controller] [--tau-max] [--step] [--horizon]``."""
+    closed = subparsers.add_parser(
+        "closed-loop", help="co-simulate plant and LQR controller FMUs on scenarios",
+        description="Run closed-loop scenario files (or every *.toml of a folder) with the plant "
+                    "and controller FMUs; write CSV and PNG, print a summary.",
+    )
+    closed.add_argument("scenarios", type=Path, nargs="*", metavar="SCENARIO",
+                        help=f"scenario files or folders (default {CLOSED_LOOP_DIR})")
+    _fmu_options(closed)
+    closed.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help=f"folder for the CSV and PNG files (default {DEFAULT_OUT}/)")
+    closed.add_argument("--show", action="store_true", help="also open the plots in a window")
+    closed.set_defaults(run=run)
+
+    limit = subparsers.add_parser(
+        "recovery-limit", help="largest initial tilt the LQR design recovers from",
+        description="Bisect, with the co-simulation, the largest initial tilt (at rest) from "
+                    "which the default LQR design and its torque limit bring the robot upright.",
+    )
+    _fmu_options(limit)
+    limit.add_argument("--tau-max", type=float, default=DEFAULT_TAU_MAX, metavar="N.m",
+                       help=f"torque limit of each wheel (default {DEFAULT_TAU_MAX:g})")
+    limit.add_argument("--step", type=float, default=1e-3, help="communication step [s]")
+    limit.add_argument("--horizon", type=float, default=8.0,
+                       help="time allowed to settle [s] (default 8)")
+    limit.set_defaults(run=run_recovery_limit)
+
+
+def _fmu_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--plant", type=Path, default=DEFAULT_PLANT,
+                        help=f"plant FMU (default {DEFAULT_PLANT})")
+    parser.add_argument("--controller", type=Path, default=DEFAULT_CONTROLLER,
+                        help=f"controller FMU (default {DEFAULT_CONTROLLER})")
+
+
+def _fail(message: str) -> int:
+    import sys
+
+    print(f"twip-fmu: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _missing_fmu(args: argparse.Namespace) -> str | None:
+    for path, command in ((args.plant, "build"), (args.controller, "build-controller")):
+        if not path.is_file():
+            return f"{path}: no such FMU; build it first with `twip-fmu {command} -o {path}`"
+    return None
+
+
+def run(args: argparse.Namespace) -> int:
+    from twip_fmu.io.ssv import SsvError
+
+    files: list[Path] = []
+    for item in args.scenarios or [CLOSED_LOOP_DIR]:
+        files += closed_loop_files(item) if item.is_dir() else [item]
+    if not files:
+        return _fail("no closed-loop scenario files (*.toml)")
+    try:
+        scenarios = [load_closed_loop(f) for f in files]  # all checked before the first run
+    except (ClosedLoopScenarioError, SsvError) as error:
+        return _fail(str(error))
+    except OSError as error:
+        return _fail(f"{error.filename}: {error.strerror}")
+    if (why := _missing_fmu(args)) is not None:
+        return _fail(why)
+    for scenario in scenarios:
+        try:
+            result = run_closed_loop(scenario, plant=args.plant, controller=args.controller,
+                                     out_dir=args.out, show=args.show)
+        except CosimError as error:
+            return _fail(f"{scenario.source}: {error}")
+        print(result.summary(), flush=True)
+    return 0
+
+
+def run_recovery_limit(args: argparse.Namespace) -> int:
+    if (why := _missing_fmu(args)) is not None:
+        return _fail(why)
+    with ClosedLoop(args.plant, args.controller) as loop:
+        design = design_lqr(loop.plant_parameters(), tau_max=args.tau_max)
+        limit = largest_recoverable_tilt(loop, design, step=args.step, horizon=args.horizon)
+    print(f"the default LQR design with tau_max = {args.tau_max:g} N.m recovers from "
+          f"phi0 = {limit.recovers:.4f} rad ({math.degrees(limit.recovers):.2f} deg) and not "
+          f"from {limit.fails:.4f} rad ({limit.runs} co-simulations, {args.horizon:g} s each)")
+    return 0
+
