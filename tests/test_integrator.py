@@ -10,7 +10,7 @@ from scipy.integrate import DOP853
 
 from twip_fmu import _dop853
 from twip_fmu.codegen_dop853 import TARGET, generate
-from twip_fmu.integrator import Dop853
+from twip_fmu.integrator import MIN_TOLERANCE, Dop853
 from twip_fmu.physics import TABLE1, Coefficients, derivatives
 
 
@@ -50,7 +50,7 @@ def test_eighth_order_convergence() -> None:
         return derivatives(k, y, 0.0, 0.0)  # type: ignore[arg-type]
 
     y0 = (0.0, 0.0, 0.8, 0.0, 0.5, 1.0, 0.0, 0.0)
-    exact = Dop853(1e-15, 1e-15)
+    exact = Dop853(MIN_TOLERANCE, MIN_TOLERANCE)
     exact.start(0.0, y0)
     target = exact.advance(f, 0.0, 0.2)
     errors = []

@@ -34,6 +34,17 @@ As in the plant's slave (``twip_fmu.slave``), nothing raises (pythonfmu would tu
 ``doStep`` returns ``fmi2Discard`` with that message until ``fmi2Reset``: a controller must not
 keep commanding torques from a measurement it could not use.
 
+Gains are any finite numbers, but a command whose sum overflows (``K_phi = 1.7e308`` with
+``phi = 1.5``) has no meaning, not even its sign: ``wheel_torques`` raises ``OverflowError``
+naming the gains and errors of the overflowing sum, and the step (or ``exitInitializationMode``)
+fails like a rejected value, the outputs keeping their last finite values. A sum that is merely
+large saturates as usual.
+
+FMU state: the table's values, the phase, the failure and the time (``table_slave``), tagged
+``twip-fmu-lqr-state-1``; the law is re-read from the restored values. Restoring works in every
+phase, step mode included, and a plant's state is refused. pythonfmu answers
+``fmi2GetRealStatus(fmi2LastSuccessfulTime)`` itself, as for the plant (``twip_fmu.slave``).
+
 This module is bundled inside the controller FMU and imports only the standard library,
 pythonfmu and its sibling modules.
 """
@@ -41,8 +52,8 @@ pythonfmu and its sibling modules.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from typing import NamedTuple
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
 
 from .controller_variables import (
     COMMANDS,
@@ -72,13 +83,18 @@ def wheel_torques(
     law: Law, measured: Sequence[float], references: Sequence[float]
 ) -> tuple[float, float, bool]:
     """``(tau_L, tau_R, saturated)`` for ``measured = (x, psi, phi, x_dot, psi_dot, phi_dot)`` and
-    ``references = (x_ref, v_ref, psi_ref)``: the law of the module docstring."""
+    ``references = (x_ref, v_ref, psi_ref)``: the law of the module docstring.
+
+    Raises ``OverflowError`` naming the terms when ``tau_sum`` or ``tau_diff`` is not finite."""
     x, psi, phi, x_dot, psi_dot, phi_dot = measured
     x_ref, v_ref, psi_ref = references
     position_error = 0.0 if law.track_speed else x - x_ref
     tau_sum = -(law.K_x * position_error + law.K_phi * phi + law.K_x_dot * (x_dot - v_ref)
                 + law.K_phi_dot * phi_dot)
     tau_diff = -(law.K_psi * (psi - psi_ref) + law.K_psi_dot * psi_dot)
+    if not math.isfinite(tau_sum + tau_diff):
+        raise OverflowError(_overflow_message(law, [position_error, phi, x_dot - v_ref, phi_dot,
+                                                    psi - psi_ref, psi_dot]))
     limit = 2.0 * law.tau_max
     saturated = False
     if abs(tau_sum) > limit:
@@ -93,6 +109,16 @@ def wheel_torques(
     return tau_L, tau_R, saturated
 
 
+def _overflow_message(law: Law, errors: Sequence[float]) -> str:
+    terms = [f"{name} * {error_name} = {getattr(law, name)!r} * {error!r}"
+             for name, error_name, error in zip(GAINS, _ERROR_NAMES, errors, strict=True)
+             if not math.isfinite(getattr(law, name) * error) or abs(getattr(law, name) * error)
+             > 1e300]
+    return ("the torque command overflows: " + (", ".join(terms) or "the sum of the terms")
+            + "; valid: gains whose products with the errors stay finite")
+
+
+_ERROR_NAMES = ("(x - x_ref)", "phi", "(x_dot - v_ref)", "phi_dot", "(psi - psi_ref)", "psi_dot")
 _VR = CONTROLLER_VALUE_REFERENCE
 _LAW_VR = tuple(_VR[n] for n in (*GAINS, "tau_max", "track_speed"))
 _MEASURED_VR = tuple(_VR[n] for n in MEASURED)
@@ -118,20 +144,43 @@ class TWIP_LQR(TableSlave):
         return Law._make([*(float(values[vr]) for vr in _LAW_VR[:-1]),
                           bool(values[_LAW_VR[-1]])])
 
+    STATE_FORMAT = "twip-fmu-lqr-state-1"
+
     def _initialize(self) -> None:
         self._law = self._read_law()
-        self._command()
+        self._command("exitInitializationMode")
 
     def _step(self, current_time: float, step_size: float) -> bool:
-        self._command()
+        return self._command(f"doStep({current_time!r}, {step_size!r})")
+
+    def _command(self, caller: str) -> bool:
+        """The command from the inputs as they are now, published as the outputs; ``False``
+        (outputs unchanged, instance failed) if it overflows."""
+        values = self._values
+        try:
+            tau_L, tau_R, saturated = wheel_torques(
+                self._law,
+                [values[vr] for vr in _MEASURED_VR],  # type: ignore[misc]
+                [values[vr] for vr in _REFERENCE_VR],  # type: ignore[misc]
+            )
+        except OverflowError as error:
+            self._reject(f"{caller} failed at t = {self._time!r}: {error}")
+            return False
+        values[_TAU_L], values[_TAU_R], values[_SATURATED] = tau_L, tau_R, saturated
         return True
 
-    def _command(self) -> None:
-        """The command from the inputs as they are now, published as the outputs."""
-        values = self._values
-        tau_L, tau_R, saturated = wheel_torques(
-            self._law,
-            [values[vr] for vr in _MEASURED_VR],  # type: ignore[misc]
-            [values[vr] for vr in _REFERENCE_VR],  # type: ignore[misc]
-        )
-        values[_TAU_L], values[_TAU_R], values[_SATURATED] = tau_L, tau_R, saturated
+    def _parse_state_extra(
+        self, state: dict[str, Any], values: list[float | bool], phase: int,
+        failure: str | None, time: float,
+    ) -> Callable[[], None]:
+        law = Law._make([*(float(values[vr]) for vr in _LAW_VR[:-1]), bool(values[_LAW_VR[-1]])])
+        for vr in (_TAU_L, _TAU_R):
+            if not abs(values[vr]) <= law.tau_max:
+                raise ValueError(f"values: {CONTROLLER_VARIABLES[vr].name} = {values[vr]!r}; "
+                                 f"valid: |{CONTROLLER_VARIABLES[vr].name}| <= tau_max = "
+                                 f"{law.tau_max!r}")
+
+        def apply() -> None:
+            self._law = law
+
+        return apply

@@ -9,12 +9,17 @@ overhead would cost more than the arithmetic. The high order matters here: for t
 FMU promises (1e-8 relative), DOP853 takes about 33 steps for the paper's tilt test where a
 5th-order pair (Dormand-Prince 5(4)) took about 260, and a step costs far more than evaluating the
 dense output between steps.
+
+Bounded work: one ``advance`` call either returns or raises ``IntegrationError`` (naming the cause
+and the time) within ``MAX_STEP_ATTEMPTS`` step attempts. It fails when the derivative, the new
+state or the error estimate is not finite (an overflow: the rejected-step branch checks it, so no
+accepted step pays for it), when the step size underflows, and when the budget runs out.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 from . import _dop853
@@ -29,6 +34,26 @@ Event = Callable[[Vector], float]
 # the swings of DOP853's error estimate, and no growth right after a rejected step.
 _SAFETY, _FAC_MIN, _FAC_MAX, _EXPONENT = 0.9, 0.333, 6.0, 1.0 / 8.0
 _ALPHA, _BETA = 0.7 / 8.0, 0.4 / 8.0
+
+#: The smallest relative or absolute tolerance DOP853 can honour in double precision: below it the
+#: error estimate is rounding noise, every step is rejected and the step size shrinks to nothing.
+MIN_TOLERANCE = 1e-14
+
+#: Step attempts (accepted or rejected) allowed in one ``advance`` call. A 1e4 s request (the
+#: longest communication step the FMUs accept) at ``MIN_TOLERANCE`` with the plant's motion at a
+#: few rad/s takes about 4e5; each attempt costs about 70 us in CPython, so a call returns within
+#: about 75 s whatever it is given; every 4096 attempts it also stops early if the current
+#: step size cannot reach the end within the attempts left.
+MAX_STEP_ATTEMPTS = 1_000_000
+
+
+class IntegrationError(ArithmeticError):
+    """A step that cannot be computed. ``t`` and ``y`` are where the solver stood; ``cause`` says
+    why without naming variables (the solver does not know their names: the caller does)."""
+
+    def __init__(self, cause: str, t: float, y: Sequence[float]) -> None:
+        super().__init__(f"{cause} at t = {t!r}")
+        self.cause, self.t, self.y = cause, t, tuple(y)
 
 
 class Segment(NamedTuple):
@@ -54,8 +79,11 @@ class Dop853:
     """
 
     def __init__(self, rtol: float, atol: float, h_max: float = 0.25) -> None:
-        if not (rtol > 0.0 and atol > 0.0):
-            raise ValueError(f"tolerances must be > 0, got rtol={rtol!r}, atol={atol!r}")
+        if not (MIN_TOLERANCE <= rtol < 1.0 and MIN_TOLERANCE <= atol < 1.0):
+            raise ValueError(f"tolerances must lie in [{MIN_TOLERANCE:g}, 1), got rtol={rtol!r}, "
+                             f"atol={atol!r}")
+        if not 0.0 < h_max < math.inf:
+            raise ValueError(f"h_max must be positive and finite, got {h_max!r}")
         self.rtol = rtol
         self.atol = atol
         self.h_max = h_max
@@ -100,18 +128,55 @@ class Dop853:
         }
 
     def restore(self, snap: dict[str, Any], key: object) -> None:
-        """Go back to ``snap``; ``key`` now stands for the right-hand side that was in use."""
-        self.rtol, self.atol, self.h_max = snap["rtol"], snap["atol"], snap["h_max"]
-        self.h, self.t, self.y = snap["h"], snap["t"], tuple(snap["y"])
-        self.steps, self.rejected = snap["steps"], snap["rejected"]
-        self.event_time, self._err_prev = snap["event_time"], snap["err_prev"]
-        self._just_rejected = bool(snap["just_rejected"])
-        self._key = key if snap["current_key"] else _NO_KEY
-        self._k = None if snap["k"] is None else tuple(snap["k"])
+        """Go back to ``snap``; ``key`` now stands for the right-hand side that was in use.
+
+        Every field is checked first (type, range, consistency); a bad one raises ``ValueError``
+        naming the field and what would be valid, and leaves the solver as it was.
+        """
+        if not isinstance(snap, dict):
+            raise ValueError(f"solver: expected an object, got {type(snap).__name__}")
+        missing = sorted(set(_SNAPSHOT_FIELDS) - set(snap))
+        extra = sorted(set(snap) - set(_SNAPSHOT_FIELDS))
+        if missing or extra:
+            raise ValueError(f"solver: missing fields {missing}, unknown fields {extra}")
+        rtol, atol = _real(snap, "rtol"), _real(snap, "atol")
+        for name, tol in (("rtol", rtol), ("atol", atol)):
+            if not MIN_TOLERANCE <= tol < 1.0:
+                raise ValueError(f"solver.{name} = {tol!r}; valid: {MIN_TOLERANCE:g} <= {name} < 1")
+        h_max = _real(snap, "h_max")
+        if not 0.0 < h_max < math.inf:
+            raise ValueError(f"solver.h_max = {h_max!r}; valid: a positive finite step")
+        h = None if snap["h"] is None else _real(snap, "h")
+        if h is not None and not 0.0 < h <= h_max:
+            raise ValueError(f"solver.h = {h!r}; valid: null or 0 < h <= h_max = {h_max!r}")
+        t = _real(snap, "t")
+        y = _vector(snap["y"], "solver.y", None)
+        steps, rejected = _count(snap, "steps"), _count(snap, "rejected")
+        event_time = None if snap["event_time"] is None else _real(snap, "event_time")
+        err_prev = _real(snap, "err_prev")
+        if not 1e-4 <= err_prev <= 1.0:  # an accepted step's error, floored at 1e-4
+            raise ValueError(f"solver.err_prev = {err_prev!r}; valid: 1e-4 <= err_prev <= 1")
+        just_rejected, current_key = _flag(snap, "just_rejected"), _flag(snap, "current_key")
+        k = None if snap["k"] is None else _vector(snap["k"], "solver.k", len(y))
         seg = snap["segment"]
-        self._segment = (
-            None if seg is None else Segment(seg[0], seg[1], tuple(tuple(r) for r in seg[2]))
-        )
+        segment = None
+        if seg is not None:
+            if not (isinstance(seg, list) and len(seg) == 3 and isinstance(seg[2], list)
+                    and len(seg[2]) == len(y)):
+                raise ValueError(
+                    f"solver.segment: expected [t0, h, {len(y)} rows], got {seg!r:.80}")
+            t0, seg_h = _real({"t0": seg[0]}, "t0"), _real({"h": seg[1]}, "h")
+            if not (0.0 < seg_h <= h_max and abs(t0 + seg_h - t) <= 1e-9 * max(1.0, abs(t))):
+                raise ValueError(f"solver.segment = [{t0!r}, {seg_h!r}, ...] does not end at "
+                                 f"solver.t = {t!r} with 0 < h <= h_max")
+            rows = tuple(_vector(r, f"solver.segment row {i}", 8) for i, r in enumerate(seg[2]))
+            segment = Segment(t0, seg_h, rows)
+        self.rtol, self.atol, self.h_max, self.h, self.t, self.y = rtol, atol, h_max, h, t, y
+        self.steps, self.rejected, self.event_time, self._err_prev = steps, rejected, event_time, \
+            err_prev
+        self._just_rejected = just_rejected
+        self._key = key if current_key else _NO_KEY
+        self._k, self._segment = k, segment
 
     def _initial_step(self, y: Vector, k1: Vector) -> float:
         # Hairer's starting-step heuristic: h ~ 0.01 |y| / |y'| in the error norm.
@@ -150,28 +215,39 @@ class Dop853:
                 self.t, self.y = t_start, segment(t_start)
                 self.event_time = None
             self._key, self._k, self._segment = f, None, None
+        attempts = 0
         while self.t < t_end and self.event_time is None:
+            attempts += 1
+            if attempts > MAX_STEP_ATTEMPTS:
+                raise IntegrationError(
+                    f"{MAX_STEP_ATTEMPTS} step attempts did not reach t = {t_end!r} (last step "
+                    f"size {self.h!r} s)", self.t, self.y)
+            if not attempts & 4095 and self.h is not None and (
+                    t_end - self.t > self.h * (MAX_STEP_ATTEMPTS - attempts)):
+                # Hopeless at the current step size: say so now, not after the whole budget.
+                raise IntegrationError(
+                    f"the step size h = {self.h!r} s would need about "
+                    f"{(t_end - self.t) / self.h:.3g} more steps to reach t = {t_end!r}, beyond "
+                    f"the budget of {MAX_STEP_ATTEMPTS} per call", self.t, self.y)
             y = self.y
-            k1 = self._k if self._k is not None else f(y)
-            if self.h is None:
-                self.h = self._initial_step(y, k1)
-            remaining = t_end - self.t
-            if landing and self.h >= remaining * 0.99:
-                # Land exactly on t_end; stretch the step a little rather than leave a sliver.
-                h = remaining
-            else:
-                h = min(self.h, self.h_max)
-            y_new, e, stages = _dop853.step(f, y, k1, h, self.atol, self.rtol)
+            try:
+                k1 = self._k if self._k is not None else f(y)
+                if self.h is None:
+                    self.h = self._initial_step(y, k1)
+                remaining = t_end - self.t
+                if landing and self.h >= remaining * 0.99:
+                    # Land exactly on t_end; stretch the step a little rather than leave a sliver.
+                    h = remaining
+                else:
+                    h = min(self.h, self.h_max)
+                y_new, e, stages = _dop853.step(f, y, k1, h, self.atol, self.rtol)
+                if e <= 1.0 and not math.isfinite(sum(y_new)):
+                    e = math.nan  # an infinite state scales its own error to zero: refuse it
+            except (ArithmeticError, ValueError) as error:
+                # OverflowError from ``**``, "math domain error" from sin(inf), 0 / 0.
+                raise IntegrationError(f"the derivatives overflowed ({error})", self.t, y) from None
             if not e <= 1.0:  # also catches NaN
-                self.rejected += 1
-                factor = _SAFETY * e**-_EXPONENT if math.isfinite(e) else _FAC_MIN
-                self.h = h * max(_FAC_MIN, factor)
-                self._k = k1
-                self._just_rejected = True
-                if self.h < 1e-14 * max(1.0, abs(self.t)):
-                    raise FloatingPointError(
-                        f"step size underflow at t = {self.t!r}: the solution is not smooth"
-                    )
+                self._reject_step(h, e, k1, y)
                 continue
             self.steps += 1
             fired = event is not None and event(y_new) >= 0.0
@@ -196,6 +272,20 @@ class Dop853:
             return self.y  # landed, or the event fired before t_end
         assert self._segment is not None
         return self._segment(t_end)
+
+    def _reject_step(self, h: float, e: float, k1: Vector, y: Vector) -> None:
+        """Shrink the step after a rejection, or raise if no smaller step can succeed."""
+        self.rejected += 1
+        if not math.isfinite(e):
+            what = "derivative" if not math.isfinite(sum(k1)) else "new state or error estimate"
+            raise IntegrationError(f"the {what} is not finite (an overflow)", self.t, y)
+        self.h = h * max(_FAC_MIN, _SAFETY * e**-_EXPONENT)
+        self._k = k1
+        self._just_rejected = True
+        if not self.h >= 1e-14 * max(1.0, abs(self.t)):  # NaN too
+            raise IntegrationError(
+                f"step size underflow (h = {self.h!r} s): the solution is not smooth at the "
+                f"tolerance rtol = {self.rtol!r}, atol = {self.atol!r}", self.t, y)
 
     def _locate(
         self, f: Rhs, y: Vector, k1: Vector, h: float, y_hi: Vector, event: Event
@@ -232,3 +322,40 @@ class Dop853:
 
 
 _NO_KEY = object()
+
+_SNAPSHOT_FIELDS = ("rtol", "atol", "h_max", "h", "t", "y", "steps", "rejected", "event_time",
+                    "err_prev", "just_rejected", "current_key", "k", "segment")
+
+
+def _real(fields: dict[str, Any], name: str) -> float:
+    """A finite float field of a snapshot (JSON may give an int for a whole number)."""
+    value = fields[name]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"solver.{name} = {value!r:.80}; valid: a finite number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"solver.{name} = {value!r}; valid: a finite number")
+    return value
+
+
+def _count(fields: dict[str, Any], name: str) -> int:
+    value = fields[name]
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"solver.{name} = {value!r:.80}; valid: an integer >= 0")
+    return value
+
+
+def _flag(fields: dict[str, Any], name: str) -> bool:
+    value = fields[name]
+    if not isinstance(value, bool):
+        raise ValueError(f"solver.{name} = {value!r:.80}; valid: true or false")
+    return value
+
+
+def _vector(value: object, name: str, length: int | None) -> Vector:
+    if not isinstance(value, list) or (length is not None and len(value) != length) or not value:
+        size = "a non-empty list" if length is None else f"a list of {length}"
+        raise ValueError(f"{name} = {value!r:.80}; valid: {size} finite numbers")
+    if not all(type(v) in (int, float) and math.isfinite(v) for v in value):
+        raise ValueError(f"{name} = {value!r:.80}; valid: finite numbers only")
+    return tuple(float(v) for v in value)

@@ -29,22 +29,37 @@ size, a step before initialization, or a communication point that is not where t
 ended fails that ``doStep`` (``fmi2Discard``) with a logged reason and changes nothing. Log
 messages reach the host only when it instantiates with logging on (pythonfmu's rule).
 
+Values the table accepts but the model cannot use (finite, yet so large or small that the
+equations overflow, e.g. ``m_B = 1e200`` or ``phi_dot = 1e308``) are found at
+``exitInitializationMode`` (the coefficients, derivatives and outputs must be finite) or by the
+solver during a step (``integrator.IntegrationError``: an overflow, a step-size underflow or the
+budget of ``MAX_STEP_ATTEMPTS`` attempts); either fails the instance like a rejected value, with
+a message naming the time and the variables whose magnitude is extreme (beyond ``EXTREME`` times
+their Table 1 value, or 1 for states and torques). A failed step publishes nothing: no output
+ever becomes NaN or inf. A tolerance below ``MIN_TOLERANCE`` is raised to it with a warning.
+
+pythonfmu 0.7.0 answers ``fmi2GetRealStatus(fmi2LastSuccessfulTime)`` in its binary, without
+asking the slave: ``t + h`` after a successful ``doStep(t, h)`` and ``t`` after a discarded one
+(right whenever ``t`` was where the last step ended: every solver failure or refused step; after
+a discarded step at a wrong ``t`` it is that wrong ``t``, and ``setFMUstate`` leaves it as it
+was). The Python API offers no hook for it.
+
 This module is bundled inside the FMU and imports only the standard library, pythonfmu and its
 sibling modules (relative imports: the build gives the bundled package a private name).
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 from pythonfmu.enums import Fmi2Status
 
-from .integrator import Dop853
+from .integrator import MIN_TOLERANCE, Dop853, IntegrationError
 from .physics import (
     STATE_NAMES,
+    TABLE1,
     Coefficients,
     Parameters,
     State,
@@ -53,7 +68,14 @@ from .physics import (
     wheel_angles,
 )
 from .table_slave import INSTANTIATED, STEPPING, TableSlave
-from .variables import VALUE_REFERENCE, VARIABLES
+from .variables import BY_NAME, VALUE_REFERENCE, VARIABLES
+
+
+def _finite_list(value: object, name: str, length: int) -> list[float]:
+    if not (isinstance(value, list) and len(value) == length
+            and all(type(v) in (int, float) and math.isfinite(v) for v in value)):
+        raise ValueError(f"{name} = {value!r:.80}; valid: a list of {length} finite numbers")
+    return [float(v) for v in value]
 
 #: Relative and absolute tolerance of the internal solver when ``setupExperiment`` gives none.
 #: Chosen so that the paper's tilt test stays within 1e-8 (1 + |reference|) of a DOP853 reference
@@ -71,6 +93,10 @@ _PHI = STATE_NAMES.index("phi")
 _HALF_PI = 0.5 * math.pi
 #: Version of the FMU state layout, checked when a state (or serialized bytes) comes back.
 _STATE_FORMAT = "twip-fmu-state-1"
+#: A parameter this many times larger or smaller than its Table 1 value (a state or torque this
+#: large in SI units) is named as a likely cause when the equations overflow.
+EXTREME = 1e6
+_SOLVER_H_MAX = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE).h_max
 
 def _fall_event(y: Sequence[float]) -> float:
     return abs(y[_PHI]) - _HALF_PI
@@ -85,6 +111,42 @@ def _parameters_of(values: Sequence[float | bool]) -> Parameters:
     """The physical parameters among the variables' values (indexed by value reference)."""
     return Parameters(**{v.name: float(values[i]) for i, v in enumerate(VARIABLES)
                          if v.causality == "parameter"})
+
+
+def _extreme(values: Sequence[float | bool], y: Sequence[float]) -> str:
+    """The parameters, torques and states with an extreme magnitude, largest first, as text."""
+    found: list[tuple[float, str]] = []
+    for vr, var in enumerate(VARIABLES):
+        if var.type != "Real" or var.initial == "calculated":
+            continue
+        value = float(y[_STATE_VR.index(vr)] if vr in _STATE_VR else values[vr])
+        scale = getattr(TABLE1, var.name) if var.causality == "parameter" else 1.0
+        if not math.isfinite(value):
+            found.append((math.inf, f"{var.name} = {value!r}"))
+        elif value != 0.0 and scale > 0.0:
+            ratio = abs(value) / scale
+            far = max(ratio, 1.0 / ratio) if var.causality == "parameter" else ratio
+            if far >= EXTREME:
+                found.append((far, f"{var.name} = {value!r} {var.unit}"))
+    if not found:
+        return (f"no parameter, torque or state is beyond {EXTREME:g} times its scale (Table 1 "
+                "for parameters, 1 in SI units otherwise)")
+    found.sort(key=lambda item: -item[0])
+    return "caused by the extreme value(s) " + ", ".join(text for _, text in found[:4])
+
+
+def _model_problem(k: Coefficients, y: State, tau_L: float, tau_R: float) -> str | None:
+    """Why the equations cannot be evaluated at ``y`` (an overflow), or ``None``."""
+    if not math.isfinite(sum(k)):
+        return "the parameter groups (m_B d^2, 1/R, ...) overflow"
+    try:
+        if not math.isfinite(sum(derivatives(k, y, tau_L, tau_R))):
+            return "the derivatives of the states overflow"
+        if not math.isfinite(energy(k, y)):
+            return "the energy E overflows"
+    except (ArithmeticError, ValueError) as error:
+        return f"the equations overflow ({error})"
+    return None
 
 
 class TWIP(TableSlave):
@@ -127,8 +189,15 @@ class TWIP(TableSlave):
         super().setup_experiment(start_time, stop_time, tolerance)
         if phase != INSTANTIATED or tolerance is None:
             return
-        if math.isfinite(tolerance) and 0.0 < tolerance < 1.0:
+        if MIN_TOLERANCE <= tolerance < 1.0:
             self._tolerance = tolerance
+        elif 0.0 < tolerance < MIN_TOLERANCE:
+            self._tolerance = MIN_TOLERANCE
+            self.log(
+                f"setupExperiment: tolerance = {tolerance!r} is below {MIN_TOLERANCE:g}, the "
+                f"smallest the solver can honour in double precision; using {MIN_TOLERANCE:g}",
+                Fmi2Status.warning,
+            )
         else:
             self.log(
                 f"setupExperiment: tolerance = {tolerance!r} ignored (valid: 0 < tolerance "
@@ -146,8 +215,10 @@ class TWIP(TableSlave):
         if abs(y[_PHI]) >= _HALF_PI:
             y = self._rest_on_ground(y)
         self._solver.start(self._time, y)
-        self._y = y
-        self._publish()
+        problem = _model_problem(self._k, y, values[_TAU_L], values[_TAU_R])  # type: ignore[arg-type]
+        if problem is not None or not self._publish(y):
+            self._reject(f"exitInitializationMode: {problem or 'the outputs overflow'} at "
+                         f"t = {self._time!r}, {_extreme(values, y)}")
 
     def _step(self, current_time: float, step_size: float) -> bool:
         values = self._values
@@ -163,92 +234,125 @@ class TWIP(TableSlave):
                 y: State = solver.advance(  # type: ignore[assignment]
                     self._rhs, current_time, t_end, _fall_event
                 )
-            except (ArithmeticError, ValueError) as error:
-                self._reject(f"doStep failed at t = {current_time!r}: {error}")
+            except IntegrationError as error:
+                self._reject(f"doStep({current_time!r}, {step_size!r}) failed: {error.cause} at "
+                             f"t = {error.t!r} (tolerance = {self._tolerance!r}), "
+                             f"{_extreme(values, error.y)}")
                 return False
             if solver.event_time is not None and solver.event_time <= t_end:
                 y = self._rest_on_ground(y)
                 self.log(f"the body reached the ground at t = {solver.event_time!r} s; "
                          "the states stay there", Fmi2Status.ok)
-            self._y = y
-            self._publish()
+            if not self._publish(y):
+                self._reject(f"doStep({current_time!r}, {step_size!r}) failed: the outputs "
+                             f"overflow at t = {t_end!r}, {_extreme(values, y)}")
+                return False
         return True
 
     # -- FMU state: fmi2Get/SetFMUstate and their serialization ----------------------------------
 
-    def _get_fmu_state(self) -> dict[str, Any]:
-        """A copy of everything a later step depends on, the solver's internals included.
+    STATE_FORMAT = _STATE_FORMAT
+    STATE_FIELDS = ("tolerance", "y", "rhs_inputs", "solver")
 
-        Plain JSON-able data, so that pythonfmu's serialization (JSON) round-trips it exactly:
-        floats are written with repr. pythonfmu hands this object back to ``_set_fmu_state``.
-        """
+    def _state_extra(self) -> dict[str, Any]:
+        """The solver's internals too, so that a restored run repeats bit for bit."""
         return {
-            "format": _STATE_FORMAT,
-            "values": list(self._values),
-            "phase": self._phase,
-            "failure": self._failure,
             "tolerance": self._tolerance,
-            "time": self._time,
             "y": list(self._y),
             "rhs_inputs": list(self._rhs_inputs),
             "solver": self._solver.snapshot(),
         }
 
-    def _set_fmu_state(self, state: dict[str, Any]) -> None:
-        problem = state.get("invalid") if isinstance(state, dict) else "not a state of this FMU"
-        if problem is None and state.get("format") != _STATE_FORMAT:
-            problem = f"format {state.get('format')!r}, expected {_STATE_FORMAT!r}"
+    def _parse_state_extra(
+        self, state: dict[str, Any], values: list[float | bool], phase: int,
+        failure: str | None, time: float,
+    ) -> Callable[[], None]:
+        tolerance = state["tolerance"]
+        if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or not (
+                MIN_TOLERANCE <= tolerance < 1.0):
+            raise ValueError(f"tolerance = {tolerance!r:.80}; valid: {MIN_TOLERANCE:g} <= "
+                             "tolerance < 1")
+        y = _finite_list(state["y"], "y", len(STATE_NAMES))
+        problem = BY_NAME["phi"].check(y[_PHI])
         if problem is not None:
-            self._reject(f"setFMUstate rejected: {problem}")
-            return
-        try:
-            values = list(state["values"])
-            if len(values) != len(VARIABLES):
-                raise ValueError(f"{len(values)} values for {len(VARIABLES)} variables")
-            params = _parameters_of(values)
-            k = Coefficients.of(params)
-            solver = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
-            rhs_inputs = (float(state["rhs_inputs"][0]), float(state["rhs_inputs"][1]))
-            rhs = _bind(k, *rhs_inputs)
-            solver.restore(state["solver"], rhs)
-            y = tuple(float(v) for v in state["y"])
-            phase, failure = int(state["phase"]), state["failure"]
-            tolerance, time = float(state["tolerance"]), float(state["time"])
-        except (KeyError, TypeError, ValueError, IndexError, ZeroDivisionError) as error:
-            self._reject(f"setFMUstate rejected: a malformed state ({error!r})")
-            return
-        # Only now that every piece parsed: apply all of it, so a bad state changes nothing.
-        self._values, self._params, self._k = values, params, k
-        self._solver, self._rhs_inputs, self._rhs = solver, rhs_inputs, rhs
-        self._y = y  # type: ignore[assignment]
-        self._phase, self._failure, self._tolerance = phase, failure, tolerance
-        self._set_time(time)
+            raise ValueError(f"y: {problem}")
+        pair = state["rhs_inputs"]
+        if not (isinstance(pair, list) and len(pair) == 2
+                and all(type(v) in (int, float) for v in pair)
+                and (all(math.isnan(v) for v in pair) or all(math.isfinite(v) for v in pair))):
+            raise ValueError(f"rhs_inputs = {pair!r:.80}; valid: two finite torques, or two NaN "
+                             "before the first step")
+        rhs_inputs = (float(pair[0]), float(pair[1]))
+        params = _parameters_of(values)
+        k = Coefficients.of(params)
+        if not math.isfinite(sum(k)):
+            raise ValueError(f"values: the parameter groups overflow, {_extreme(values, y)}")
+        rhs = _bind(k, *rhs_inputs)
+        solver = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
+        solver.restore(state["solver"], rhs)
+        if len(solver.y) != len(STATE_NAMES) or solver.h_max != _SOLVER_H_MAX:
+            raise ValueError(f"solver: {len(solver.y)} states and h_max = {solver.h_max!r}; "
+                             f"valid: {len(STATE_NAMES)} states and h_max = {_SOLVER_H_MAX!r}")
+        if phase == STEPPING and failure is None:
+            self._check_running_state(values, y, k, params, tolerance, time, solver)
+        restored = (float(tolerance), params, k, solver, rhs_inputs, rhs, tuple(y))
+
+        def apply() -> None:
+            (self._tolerance, self._params, self._k, self._solver, self._rhs_inputs, self._rhs,
+             self._y) = restored  # type: ignore[assignment]
+
+        return apply
 
     @staticmethod
-    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
-        return json.dumps(state).encode("utf-8")
-
-    @staticmethod
-    def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
-        # Must not raise (pythonfmu would turn it into fmi2Fatal): bad bytes become a state that
-        # _set_fmu_state rejects with the reason.
-        try:
-            state = json.loads(data.decode("utf-8"))
-        except (UnicodeDecodeError, ValueError) as error:
-            return {"invalid": f"the serialized state does not decode ({error})"}
-        return state if isinstance(state, dict) else {"invalid": "not a state of this FMU"}
+    def _check_running_state(
+        values: list[float | bool], y: list[float], k: Coefficients, params: Parameters,
+        tolerance: float, time: float, solver: Dop853,
+    ) -> None:
+        """A healthy instance in step mode: its outputs are its states' and its solver is at
+        the state's time with the state's tolerance."""
+        if values[_FIRST_STATE : _LAST_STATE + 1] != y:
+            raise ValueError("y: the states differ from the state outputs in values")
+        theta = wheel_angles(params, y[0], y[1])
+        if [values[_THETA_L], values[_THETA_R], values[_E]] != [*theta, energy(k, y)]:  # type: ignore[arg-type]
+            raise ValueError("values: theta_L, theta_R or E is not what the states give")
+        if solver.rtol != tolerance or solver.atol != tolerance:
+            raise ValueError(f"solver: rtol = {solver.rtol!r}, atol = {solver.atol!r}; valid: "
+                             f"both equal to tolerance = {tolerance!r}")
+        slack = 1e-9 * max(1.0, abs(time))
+        if solver.event_time is not None:
+            if solver.event_time != solver.t or solver.t > time + slack:
+                raise ValueError(f"solver: event_time = {solver.event_time!r} with t = "
+                                 f"{solver.t!r}; valid: the fall, at t <= time = {time!r}")
+            return
+        segment = solver._segment
+        behind = solver.t < time - slack
+        ahead = solver.t > time + slack and (segment is None or segment.t0 > time + slack)
+        if behind or ahead:
+            raise ValueError(f"solver: t = {solver.t!r} with segment "
+                             f"{None if segment is None else segment[:2]!r}; valid: the solver "
+                             f"at time = {time!r} or a step past it that covers it")
 
     def _rest_on_ground(self, y: State) -> State:
         self._values[_FALLEN] = True
         x, psi, phi, _, _, _, px, py = y
         return (x, psi, math.copysign(_HALF_PI, phi), 0.0, 0.0, 0.0, px, py)
 
-    def _publish(self) -> None:
-        """Copy the state into the variables and compute the derived outputs."""
-        y, values, p = self._y, self._values, self._params
+    def _publish(self, y: State) -> bool:
+        """Make ``y`` the state, copied into the variables with the derived outputs; ``False``
+        (and nothing changed) if an output would not be finite."""
+        try:
+            theta_L, theta_R = wheel_angles(self._params, y[0], y[1])
+            e = energy(self._k, y)
+        except (ArithmeticError, ValueError):  # sin(inf): math domain error
+            return False
+        # One sum covers every output: theta_L + theta_R holds x and psi, E the tilt and speeds.
+        if not math.isfinite(theta_L + theta_R + e + y[6] + y[7]):
+            return False
+        values = self._values
         values[_FIRST_STATE : _LAST_STATE + 1] = y
-        values[_THETA_L], values[_THETA_R] = wheel_angles(p, y[0], y[1])
-        values[_E] = energy(self._k, y)
+        values[_THETA_L], values[_THETA_R], values[_E] = theta_L, theta_R, e
+        self._y = y
+        return True
 
 
 class TWIPFloor(TWIP):

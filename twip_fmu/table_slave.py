@@ -10,14 +10,23 @@ nothing here raises: a rejected value is not applied, an ``fmi2Error`` message n
 variable and its valid range is logged, and the instance is marked failed (the first failure is
 kept as the cause), so every following ``doStep`` returns ``fmi2Discard`` until ``fmi2Reset``.
 
+FMU states (``fmi2Get/SetFMUstate``, serialization): a plain JSON-able dict tagged with the FMU's
+own ``STATE_FORMAT``, so that each FMU refuses another's state. ``setFMUstate`` checks every field
+as strictly as ``setReal`` checks values (type, the table's range, consistency, the subclass's own
+fields through ``_parse_state_extra``) before it applies any of it; a bad state is refused with a
+logged reason naming the field, like a rejected value: nothing of it is applied and the instance
+is marked failed. pythonfmu 0.7.0 gives setFMUstate no way to return fmi2Error, so the mark is
+the only way the host learns of it, on the next doStep.
+
 Bundled inside the FMUs: standard library, pythonfmu and sibling modules only.
 """
 
 from __future__ import annotations
 
+import json
 import math
-from collections.abc import Iterable, Sequence
-from typing import ClassVar
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any, ClassVar
 
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
@@ -34,9 +43,17 @@ PHASE_NAME = ("instantiated", "initialization mode", "step mode", "terminated")
 MAX_STEP_SIZE = 1e4
 
 
+#: The fields every FMU state holds; subclasses add theirs in ``STATE_FIELDS``.
+_COMMON_STATE_FIELDS = ("format", "values", "phase", "failure", "time")
+
+
 class TableSlave(Fmi2Slave):
     #: The FMU's variable table, in value-reference order.
     TABLE: ClassVar[Sequence[Variable]] = ()
+    #: Tag of this FMU's state layout: a state with another tag is refused.
+    STATE_FORMAT: ClassVar[str] = ""
+    #: The fields of the state beyond the common ones (``_state_extra`` writes them).
+    STATE_FIELDS: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
@@ -220,6 +237,117 @@ class TableSlave(Fmi2Slave):
         else:
             self.log(f"doStep refused: an earlier call failed: {self._failure}", Fmi2Status.error)
         return False
+
+    # -- FMU state -----------------------------------------------------------------------------
+
+    def _state_extra(self) -> dict[str, Any]:
+        """The subclass's fields of the FMU state (names ``STATE_FIELDS``)."""
+        return {}
+
+    def _parse_state_extra(
+        self, state: dict[str, Any], values: list[float | bool], phase: int,
+        failure: str | None, time: float,
+    ) -> Callable[[], None]:
+        """Check the subclass's fields of ``state`` (the common ones are already checked and
+        given); raise ``ValueError`` naming a bad field, else return what applies them."""
+        return lambda: None
+
+    def _get_fmu_state(self) -> dict[str, Any]:
+        """A copy of everything a later step depends on, as plain JSON-able data, so that the
+        serialization (JSON, floats written with repr) round-trips it bit for bit."""
+        state: dict[str, Any] = {"format": self.STATE_FORMAT, "values": list(self._values),
+                                 "phase": self._phase, "failure": self._failure,
+                                 "time": self._time}
+        state.update(self._state_extra())
+        return state
+
+    def _set_fmu_state(self, state: dict[str, Any]) -> None:
+        try:
+            apply = self._parse_state(state)
+        except ValueError as error:
+            problem = str(error)
+        except Exception as error:  # pythonfmu would turn a raise into fmi2Fatal
+            problem = f"a malformed state ({type(error).__name__}: {error!s:.200})"
+        else:
+            apply()
+            return
+        self._reject(f"setFMUstate rejected: {problem}")
+
+    def _parse_state(self, state: object) -> Callable[[], None]:
+        if not isinstance(state, dict):
+            raise ValueError(f"not a state of {self.modelName}")
+        if set(state) == {"invalid"}:
+            raise ValueError(str(state["invalid"]))
+        tag = state.get("format")
+        if tag != self.STATE_FORMAT:
+            raise ValueError(f"format {tag!r:.80}, expected {self.STATE_FORMAT!r} (a state of "
+                             f"another FMU or layout is not a state of {self.modelName})")
+        expected = (*_COMMON_STATE_FIELDS, *self.STATE_FIELDS)
+        missing = [f for f in expected if f not in state]
+        unknown = sorted(str(f) for f in state if f not in expected)
+        if missing or unknown:
+            raise ValueError(f"missing fields {missing}, unknown fields {unknown!s:.200}; "
+                             f"valid: exactly {list(expected)}")
+        values = self._parse_values(state["values"])
+        phase = state["phase"]
+        if isinstance(phase, bool) or not isinstance(phase, int) or not 0 <= phase < 4:
+            raise ValueError(f"phase = {phase!r:.80}; valid: an integer 0..3 ("
+                             f"{', '.join(PHASE_NAME)})")
+        failure = state["failure"]
+        if failure is not None and not isinstance(failure, str):
+            raise ValueError(f"failure = {failure!r:.80}; valid: null or a message")
+        time = state["time"]
+        if isinstance(time, bool) or not isinstance(time, (int, float)) or not math.isfinite(time):
+            raise ValueError(f"time = {time!r:.80}; valid: a finite number")
+        time = float(time)
+        apply_extra = self._parse_state_extra(state, values, phase, failure, time)
+
+        def apply() -> None:
+            self._values, self._phase, self._failure = values, phase, failure
+            self._set_time(time)
+            apply_extra()
+
+        return apply
+
+    def _parse_values(self, values: object) -> list[float | bool]:
+        """The ``values`` field: one per variable, each of its type and within the table's
+        checks (as ``setReal`` applies them)."""
+        table = self.TABLE
+        if not isinstance(values, list) or len(values) != len(table):
+            size = len(values) if isinstance(values, list) else type(values).__name__
+            raise ValueError(f"values: {size} entries; valid: a list of {len(table)}, one per "
+                             "variable")
+        parsed: list[float | bool] = []
+        for var, value in zip(table, values, strict=True):
+            if var.type == "Boolean":
+                if not isinstance(value, bool):
+                    raise ValueError(f"values: {var.name} = {value!r:.80}; valid: true or false")
+                parsed.append(value)
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"values: {var.name} = {value!r:.80}; valid: a number, "
+                                 f"{var.valid_range()}")
+            problem = var.check(float(value))
+            if problem is not None:
+                raise ValueError(f"values: {problem}")
+            parsed.append(float(value))
+        return parsed
+
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
+        return json.dumps(state).encode("utf-8")
+
+    @staticmethod
+    def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
+        # Must not raise (pythonfmu would turn it into fmi2Fatal): bad bytes become a state that
+        # _set_fmu_state refuses with the reason. Deep nesting ends in RecursionError.
+        try:
+            state = json.loads(bytes(data).decode("utf-8"))
+        except Exception as error:  # any failure to decode is the same refusal
+            return {"invalid": f"the serialized state does not decode "
+                               f"({type(error).__name__}: {error!s:.200})"}
+        return state if isinstance(state, dict) else {
+            "invalid": f"the serialized state is a JSON {type(state).__name__}, not an object"}
 
     def _set_time(self, t: float) -> None:
         self._time = t
