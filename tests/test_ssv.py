@@ -18,6 +18,8 @@ from hypothesis import strategies as st
 from twip_fmu.physics import TABLE1, Parameters
 from twip_fmu.ssv import (
     BUILTIN_UNITS,
+    MAX_REPORTED,
+    MAX_SSV_BYTES,
     SETTABLE,
     SSC_NS,
     SSV_NS,
@@ -63,8 +65,8 @@ def problems_of(path: Path) -> tuple[str, ...]:
     with pytest.raises(SsvError) as info:
         read_ssv(path)
     assert str(info.value).startswith(f"{path}: "), "the message names the file"
-    for problem in info.value.problems:
-        assert problem in str(info.value), "every problem is in the message"
+    for problem in info.value.problems[:MAX_REPORTED]:
+        assert problem in str(info.value), "every problem up to the cap is in the message"
     return info.value.problems
 
 
@@ -331,10 +333,68 @@ def test_non_numeric_value(tmp_path: Path, text: str) -> None:
     )
 
 
-@pytest.mark.parametrize("text", ["NaN", "INF", "-INF", "1e400", "-1e309"])
+@pytest.mark.parametrize("text", ["NaN", "INF", "-INF"])
 def test_non_finite_value(tmp_path: Path, text: str) -> None:
     problem = only_problem(write(tmp_path, ssv_text(real("d", text, "m"))))
     assert problem == f"parameter 'd': value {text!r} is not a finite number; valid: 0 < d m"
+
+
+@pytest.mark.parametrize("text", ["1e400", "-1e309", "1" + "0" * 400, "1e99999999999999999999"])
+def test_a_value_that_overflows_says_so(tmp_path: Path, text: str) -> None:
+    problem = only_problem(write(tmp_path, ssv_text(real("d", text, "m"))))
+    assert problem == (f"parameter 'd': value {text!r} is not a finite number (it overflows "
+                       "double precision: |value| > 1.8e308); valid: 0 < d m")
+
+
+@pytest.mark.parametrize("name", ["d", "phi"])  # 0 is invalid for d, valid for phi
+@pytest.mark.parametrize("text", ["1e-99999999999999999999", "-1e-400", "0.000001e-330"])
+def test_a_value_that_underflows_to_zero_says_so(tmp_path: Path, name: str, text: str) -> None:
+    problem = only_problem(write(tmp_path, ssv_text(real(name, text))))
+    assert problem.startswith(f"parameter {name!r}: value {text!r} underflows to 0 in double "
+                              "precision")
+
+
+@pytest.mark.parametrize("text", ["0e-99999999999999999999", "-0.0E+99999999999999999999"])
+def test_zero_with_any_exponent_is_zero(tmp_path: Path, text: str) -> None:
+    values = read_ssv(write(tmp_path, ssv_text(real("phi", text, "deg"))))
+    sign = -1.0 if text.startswith("-") else 1.0
+    assert values == {"phi": 0.0} and math.copysign(1.0, values["phi"]) == sign
+
+
+@pytest.mark.parametrize(("text", "unit", "how"), [("1e308", "km", "overflows"),
+                                                  ("1e-322", "g", "underflows to 0")])
+def test_overflow_and_underflow_in_the_unit_conversion(tmp_path: Path, text: str, unit: str,
+                                                       how: str) -> None:
+    name = "R" if unit == "km" else "m_W"
+    problem = only_problem(write(tmp_path, ssv_text(real(name, text, unit))))
+    assert f"value {text} {unit} {how} in double precision when converted" in problem
+
+
+def test_a_file_over_the_size_limit_is_refused_unparsed(tmp_path: Path) -> None:
+    comment = "<!-- " + "x" * MAX_SSV_BYTES + " -->"
+    path = write(tmp_path, ssv_text(real("m_B", "15", "kg")).replace(ROOT, ROOT + comment))
+    start = time.perf_counter()
+    problem = only_problem(path)
+    assert time.perf_counter() - start < 1.0
+    assert problem.startswith(f"larger than {MAX_SSV_BYTES:,} bytes")
+    # A file within the limit with a large comment reads.
+    comment = "<!-- " + "x" * (MAX_SSV_BYTES // 2) + " -->"
+    path = write(tmp_path, ssv_text(real("m_B", "15", "kg")).replace(ROOT, ROOT + comment))
+    assert read_ssv(path) == {"m_B": 15.0}
+
+
+def test_many_problems_are_counted_not_all_listed(tmp_path: Path) -> None:
+    count = 5000
+    path = write(tmp_path, ssv_text("".join(real(f"unknown{i}", "1") for i in range(count))))
+    start = time.perf_counter()
+    with pytest.raises(SsvError) as info:
+        read_ssv(path)
+    assert time.perf_counter() - start < 10.0
+    message = str(info.value)
+    assert len(info.value.problems) == count
+    assert message.count("\n  - ") == MAX_REPORTED
+    assert message.endswith(f"\n  ... and {count - MAX_REPORTED} more")
+    assert message.startswith(f"{path}: {count} problems in SSP parameter file:")
 
 
 @pytest.mark.parametrize(

@@ -161,14 +161,38 @@ def _rewrite_model_description(
             generation_tool=f"twip-fmu {__version__} with {theirs.get('generationTool')}",
             variables=variables,
         )
-        tmp = output.with_suffix(".fmu.part")
-        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
-            for item in src.infolist():
-                if item.filename == "modelDescription.xml":
-                    dst.writestr("modelDescription.xml", to_bytes(root))
-                else:
-                    dst.writestr(item, src.read(item.filename))
-    tmp.replace(output)
+        tmp = output.with_name(f".{output.name}.part")
+        try:
+            with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as dst:
+                for item in src.infolist():
+                    if item.filename == "modelDescription.xml":
+                        dst.writestr("modelDescription.xml", to_bytes(root))
+                    else:
+                        dst.writestr(item, src.read(item.filename))
+            tmp.replace(output)
+        finally:
+            # An error or a Ctrl-C while writing, or an output that cannot be replaced (a
+            # folder): no partial FMU stays behind.
+            tmp.unlink(missing_ok=True)
+
+
+def check_output_file(path: Path, what: str = "FMU") -> str | None:
+    """Why ``path`` cannot be written as a file (a folder, a folder that cannot be created or
+    written), or ``None``; checked before building, so that nothing is built in vain."""
+    if path.is_dir():
+        return f"{path}: is a folder; give the path of the {what} file to write"
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir():
+        return f"{path}: {folder} is a file, not a folder; give a path in a folder"
+    try:
+        # Permission bits do not tell (root, read-only mounts, /proc): try it.
+        probe = tempfile.mkdtemp(prefix=".twip_probe_", dir=folder)
+        Path(probe).rmdir()
+    except OSError as error:
+        return f"{path}: cannot write in {folder} ({error.strerror}); give a writable path"
+    return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -186,11 +210,24 @@ def main(argv: Sequence[str] | None = None) -> int:
             starts = read_ssv(args.params)
         except SsvError as error:
             parser.exit(2, f"error: {error}\n")
-    path = build_fmu(args.output, starts)
-    print(f"wrote {path}")
-    from .ssp import build_ssp
+        except IsADirectoryError:
+            parser.exit(2, f"error: --params {args.params}: is a folder; give a .ssv file\n")
+        except OSError as error:
+            parser.exit(2, f"error: --params {args.params}: cannot read it "
+                           f"({error.strerror}); give an existing .ssv file\n")
+    output = Path(args.output)
+    ssp_output = output.with_suffix(".ssp")
+    for target, what in ((output, "FMU"), (ssp_output, "SSP package")):
+        if (why := check_output_file(target, what)) is not None:
+            parser.exit(2, f"error: -o: {why}\n")
+    try:
+        path = build_fmu(output, starts)
+        print(f"wrote {path}")
+        from .ssp import build_ssp
 
-    # The SSP package binds the same parameter file (Table 1 when none is given).
-    ssp = build_ssp(path, path.with_suffix(".ssp"), args.params)
+        # The SSP package binds the same parameter file (Table 1 when none is given).
+        ssp = build_ssp(path, ssp_output, args.params)
+    except OSError as error:
+        parser.exit(2, f"error: -o {output}: {error.strerror} ({error.filename})\n")
     print(f"wrote {ssp}")
     return 0

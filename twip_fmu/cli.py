@@ -12,14 +12,23 @@
                    [--out out/] [--no-progress]
 
 Every subcommand is a thin layer over a library function (``build.main``,
-``scenario.run_scenario``, ``ssv.write_ssv``). A bad scenario or parameter file is reported with
-exit status 2 before anything runs or is written.
+``scenario.run_scenario``, ``ssv.write_ssv``). Exit statuses:
+
+* 0: done.
+* 2: a user error (a bad scenario or parameter file, an output that cannot be written, a run the
+  FMU cannot compute with the values given), reported in one message that names the cause and
+  what would be valid. Files are checked before anything runs, outputs are written under a
+  temporary name and renamed when complete, so an error leaves no partial FMU, CSV or PNG.
+* 130: interrupted (Ctrl-C, SIGINT): one line on stderr, no traceback; temporary folders (the
+  unzipped FMUs) and partial outputs are removed on the way out.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -76,7 +85,50 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Set by the SIGINT handler of :func:`main`. A Ctrl-C that lands while an FMU's Python code
+#: runs reaches the command as that FMU's error, not as KeyboardInterrupt: :func:`fail` then
+#: reports the interruption instead of the error it caused.
+_interrupted = threading.Event()
+INTERRUPTED = 130
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """The command line; returns the exit status (module docstring)."""
+    _interrupted.clear()
+
+    def on_sigint(_signum: int, _frame: object) -> None:
+        _interrupted.set()
+        raise KeyboardInterrupt
+
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        # Every `with` and `finally` on the way here has run: temporary folders are gone.
+        print("twip-fmu: interrupted", file=sys.stderr)
+        return INTERRUPTED
+    except BaseException:
+        if _interrupted.is_set():
+            print("twip-fmu: interrupted", file=sys.stderr)
+            return INTERRUPTED
+        raise
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
+def fail(message: str) -> int:
+    """Print ``twip-fmu: error: message`` and return 2; after a Ctrl-C, report that instead
+    (the error is then a consequence of the interruption)."""
+    if _interrupted.is_set():
+        raise KeyboardInterrupt
+    print(f"twip-fmu: error: {message}", file=sys.stderr)
+    return 2
+
+
+def _main(argv: Sequence[str] | None) -> int:
     args = _parser().parse_args(argv)
     if hasattr(args, "run"):
         return int(args.run(args))
@@ -91,20 +143,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         from .ssv import write_ssv
         from .variables import PARAMETERS
 
-        write_ssv(args.output, {v.name: float(v.start) for v in PARAMETERS},
-                  name="table1", comment=_TABLE1_COMMENT)
+        try:
+            write_ssv(args.output, {v.name: float(v.start) for v in PARAMETERS},
+                      name="table1", comment=_TABLE1_COMMENT)
+        except OSError as error:
+            return _fail(f"{args.output}: cannot write it ({error.strerror}); give a file path "
+                         "in a folder you can write to")
         print(f"wrote {args.output}")
         return 0
     return _run(args)
 
 
 def _run(args: argparse.Namespace) -> int:
-    from .scenario import load_scenario, run_scenario, scenario_files
+    from .scenario import (
+        ScenarioRunError,
+        check_outputs,
+        load_scenario,
+        run_scenario,
+        scenario_files,
+    )
     from .ssv import SsvError, read_ssv
 
     if args.command == "simulate":
         files = [args.scenario]
     else:
+        if not args.scenarios.is_dir():
+            return _fail(f"--scenarios {args.scenarios}: not a folder; give a folder of "
+                         "scenario files (*.toml)")
         files = scenario_files(args.scenarios)
         if not files:
             return _fail(f"no scenario files (*.toml) in {args.scenarios}")
@@ -112,10 +177,11 @@ def _run(args: argparse.Namespace) -> int:
     try:
         params = read_ssv(args.params) if args.params is not None else None
         scenarios = [load_scenario(f) for f in files]
+        check_outputs(args.out, [s.name for s in scenarios])
     except (ScenarioError, SsvError) as error:
         return _fail(str(error))
     except OSError as error:
-        return _fail(f"{error.filename}: {error.strerror}")
+        return _fail(_os_error(error))
     if not args.fmu.is_file():
         return _fail(f"{args.fmu}: no such FMU; build it first with `twip-fmu build -o {args.fmu}`")
     results = []
@@ -123,8 +189,10 @@ def _run(args: argparse.Namespace) -> int:
         try:
             result = run_scenario(scenario, fmu=args.fmu, out_dir=args.out, params=params,
                                   show=getattr(args, "show", False))
-        except ScenarioError as error:
+        except (ScenarioError, ScenarioRunError) as error:
             return _fail(f"{scenario.source}: {error}")
+        except OSError as error:
+            return _fail(f"{scenario.source}: {_os_error(error)}")
         print(result.summary(), flush=True)
         results.append(result)
     if len(results) > 1:
@@ -133,8 +201,14 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _fail(message: str) -> int:
-    print(f"twip-fmu: error: {message}", file=sys.stderr)
-    return 2
+    return fail(message)
+
+
+def _os_error(error: OSError) -> str:
+    """``file: reason`` of an OSError, for a file the user named."""
+    what = {IsADirectoryError: "a folder, not a file", FileNotFoundError: "no such file"}
+    reason = what.get(type(error), error.strerror or str(error))
+    return f"{error.filename}: {reason}" if error.filename else reason
 
 
 if __name__ == "__main__":

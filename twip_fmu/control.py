@@ -461,22 +461,56 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    """``twip-fmu build-controller``: every user error exits 2 with one message, before anything
+    is written (outputs are checked first; the FMU is written under a temporary name)."""
     import json
-    import sys
 
+    from .build import check_output_file
+    from .cli import fail
     from .linearize import parameters_from
     from .ssv import SsvError, read_ssv
 
+    for target, what in ((args.output, "FMU"), (args.json, "JSON")):
+        if target is not None and (why := check_output_file(target, what)) is not None:
+            return fail(why)
     try:
         params = parameters_from(read_ssv(args.params)) if args.params else TABLE1
+    except SsvError as error:
+        return fail(str(error))
+    except IsADirectoryError:
+        return fail(f"--params {args.params}: is a folder; give a .ssv file")
+    except OSError as error:
+        return fail(f"--params {args.params}: cannot read it ({error.strerror}); give an "
+                    "existing .ssv file")
+    try:
         design = design_lqr(params, mode=args.mode, tau_max=args.tau_max)
-    except (SsvError, OSError, ValueError) as error:
-        print(f"twip-fmu: error: {error}", file=sys.stderr)
-        return 2
+        # The FMU's own checks on its start values (the gains' and tau_max's ranges), before
+        # anything is printed or written.
+        _check_start_values(design)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as error:
+        return fail(f"no controller for --tau-max {args.tau_max:g} and this parameter set: "
+                    f"{error}")
     print(design.describe())
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(design.to_dict(), indent=1) + "\n", encoding="utf-8")
-        print(f"wrote {args.json}")
-    print(f"wrote {build_controller_fmu(args.output, design)}")
+    try:
+        if args.json is not None:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            part = args.json.with_name(f".{args.json.name}.part")
+            try:
+                part.write_text(json.dumps(design.to_dict(), indent=1) + "\n", encoding="utf-8")
+                part.replace(args.json)
+            finally:
+                part.unlink(missing_ok=True)
+            print(f"wrote {args.json}")
+        print(f"wrote {build_controller_fmu(args.output, design)}")
+    except OSError as error:
+        return fail(f"{error.filename}: cannot write it ({error.strerror})")
     return 0
+
+
+def _check_start_values(design: LqrDesign) -> None:
+    """A ValueError naming every start value of ``design`` the controller FMU would refuse."""
+    by_name = {v.name: v for v in CONTROLLER_VARIABLES}
+    problems = [why for name, value in design.fmu_start_values().items()
+                if (why := by_name[name].check(float(value))) is not None]
+    if problems:
+        raise ValueError("; ".join(problems))

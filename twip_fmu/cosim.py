@@ -50,10 +50,8 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 import shutil
 import tempfile
-import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -267,17 +265,24 @@ class ClosedLoop:
                  controller: Path | str = DEFAULT_CONTROLLER) -> None:
         from fmpy import extract, read_model_description
 
-        self._tmp = Path(tempfile.mkdtemp(prefix="twip_cosim_"))
         self.paths = (Path(plant), Path(controller))
         for p in self.paths:
             if not p.is_file():
                 raise FileNotFoundError(f"{p}: no such FMU (build it with `twip-fmu build` / "
                                         "`twip-fmu build-controller`)")
-        self._unzipped = tuple(
-            extract(str(p), str(self._tmp / name))
-            for p, name in zip(self.paths, ("plant", "controller"), strict=True)
-        )
-        self.plant_md, self.controller_md = (read_model_description(u) for u in self._unzipped)
+        self._tmp = Path(tempfile.mkdtemp(prefix="twip_cosim_"))
+        try:
+            self._unzipped = tuple(
+                extract(str(p), str(self._tmp / name))
+                for p, name in zip(self.paths, ("plant", "controller"), strict=True)
+            )
+            self.plant_md, self.controller_md = (
+                read_model_description(u) for u in self._unzipped
+            )
+        except BaseException:
+            # Not a valid FMU, or Ctrl-C while unzipping: nothing may stay behind.
+            self.close()
+            raise
 
     def close(self) -> None:
         shutil.rmtree(self._tmp, ignore_errors=True)
@@ -457,24 +462,22 @@ def closed_loop_files(folder: Path = CLOSED_LOOP_DIR) -> list[Path]:
 def load_closed_loop(path: Path | str) -> ClosedLoopScenario:
     """Read and check a closed-loop scenario; raises ``ClosedLoopScenarioError`` naming every
     problem (or ``ssv.SsvError`` for its parameter file)."""
+    from .scenario import problem_report, read_toml
     from .ssv import SsvError
 
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as error:
-        raise ClosedLoopScenarioError(f"{path}: not valid TOML: {error}") from None
+    data = read_toml(path, ClosedLoopScenarioError, "closed-loop scenario")
     problems: list[str] = []
     try:
         scenario = _parse(data, path, problems)
     except SsvError:
         raise
     except (TypeError, ValueError, KeyError) as error:
-        problems.append(str(error))
+        problems.append(error.args[0] if isinstance(error, KeyError) else str(error))
         scenario = None
     if problems or scenario is None:
-        lines = "\n".join(f"  - {p}" for p in problems)
-        raise ClosedLoopScenarioError(f"{path}: invalid closed-loop scenario:\n{lines}")
+        raise ClosedLoopScenarioError(problem_report(path, "invalid closed-loop scenario",
+                                                     problems))
     return scenario
 
 
@@ -486,16 +489,14 @@ def _table(data: Mapping[str, Any], key: str) -> dict[str, Any]:
 
 
 def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopScenario:
-    from .scenario import check_keys, finite_number, parse_signal
+    from .scenario import check_keys, check_name, finite_number, list_of, parse_signal
     from .ssv import SETTABLE, read_ssv
 
     check_keys(data, sorted(_TOP_KEYS), "scenario")
     for key in ("title", "stop_time", "step"):
         if key not in data:
             raise ValueError(f"missing required key {key!r}")
-    name = data.get("name", path.stem)
-    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
-        raise ValueError(f"name {name!r} must be a file-name-safe word (letters, digits, _ . -)")
+    name = check_name(data.get("name", path.stem))
     if not isinstance(data["title"], str):
         raise ValueError("title must be a string")
     stop_time = finite_number(data["stop_time"], "stop_time")
@@ -553,7 +554,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
     disturbance = signals("disturbance", DISTURBED)
     plottable = ("time", *COLUMNS)
     panels = []
-    for i, spec in enumerate(data.get("plot", []), start=1):
+    for i, spec in enumerate(list_of(data, "plot"), start=1):
         if not isinstance(spec, dict):
             raise ValueError(f"[[plot]] {i} must be a table")
         check_keys(spec, ("variables", "title"), f"[[plot]] {i}")
@@ -659,35 +660,81 @@ class ClosedLoopResult:
 def run_closed_loop(scenario: ClosedLoopScenario, *, plant: Path | str = DEFAULT_PLANT,
                     controller: Path | str = DEFAULT_CONTROLLER,
                     out_dir: Path | str = DEFAULT_OUT, show: bool = False) -> ClosedLoopResult:
-    """Design the LQR for the scenario's plant, co-simulate, predict, write CSV and PNG."""
+    """Design the LQR for the scenario's plant, co-simulate, predict, write CSV and PNG.
+
+    The output folder is checked before anything runs (``scenario.OutputError``), and the two
+    files are written atomically. A run the FMUs cannot compute, or a design or prediction that
+    fails on extreme values, raises :class:`CosimError` naming the scenario's most extreme
+    values; nothing is written then.
+    """
     from fmpy.util import write_csv
 
-    with ClosedLoop(plant, controller) as loop:
-        design = design_lqr(loop.plant_parameters(scenario.plant_starts()), mode=scenario.mode,
-                            weights=scenario.weights, tau_max=scenario.tau_max)
-        run = loop.run(
-            stop_time=scenario.stop_time, step=scenario.step,
-            plant_starts=scenario.plant_starts(), controller_starts=design.fmu_start_values(),
-            references=scenario.reference_functions(),
-            disturbance=scenario.disturbance_functions(),
-        )
-    errors = [f"{fmu}: {text}" for fmu, status, text in run.messages if status >= _FMI2_ERROR]
-    if errors:
-        raise CosimError("the FMUs reported: " + " | ".join(errors))
-    initial = {n: float(run.result[n][0]) for n in MEASURED}
-    prediction = design.predict(step=scenario.step, stop_time=scenario.stop_time,
-                                initial=initial, references=scenario.reference_functions(),
-                                disturbance=scenario.disturbance_functions())
+    from .scenario import atomic_outputs, check_outputs, extreme_values
+
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    check_outputs(out, [scenario.name])
+
+    def extremes() -> str:
+        return ", ".join(extreme_values(_given_values(scenario)))
+
+    with ClosedLoop(plant, controller) as loop:
+        try:
+            design = design_lqr(loop.plant_parameters(scenario.plant_starts()),
+                                mode=scenario.mode, weights=scenario.weights,
+                                tau_max=scenario.tau_max)
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as error:
+            raise CosimError(f"no LQR design for this scenario ({error}); its most extreme "
+                             f"values: {extremes()}") from None
+        try:
+            run = loop.run(
+                stop_time=scenario.stop_time, step=scenario.step,
+                plant_starts=scenario.plant_starts(),
+                controller_starts=design.fmu_start_values(),
+                references=scenario.reference_functions(),
+                disturbance=scenario.disturbance_functions(),
+            )
+        except CosimError as error:
+            raise CosimError(f"{error}; the scenario's most extreme values: "
+                             f"{extremes()}") from None
+    errors = [f"{fmu}: {text}" for fmu, status, text in run.messages if status >= _FMI2_ERROR]
+    if errors or not all(np.all(np.isfinite(run.result[c])) for c in run.result.dtype.names):
+        raise CosimError("the FMUs could not compute the run: "
+                         + (" | ".join(errors) or "non-finite results without an error status")
+                         + f"; the scenario's most extreme values: "
+                         f"{extremes()}")
+    initial = {n: float(run.result[n][0]) for n in MEASURED}
+    try:
+        prediction = design.predict(step=scenario.step, stop_time=scenario.stop_time,
+                                    initial=initial, references=scenario.reference_functions(),
+                                    disturbance=scenario.disturbance_functions())
+    except (ArithmeticError, ValueError) as error:
+        raise CosimError(f"the linear prediction failed ({error}); the scenario's most "
+                         f"extreme values: {extremes()}") from None
     csv, png = out / f"{scenario.name}.csv", out / f"{scenario.name}.png"
-    write_csv(csv, run.result)
     outcome = ClosedLoopResult(scenario, design, run, prediction, csv, png)
-    _plot(outcome, show)
+    with atomic_outputs(csv, png) as (csv_part, png_part):
+        write_csv(csv_part, run.result)
+        _plot(outcome, show, png_part)
     return outcome
 
 
-def _plot(r: ClosedLoopResult, show: bool) -> None:
+def _given_values(scenario: ClosedLoopScenario) -> dict[str, float]:
+    """The scenario's start values, torque limit, weights and the peaks of its signals, by the
+    name a reader finds in the file."""
+    values: dict[str, float] = {f"[start] {k}": v for k, v in scenario.plant_starts().items()}
+    values["[controller] tau_max"] = scenario.tau_max
+    for f in fields(Weights):
+        values[f"[controller] weights {f.name}"] = float(getattr(scenario.weights, f.name))
+    grid = np.arange(grid_steps(scenario.stop_time, scenario.step) + 1) * scenario.step
+    for key, signals in (("references", scenario.references),
+                         ("disturbance", scenario.disturbance)):
+        for name, signal in signals.items():
+            values[f"[{key}] {name}"] = max(abs(signal.value_at(float(t))) for t in grid)
+    return values
+
+
+def _plot(r: ClosedLoopResult, show: bool, target: Path) -> None:
+    """Draw the result's figure into the PNG file ``target`` (``r.png`` once complete)."""
     from matplotlib.figure import Figure
 
     s = r.scenario
@@ -730,7 +777,7 @@ def _plot(r: ClosedLoopResult, show: bool) -> None:
         ax.legend(fontsize="x-small", loc="best")
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(s.title, fontsize="medium")
-    fig.savefig(r.png, dpi=110)
+    fig.savefig(target, dpi=110, format="png")
     if show:
         import matplotlib.pyplot as plt
 
@@ -779,10 +826,9 @@ def _fmu_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _fail(message: str) -> int:
-    import sys
+    from .cli import fail
 
-    print(f"twip-fmu: error: {message}", file=sys.stderr)
-    return 2
+    return fail(message)
 
 
 def _missing_fmu(args: argparse.Namespace) -> str | None:
@@ -808,12 +854,20 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"{error.filename}: {error.strerror}")
     if (why := _missing_fmu(args)) is not None:
         return _fail(why)
+    from .scenario import OutputError, check_outputs
+
+    try:
+        check_outputs(args.out, [s.name for s in scenarios])
+    except OutputError as error:
+        return _fail(str(error))
     for scenario in scenarios:
         try:
             result = run_closed_loop(scenario, plant=args.plant, controller=args.controller,
                                      out_dir=args.out, show=args.show)
-        except CosimError as error:
+        except (CosimError, OutputError) as error:
             return _fail(f"{scenario.source}: {error}")
+        except OSError as error:
+            return _fail(f"{scenario.source}: {error.filename or args.out}: {error.strerror}")
         print(result.summary(), flush=True)
     return 0
 
@@ -821,9 +875,19 @@ def run(args: argparse.Namespace) -> int:
 def run_recovery_limit(args: argparse.Namespace) -> int:
     if (why := _missing_fmu(args)) is not None:
         return _fail(why)
+    try:
+        grid_steps(args.horizon, args.step)
+    except ValueError as error:
+        return _fail(f"--horizon and --step: {error}")
     with ClosedLoop(args.plant, args.controller) as loop:
-        design = design_lqr(loop.plant_parameters(), tau_max=args.tau_max)
-        limit = largest_recoverable_tilt(loop, design, step=args.step, horizon=args.horizon)
+        try:
+            design = design_lqr(loop.plant_parameters(), tau_max=args.tau_max)
+        except ValueError as error:
+            return _fail(f"--tau-max: {error}")
+        try:
+            limit = largest_recoverable_tilt(loop, design, step=args.step, horizon=args.horizon)
+        except (CosimError, ValueError) as error:
+            return _fail(str(error))
     print(f"the default LQR design with tau_max = {args.tau_max:g} N.m recovers from "
           f"phi0 = {limit.recovers:.4f} rad ({math.degrees(limit.recovers):.2f} deg) and not "
           f"from {limit.fails:.4f} rad ({limit.runs} co-simulations, {args.horizon:g} s each)")

@@ -38,6 +38,12 @@ A scenario is a small TOML file (see ``scenarios/*.toml``)::
     params = { m_W = 16.2 }             # and/or changed parameters
     distance = "encoder"                # "x" (default) or "encoder": R (theta - phi)
 
+A file is UTF-8 TOML of at most ``MAX_FILE_BYTES``; ``name`` (default: the file's stem) is a
+plain file-name word (letters, digits, ``_ . -``, not starting with a dot). The output folder is
+checked before the run, and the CSV and PNG are written under temporary names and renamed when
+both are complete; a run the FMU cannot compute raises :class:`ScenarioRunError` naming the
+scenario's most extreme values, and writes nothing.
+
 Each hypothesis is integrated until it falls (at most ``HYPOTHESIS_HORIZON``) and its fall time
 and distance are checked against every result of ``paper`` to the digits the paper gives.
 
@@ -61,12 +67,15 @@ its ``[start]``, then the ``params`` given to :func:`run_scenario` (the command 
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
+import os
 import re
+import tempfile
 import textwrap
 import tomllib
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import MISSING, dataclass, field, fields
 from decimal import Decimal
 from pathlib import Path
@@ -105,6 +114,123 @@ HYPOTHESIS_HORIZON = 60.0
 
 class ScenarioError(ValueError):
     """A scenario file (or a value given to the runner) is invalid; nothing has run."""
+
+
+class OutputError(ScenarioError):
+    """An output folder or file cannot be written; checked before anything runs."""
+
+
+class ScenarioRunError(RuntimeError):
+    """The FMU could not compute a run (it reported an error or refused a call); the message
+    has what it logged and names the scenario's values that are the likely cause. Nothing is
+    written then."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Files: reading scenario files, checking and writing outputs (shared with twip_fmu.cosim)
+
+#: The largest scenario file read [bytes]. The shipped ones are about 2 KB; a cap keeps a
+#: mistaken or hostile file (a huge table, a comment of 100 MB) from exhausting memory.
+MAX_FILE_BYTES = 1_000_000
+#: Longest ``name``: the output files ``<name>.csv`` and ``<name>.png`` must stay within the
+#: 255 bytes most file systems allow, with room for the temporary names used while writing.
+MAX_NAME_LENGTH = 100
+_NAME = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*")
+
+
+def read_toml(path: Path, error: type[ValueError], what: str = "scenario") -> dict[str, Any]:
+    """The TOML file ``path`` as a dict; ``error`` (naming the file and the reason) if it is too
+    large, not UTF-8, not TOML or nested too deeply. ``OSError`` if it cannot be read."""
+    with path.open("rb") as file:
+        data = file.read(MAX_FILE_BYTES + 1)
+    if len(data) > MAX_FILE_BYTES:
+        raise error(f"{path}: larger than {MAX_FILE_BYTES:,} bytes, the limit for a {what} file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not UTF-8 text (byte {exc.start} is 0x{data[exc.start]:02x}); a "
+                    f"{what} file must be UTF-8 TOML") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        # tomllib parses nested arrays and inline tables recursively.
+        raise error(f"{path}: arrays or tables nested too deeply to parse; a {what} needs at "
+                    "most a few levels") from None
+
+
+def check_name(name: object) -> str:
+    """``name`` if it is a plain file-name word (letters, digits, ``_ . -``, not starting with a
+    dot, at most ``MAX_NAME_LENGTH`` characters); else a ValueError saying so."""
+    if not isinstance(name, str) or not _NAME.fullmatch(name) or len(name) > MAX_NAME_LENGTH:
+        raise ValueError(
+            f"name {name!r} must be a plain file-name word: letters, digits, _ . - , not "
+            f"starting with a dot, at most {MAX_NAME_LENGTH} characters (it names the output "
+            "files <name>.csv and <name>.png)"
+        )
+    return name
+
+
+def check_outputs(out_dir: Path | str, names: Iterable[str]) -> None:
+    """Refuse, with an :class:`OutputError`, an output folder in which ``<name>.csv`` and
+    ``<name>.png`` could not be written: checked before a run, so that no work is lost.
+
+    The folder need not exist (it is created when the results are written), but its nearest
+    existing ancestor must be a folder in which one can be created; a probe folder is created
+    and removed there, since permission bits do not tell (root, read-only mounts, ``/proc``).
+    """
+    out = Path(out_dir)
+    existing = out
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent
+    if existing.exists() and not existing.is_dir():
+        raise OutputError(f"output folder {out}: {existing} is a file, not a folder; give "
+                          "--out a folder (existing or to be created)")
+    try:
+        probe = tempfile.mkdtemp(prefix=".twip_probe_", dir=existing)
+        os.rmdir(probe)
+    except OSError as exc:
+        raise OutputError(f"output folder {out}: cannot write in {existing} ({exc.strerror}); "
+                          "give --out a folder you can write to") from None
+    for name in names:
+        for target in (out / f"{name}.csv", out / f"{name}.png"):
+            if target.is_dir():
+                raise OutputError(f"output file {target} is a folder; remove it or choose "
+                                  "another --out")
+
+
+@contextlib.contextmanager
+def atomic_outputs(*targets: Path) -> Iterator[tuple[Path, ...]]:
+    """Temporary paths beside ``targets`` (hidden, same folder) to write to; on success every one
+    replaces its target, on any exception (Ctrl-C included) every one is removed: a reader never
+    sees a half-written file, and a failed run leaves none behind."""
+    temporaries: list[Path] = []
+    try:
+        for target in targets:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            handle, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part",
+                                            dir=target.parent)
+            os.close(handle)
+            temporaries.append(Path(name))
+        yield tuple(temporaries)
+        for temporary, target in zip(temporaries, targets, strict=True):
+            temporary.replace(target)
+    finally:
+        for temporary in temporaries:
+            temporary.unlink(missing_ok=True)
+
+
+def extreme_values(values: Mapping[str, float], limit: int = 3) -> list[str]:
+    """``name = value`` for the values of ``values`` largest against their variable's scale (its
+    table start value, or 1 if that is 0): the likely cause when the FMU cannot compute a run."""
+    def ratio(item: tuple[str, float]) -> float:
+        variable = BY_NAME.get(item[0].rpartition(" ")[2])
+        scale = abs(float(variable.start)) if variable is not None and variable.start else 1.0
+        return abs(item[1]) / scale
+
+    ranked = sorted(values.items(), key=ratio, reverse=True)
+    return [f"{name} = {value!r}" for name, value in ranked[:limit] if ratio((name, value)) > 0]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -301,10 +427,7 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file; raises :class:`ScenarioError` (or ``ssv.SsvError`` for
     its parameter file) naming every problem, before anything runs."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as error:
-        raise ScenarioError(f"{path}: not valid TOML: {error}") from None
+    data = read_toml(path, ScenarioError)
     problems: list[str] = []
     try:
         scenario = _parse(data, path, problems)
@@ -314,9 +437,16 @@ def load_scenario(path: str | Path) -> Scenario:
         problems.append(str(error))
         scenario = None
     if problems or scenario is None:
-        lines = "\n".join(f"  - {p}" for p in problems)
-        raise ScenarioError(f"{path}: invalid scenario:\n{lines}")
+        raise ScenarioError(problem_report(path, "invalid scenario", problems))
     return scenario
+
+
+def problem_report(path: Path, what: str, problems: Sequence[str]) -> str:
+    """``path: what: problem`` on one line for one problem, else a list of them."""
+    if len(problems) == 1:
+        return f"{path}: {what}: {problems[0]}"
+    lines = "\n".join(f"  - {p}" for p in problems)
+    return f"{path}: {what}:\n{lines}"
 
 
 def finite_number(value: object, where: str) -> float:
@@ -326,6 +456,23 @@ def finite_number(value: object, where: str) -> float:
     if not math.isfinite(value):
         raise ValueError(f"{where} = {value!r} is not finite")
     return float(value)
+
+
+def table_of(data: Mapping[str, Any], key: str) -> dict[str, Any]:
+    """``data[key]`` if it is a table (default: empty); else a ValueError naming ``[key]``."""
+    value = data.get(key, {})
+    if not isinstance(value, dict):
+        raise ValueError(f"[{key}] must be a table of key = value, not {type(value).__name__}")
+    return value
+
+
+def list_of(data: Mapping[str, Any], key: str) -> list[Any]:
+    """``data[key]`` if it is an array (``[[key]]`` tables; default: empty); else a ValueError."""
+    value = data.get(key, [])
+    if not isinstance(value, list):
+        raise ValueError(f"{key} must be an array of tables ([[{key}]] sections), not "
+                         f"{type(value).__name__}")
+    return value
 
 
 def _names(value: object, where: str, valid: Iterable[str]) -> tuple[str, ...]:
@@ -351,9 +498,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Scenario:
     for key in ("title", "stop_time", "step"):
         if key not in data:
             raise ValueError(f"missing required key {key!r}")
-    name = data.get("name", path.stem)
-    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
-        raise ValueError(f"name {name!r} must be a file-name-safe word (letters, digits, _ . -)")
+    name = check_name(data.get("name", path.stem))
     stop_time = finite_number(data["stop_time"], "stop_time")
     step = finite_number(data["step"], "step")
     grid_steps(stop_time, step)
@@ -385,8 +530,8 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Scenario:
 
     inputs = _parse_inputs(data.get("inputs", {}), stop_time)
     outputs = _names(data.get("outputs", list(_OUTPUT_NAMES)), "outputs", _OUTPUT_NAMES)
-    plots = tuple(_parse_panel(p, i) for i, p in enumerate(data.get("plot", []), start=1))
-    summary = data.get("summary", {})
+    plots = tuple(_parse_panel(p, i) for i, p in enumerate(list_of(data, "plot"), start=1))
+    summary = table_of(data, "summary")
     check_keys(summary, ("peaks", "final"), "[summary]")
     plottable = (*_INPUT_NAMES, *_OUTPUT_NAMES)
     peaks = _names(summary.get("peaks", []), "[summary] peaks", plottable)
@@ -402,7 +547,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Scenario:
             )
     compare = _names(data.get("compare", []), "compare", COMPARE_MODELS)
     hypotheses = tuple(
-        _parse_hypothesis(h, i) for i, h in enumerate(data.get("hypothesis", []), start=1)
+        _parse_hypothesis(h, i) for i, h in enumerate(list_of(data, "hypothesis"), start=1)
     )
     note = data.get("note")
     if note is not None and not isinstance(note, str):
@@ -829,47 +974,104 @@ def run_scenario(
     fmu = Path(fmu)
     if not fmu.is_file():
         raise FileNotFoundError(f"{fmu}: no such FMU (build it with `twip-fmu build -o {fmu}`)")
+    out_dir = Path(out_dir)
+    check_outputs(out_dir, [scenario.name])
 
     starts = {**scenario.parameters, **scenario.start, **overrides}
     schedule = input_schedule(scenario)
-    md = read_model_description(str(fmu))
-    p, y0 = _initial(md, starts)
-    torques = schedule.torques()
-    if "paper_autonomous" in scenario.compare and any(
-        np.any(v != 0.0) for v in schedule.values.values()
-    ):
-        raise ScenarioError("compare: paper_autonomous is the zero-torque model (31)-(33); "
-                            "this scenario has torque inputs")
-    # Every model is built before the FMU runs: a bad hypothesis must not leave half a result.
-    compared = [(name, COMPARE_MODELS[name][1](p)) for name in scenario.compare]
-    changed = [
-        (h, _hypothesis_model(h, p.replace(**h.params)) if h.changes else None)
-        for h in scenario.hypotheses
-    ]
-    messages: list[tuple[int, str]] = []
+    # The values a failure is most likely due to, named in its message.
+    given = {
+        **{f"[start] {k}": v for k, v in starts.items()},
+        **{f"[inputs] {n}": float(np.max(np.abs(v))) for n, v in schedule.values.items()},
+    }
+    # The FMU is unzipped here, not by simulate_fmu: fmpy removes its own folder only when the
+    # run returns, so an error or a Ctrl-C would leave it in the temporary directory.
+    with tempfile.TemporaryDirectory(prefix="twip_scenario_") as unzipped:
+        from fmpy import extract
 
-    def logger(_component: object, _instance: object, status: int, _category: object,
-               message: bytes) -> None:
-        messages.append((status, message.decode(errors="replace")))
+        extract(str(fmu), unzipped)
+        md = read_model_description(unzipped)
+        p, y0 = _initial(md, starts)
+        if "paper_autonomous" in scenario.compare and any(
+            np.any(v != 0.0) for v in schedule.values.values()
+        ):
+            raise ScenarioError("compare: paper_autonomous is the zero-torque model (31)-(33); "
+                                "this scenario has torque inputs")
+        # Every model is built before the FMU runs: a bad hypothesis must not leave half a result.
+        compared = [(name, COMPARE_MODELS[name][1](p)) for name in scenario.compare]
+        changed = [
+            (h, _hypothesis_model(h, p.replace(**h.params)) if h.changes else None)
+            for h in scenario.hypotheses
+        ]
+        messages: list[tuple[int, str]] = []
 
-    raw = simulate_fmu(
-        str(fmu),
-        model_description=md,
-        stop_time=scenario.stop_time,
-        output_interval=scenario.step,
-        start_values=starts,
-        input=schedule.fmpy_input(),
-        output=list(scenario.recorded()),
-        debug_logging=True,  # pythonfmu forwards log messages only with logging on
-        logger=logger,
-    )
+        def logger(_component: object, _instance: object, status: int, _category: object,
+                   message: bytes) -> None:
+            messages.append((status, message.decode(errors="replace")))
+
+        from fmpy.fmi1 import FMICallException
+
+        try:
+            raw = simulate_fmu(
+                unzipped,
+                model_description=md,
+                stop_time=scenario.stop_time,
+                output_interval=scenario.step,
+                start_values=starts,
+                input=schedule.fmpy_input(),
+                output=list(scenario.recorded()),
+                debug_logging=True,  # pythonfmu forwards log messages only with logging on
+                logger=logger,
+            )
+        except FMICallException as error:
+            raise _run_error(fmu, f"{error}", messages, given) from None
     errors = [m for status, m in messages if status >= 2]  # fmi2Discard and worse
     if errors:
-        raise RuntimeError(f"{fmu}: the FMU reported: " + " | ".join(errors))
+        raise _run_error(fmu, "", messages, given)
     if not np.array_equal(raw["time"], schedule.points):
         raise RuntimeError("fmpy did not step on the communication points the inputs assume")
 
     result = result_table(raw, schedule)
+    if not all(np.all(np.isfinite(result[n])) for n in result.dtype.names):
+        raise _run_error(fmu, "non-finite outputs without an error status", messages, given)
+    try:
+        outcome = _evaluate(scenario, result, schedule, md, starts, p, y0, compared, changed,
+                            messages, out_dir)
+    except ScenarioError:
+        raise
+    except (ArithmeticError, ValueError) as error:
+        # The reference and compared models are plain floating point: an extreme but finite
+        # value ends in "math domain error" or an overflow there, which names nothing.
+        raise ScenarioRunError(
+            f"the reference model could not follow the FMU's run ({error}); the scenario's most "
+            f"extreme values: {', '.join(extreme_values(given))}"
+        ) from None
+    with atomic_outputs(outcome.csv, outcome.png) as (csv, png):
+        from fmpy.util import write_csv
+
+        write_csv(csv, result)
+        _plot(outcome, show, png)
+    return outcome
+
+
+def _run_error(fmu: Path, what: str, messages: Sequence[tuple[int, str]],
+               given: Mapping[str, float]) -> ScenarioRunError:
+    logged = [m for status, m in messages if status >= 2]
+    cause = "; ".join(x for x in (what, " | ".join(logged)) if x) or "no message"
+    return ScenarioRunError(
+        f"{fmu}: the FMU could not compute the run: {cause}; the scenario's most extreme "
+        f"values: {', '.join(extreme_values(given)) or 'none'} (use values within the physical "
+        "range of the robot)"
+    )
+
+
+def _evaluate(scenario: Scenario, result: np.ndarray, schedule: InputSchedule, md: Any,
+              starts: Mapping[str, float], p: Parameters, y0: tuple[float, ...],
+              compared: Sequence[tuple[str, Accelerations]],
+              changed: Sequence[tuple[Hypothesis, Accelerations | None]],
+              messages: Sequence[tuple[int, str]], out_dir: Path) -> ScenarioResult:
+    """The summary of a finished FMU run: reference model, comparisons, hypotheses, peaks."""
+    torques = schedule.torques()
     reference = simulate_reference(y0, scenario.stop_time, p, torques=torques)
     fall = _fall(result, messages, reference.t_fall)
     fall_time = fall.time if fall and fall.time is not None else reference.t_fall
@@ -887,14 +1089,9 @@ def run_scenario(
         i = int(np.argmax(np.abs(result[name])))
         peaks[name] = (float(result["time"][i]), float(result[name][i]))
 
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     csv = out_dir / f"{scenario.name}.csv"
     png = out_dir / f"{scenario.name}.png"
-    from fmpy.util import write_csv
-
-    write_csv(csv, result)
-    outcome = ScenarioResult(
+    return ScenarioResult(
         scenario=scenario,
         result=result,
         csv=csv,
@@ -908,8 +1105,6 @@ def run_scenario(
         comparisons=comparisons,
         hypotheses=hypotheses,
     )
-    _plot(outcome, show)
-    return outcome
 
 
 def result_table(raw: np.ndarray, schedule: InputSchedule) -> np.ndarray:
@@ -1086,7 +1281,8 @@ def _summary_lines(r: ScenarioResult) -> list[str]:
     return lines
 
 
-def _plot(r: ScenarioResult, show: bool) -> None:
+def _plot(r: ScenarioResult, show: bool, target: Path) -> None:
+    """Draw the result's figure into the PNG file ``target`` (``r.png`` once it is complete)."""
     from matplotlib.figure import Figure
 
     s = r.scenario
@@ -1169,7 +1365,7 @@ def _plot(r: ScenarioResult, show: bool) -> None:
         ax.legend(fontsize="x-small", loc="best")
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(s.title, fontsize="medium")
-    fig.savefig(r.png, dpi=110)
+    fig.savefig(target, dpi=110, format="png")
     if show:
         import matplotlib.pyplot as plt
 

@@ -242,12 +242,15 @@ def build_ssp(fmu: Path, out: Path = DEFAULT_OUTPUT, ssv: Path | None = None) ->
         name, ssv_file = _parameter_set(ssv, Path(tmp))
         out.parent.mkdir(parents=True, exist_ok=True)
         part = out.with_name(out.name + ".part")
-        with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as package:
-            package.writestr(SSD_FILE, _to_bytes(system_structure(name)))
-            # The FMU is a zip already; deflating it again gains nothing.
-            package.write(fmu, FMU_RESOURCE, compress_type=zipfile.ZIP_STORED)
-            package.write(ssv_file, f"resources/{ssv_file.name}")
-    part.replace(out)
+        try:
+            with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as package:
+                package.writestr(SSD_FILE, _to_bytes(system_structure(name)))
+                # The FMU is a zip already; deflating it again gains nothing.
+                package.write(fmu, FMU_RESOURCE, compress_type=zipfile.ZIP_STORED)
+                package.write(ssv_file, f"resources/{ssv_file.name}")
+            part.replace(out)
+        finally:
+            part.unlink(missing_ok=True)  # an error or Ctrl-C leaves no partial package
     return out
 
 
@@ -341,15 +344,19 @@ def build_closed_loop_ssp(
         ssd = closed_loop_structure(name, experiment, controller_parameters is not None)
         out.parent.mkdir(parents=True, exist_ok=True)
         part = out.with_name(out.name + ".part")
-        with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as package:
-            package.writestr(SSD_FILE, _to_bytes(ssd))
-            # The FMUs are zips already; deflating them again gains nothing.
-            package.write(plant_fmu, FMU_RESOURCE, compress_type=zipfile.ZIP_STORED)
-            package.write(controller_fmu, CONTROLLER_RESOURCE, compress_type=zipfile.ZIP_STORED)
-            package.write(ssv_file, f"resources/{ssv_file.name}")
-            if controller_parameters is not None:
-                package.write(controller_file, controller_set_resource(name))
-    part.replace(out)
+        try:
+            with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as package:
+                package.writestr(SSD_FILE, _to_bytes(ssd))
+                # The FMUs are zips already; deflating them again gains nothing.
+                package.write(plant_fmu, FMU_RESOURCE, compress_type=zipfile.ZIP_STORED)
+                package.write(controller_fmu, CONTROLLER_RESOURCE,
+                              compress_type=zipfile.ZIP_STORED)
+                package.write(ssv_file, f"resources/{ssv_file.name}")
+                if controller_parameters is not None:
+                    package.write(controller_file, controller_set_resource(name))
+            part.replace(out)
+        finally:
+            part.unlink(missing_ok=True)
     return out
 
 
@@ -381,6 +388,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                                          args.output or DEFAULT_CLOSED_LOOP_OUTPUT, args.params)
     except SsvError as error:
         parser.exit(2, f"error: {error}\n")
+    except OSError as error:
+        parser.exit(2, f"error: {error.filename}: {error.strerror}; give readable inputs and a "
+                       "writable output file\n")
     print(f"wrote {path}")
     return 0
 

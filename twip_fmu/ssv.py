@@ -28,7 +28,13 @@ Contract of :func:`read_ssv`:
 * The file is parsed with defusedxml and any DTD is rejected, so entity expansion ("billion
   laughs") and external entities (XXE) never happen: the attack is refused at ``<!DOCTYPE``.
 * All problems of a file are collected and raised together as one :class:`SsvError`; either every
-  value is valid and returned, or nothing is.
+  value is valid and returned, or nothing is. The message lists the first
+  :data:`MAX_REPORTED` problems and says how many more there are (``problems`` has them all).
+* A file larger than :data:`MAX_SSV_BYTES` (1 MB; a file setting every variable of the FMU,
+  with units and comments, is about 3 KB) is refused before it is parsed.
+* A value is a double: a number that overflows double precision (``1e400``) or that rounds to 0
+  although it is not 0 (``1e-400``) is refused with that reason, also when the overflow or
+  underflow happens in the conversion to the table's unit.
 """
 
 from __future__ import annotations
@@ -52,6 +58,10 @@ from twip_fmu.variables import BASE_UNITS, BY_NAME, VARIABLES, Variable
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_VERSION = "1.0"
+#: The largest parameter file read [bytes].
+MAX_SSV_BYTES = 1_000_000
+#: The most problems an :class:`SsvError` message lists; the rest are counted.
+MAX_REPORTED = 20
 
 #: Variables a parameter file may set, in table order.
 SETTABLE: dict[str, Variable] = {
@@ -153,7 +163,9 @@ class SsvError(ValueError):
         self.path = str(path)
         self.problems = tuple(problems)
         count = f"{len(self.problems)} problem{'s' if len(self.problems) != 1 else ''}"
-        lines = "\n".join(f"  - {p}" for p in self.problems)
+        lines = "\n".join(f"  - {p}" for p in self.problems[:MAX_REPORTED])
+        if len(self.problems) > MAX_REPORTED:
+            lines += f"\n  ... and {len(self.problems) - MAX_REPORTED} more"
         super().__init__(f"{self.path}: {count} in SSP parameter file:\n{lines}")
 
 
@@ -163,7 +175,13 @@ def read_ssv(path: str | Path) -> dict[str, float]:
     Raises :class:`SsvError` listing every problem if anything in the file is invalid (see the
     module docstring); ``OSError`` if the file cannot be read.
     """
-    data = Path(path).read_bytes()
+    with Path(path).open("rb") as file:
+        data = file.read(MAX_SSV_BYTES + 1)
+    if len(data) > MAX_SSV_BYTES:
+        raise SsvError(path, [
+            f"larger than {MAX_SSV_BYTES:,} bytes, the limit for a parameter file (one that sets "
+            "every variable of the FMU is about 3 KB)"
+        ])
     try:
         # forbid_dtd rejects the DOCTYPE itself: no entity is ever declared, let alone expanded,
         # and no external DTD or entity is fetched.
@@ -364,7 +382,15 @@ class _Reader:
             return None
         if not _is_finite_double(text):
             self.problems.append(
-                f"{where}: value {text!r} is not a finite number; valid: {variable.valid_range()}"
+                f"{where}: value {text!r} is not a finite number{_beyond_double(text)}; "
+                f"valid: {variable.valid_range()}"
+            )
+            return None
+        if float(text) == 0.0 and _nonzero(text):
+            self.problems.append(
+                f"{where}: value {text!r} underflows to 0 in double precision (the smallest "
+                f"positive double is 5e-324); write 0 or a representable value; valid: "
+                f"{variable.valid_range()}"
             )
             return None
         target = Unit.of(BASE_UNITS[variable.unit] if variable.unit else {})
@@ -387,6 +413,13 @@ class _Reader:
             )
             return None
         value = _to_table_unit(text, unit)
+        if not math.isfinite(value) or (value == 0.0 and _nonzero(text)):
+            how = "overflows" if not math.isfinite(value) else "underflows to 0"
+            self.problems.append(
+                f"{where}: value {text} {unit_name} {how} in double precision when converted to "
+                f"{variable.unit!r}; valid: {variable.valid_range()}"
+            )
+            return None
         problem = variable.check(value)
         if problem is not None:
             given = f" (given as {text} {unit_name})" if unit is not target else ""
@@ -396,6 +429,11 @@ class _Reader:
 
 
 def _to_table_unit(text: str, unit: Unit) -> float:
+    if float(text) == 0.0:
+        # A zero with an exponent beyond Decimal's range ("0e-99999999999999999999") would be
+        # NaN below; a zero needs no exact arithmetic.
+        return float(text) * float(unit.factor) + float(unit.offset) if unit.offset \
+            else float(text)
     # Exact decimal arithmetic, rounded once: "106 mm" gives the same double as "0.106".
     with localcontext() as context:
         context.prec = 80
@@ -407,6 +445,20 @@ def _to_table_unit(text: str, unit: Unit) -> float:
 
 def _is_finite_double(text: str) -> bool:
     return bool(_XS_DOUBLE.fullmatch(text)) and math.isfinite(float(text))
+
+
+def _nonzero(text: str) -> bool:
+    """Whether the xs:double ``text`` denotes a number other than 0 (a digit 1-9 before any
+    exponent)."""
+    mantissa = re.split(r"[eE]", text, maxsplit=1)[0]
+    return any(c in "123456789" for c in mantissa)
+
+
+def _beyond_double(text: str) -> str:
+    """Why a number written with digits is not finite (INF and NaN say it themselves)."""
+    if "INF" in text or "NaN" in text:
+        return ""
+    return " (it overflows double precision: |value| > 1.8e308)"
 
 
 def _elements(parent: ET.Element) -> list[ET.Element]:
@@ -509,9 +561,15 @@ def write_ssv(
     ET.register_namespace("ssc", SSC_NS)
     tree = ET.ElementTree(root)
     ET.indent(tree, space="  ")
-    with path.open("wb") as file:
-        tree.write(file, encoding="UTF-8", xml_declaration=True)
-        file.write(b"\n")
+    # Written under a temporary name and renamed: a failed write leaves no partial file.
+    part = path.with_name(f".{path.name}.part")
+    try:
+        with part.open("wb") as file:
+            tree.write(file, encoding="UTF-8", xml_declaration=True)
+            file.write(b"\n")
+        part.replace(path)
+    finally:
+        part.unlink(missing_ok=True)
 
 
 def parameters_from_values(values: Mapping[str, float], base: Parameters = TABLE1) -> Parameters:
