@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any
 from fmpy import extract, instantiate_fmu, read_model_description, simulate_fmu
 
 from twip_fmu.build.fmu import build_fmu
+from twip_fmu.simulate.scenario import result_table
 from twip_fmu.sweep.core import (
     SWEEP_DIR,
     Case,
@@ -48,7 +49,6 @@ from twip_fmu.sweep.core import (
     load_sweep,
     local_cluster,
     make_plan,
-    result_table,
     run_sweep,
 )
 

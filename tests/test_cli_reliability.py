@@ -19,9 +19,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from twip_fmu.cli import main as cli
+from twip_fmu.io.files import MAX_FILE_BYTES, ScenarioError
 from twip_fmu.simulate import scenario
 from twip_fmu.simulate.cosim import ClosedLoopScenarioError, load_closed_loop
-from twip_fmu.simulate.scenario import MAX_FILE_BYTES, ScenarioError, load_scenario
+from twip_fmu.simulate.scenario import load_scenario
 from twip_fmu.simulate.timegrid import MAX_STEPS, grid_steps
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -84,7 +85,7 @@ def test_a_failure_while_writing_leaves_no_file(fmu_path: Path, tmp_path: Path,
     def broken_plot(*_args: object) -> None:
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(scenario, "_plot", broken_plot)
+    monkeypatch.setattr("twip_fmu.simulate.plots.plot_result", broken_plot)
     path = _scenario(tmp_path, "", "short.toml")
     out = tmp_path / "out"
     with pytest.raises(OSError, match="No space left"):

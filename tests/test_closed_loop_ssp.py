@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 from lxml import etree
 
+from twip_fmu.analysis.linearize import parameters_from
 from twip_fmu.build.ssp import (
     COMPONENT,
     CONTROLLER_COMPONENT,
@@ -59,7 +60,6 @@ from twip_fmu.simulate.importers import (
     run_ecos_closed_loop,
     run_libcosim_closed_loop,
 )
-from twip_fmu.symbolic.linearize import parameters_from
 
 PARAMS = Path(__file__).resolve().parents[1] / "scenarios" / "params"
 SCENARIO = load_closed_loop(CLOSED_LOOP_DIR / "balance_recovery.toml")

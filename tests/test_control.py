@@ -15,6 +15,8 @@ import pytest
 import scipy.linalg
 import sympy as sp
 
+from twip_fmu.analysis import derivation as dv
+from twip_fmu.analysis import linearize as lin
 from twip_fmu.control.lqr import (
     PHI_SETTLED,
     Weights,
@@ -25,8 +27,6 @@ from twip_fmu.fmu.controller import Law, wheel_torques
 from twip_fmu.io.ssv import read_ssv
 from twip_fmu.model.controller_variables import GAINS
 from twip_fmu.model.physics import TABLE1, Coefficients, Parameters, derivatives
-from twip_fmu.symbolic import derivation as dv
-from twip_fmu.symbolic import linearize as lin
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 HEAVY = lin.parameters_from(read_ssv(SCENARIOS / "params" / "heavy_payload.ssv"))

@@ -20,10 +20,10 @@ import sympy as sp
 from scipy.integrate import solve_ivp
 from scipy.integrate._ivp.ivp import OdeResult
 
+from twip_fmu.analysis import derivation as dv
 from twip_fmu.model import physics
 from twip_fmu.model.physics import TABLE1, Parameters
 from twip_fmu.paper import claims as paper
-from twip_fmu.symbolic import derivation as dv
 
 Speeds = tuple[float, float, float]
 AccelerationFn = Callable[[float, Speeds], tuple[float, float, float]]

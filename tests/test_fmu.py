@@ -15,12 +15,12 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
+from twip_fmu.analysis.reference import initial_state, simulate_reference
 from twip_fmu.build.fmu import build_fmu
 from twip_fmu.fmu.plant import DEFAULT_TOLERANCE, TWIP
 from twip_fmu.model.physics import STATE_NAMES, TABLE1, Coefficients, energy
 from twip_fmu.model.variables import BASE_UNITS, VARIABLES
 from twip_fmu.paper import claims as paper
-from twip_fmu.simulate.reference import initial_state, simulate_reference
 
 
 def simulate(fmu: Path, stop_time: float, step: float, **starts: float) -> np.ndarray:

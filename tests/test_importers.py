@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from lxml import etree
 
+from twip_fmu.analysis.reference import Reference, initial_state, simulate_reference
 from twip_fmu.build.ssp import COMPONENT, FMU_RESOURCE, SSD_FILE, SSD_NS, build_ssp
 from twip_fmu.fmu.plant import DEFAULT_TOLERANCE
 from twip_fmu.io.ssv import SSC_NS, SsvError, parameters_from_values, read_ssv, write_ssv
@@ -37,7 +38,6 @@ from twip_fmu.simulate.importers import (
     run_fmpy,
     run_libcosim,
 )
-from twip_fmu.simulate.reference import Reference, initial_state, simulate_reference
 
 PARAMS = Path(__file__).resolve().parents[1] / "scenarios" / "params"
 PHI0 = 1e-4

@@ -2,7 +2,7 @@
 
 Cross-checks: Co-Simulation through fmpy and Model Exchange through fmpy's CVode against the
 Python FMU (dist/TWIP.fmu, built by the session fixture ``fmu_path``) and against
-``twip_fmu.simulate.reference`` (scipy's DOP853 at rtol 1e-12), on the paper's tilt test and on torque
+``twip_fmu.analysis.reference`` (scipy's DOP853 at rtol 1e-12), on the paper's tilt test and on torque
 scenarios, to 1e-9; Co-Simulation also through two hosts without Python: Ecos's command-line
 runner and benchmarks/host_loop.c.
 
@@ -42,6 +42,7 @@ from harness import Harness
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from twip_fmu.analysis.reference import Reference, simulate_reference
 from twip_fmu.build.native.build import C_DIR, FLOOR_IDENTIFIER, MODEL_IDENTIFIER, build_native_fmu
 from twip_fmu.build.native.model_description import DERIVATIVE_VR, DERIVATIVES
 from twip_fmu.fmu.plant import DEFAULT_TOLERANCE
@@ -54,7 +55,6 @@ from twip_fmu.model.physics import (
     wheel_angles,
 )
 from twip_fmu.model.variables import VALUE_REFERENCE, VARIABLES
-from twip_fmu.simulate.reference import Reference, simulate_reference
 from twip_fmu.simulate.scenario import SCENARIO_DIR, input_schedule, load_scenario
 
 VR = VALUE_REFERENCE

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
+from twip_fmu.analysis import derivation as dv
+from twip_fmu.analysis.reference import initial_state, simulate_reference
 from twip_fmu.model.integrator import Dop853
 from twip_fmu.model.physics import STATE_NAMES, TABLE1, Coefficients, derivatives
-from twip_fmu.simulate.reference import initial_state, simulate_reference
-from twip_fmu.symbolic import derivation as dv
 
 
 def numeric_jacobian(p: object = TABLE1, h: float = 1e-6) -> np.ndarray:

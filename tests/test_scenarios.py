@@ -15,28 +15,23 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.util import read_csv
 
+from twip_fmu.analysis.reference import initial_state, simulate_reference
 from twip_fmu.cli import main as cli
+from twip_fmu.io.files import ScenarioError
 from twip_fmu.io.ssv import read_ssv, write_ssv
 from twip_fmu.model.physics import TABLE1, Coefficients
-from twip_fmu.simulate.reference import initial_state, simulate_reference
+from twip_fmu.paper.hypotheses import HYPOTHESIS_HORIZON, Hypothesis, TermChange
 from twip_fmu.simulate.scenario import (
-    HYPOTHESIS_HORIZON,
     SCENARIO_DIR,
     SHIPPED,
-    Hypothesis,
-    Pulse,
-    Ramp,
     Scenario,
-    ScenarioError,
     ScenarioResult,
-    Sine,
-    Step,
-    TermChange,
     input_schedule,
     load_scenario,
     run_scenario,
     scenario_files,
 )
+from twip_fmu.simulate.signals import Pulse, Ramp, Sine, Step
 
 TABLE1_SSV = SCENARIO_DIR / "params" / "table1.ssv"
 
@@ -318,11 +313,11 @@ def test_stop_time_must_be_a_multiple_of_the_step(tmp_path: Path) -> None:
 
 
 def test_hypothesis_terms_are_checked_and_parsed_safely() -> None:
-    from twip_fmu.simulate.scenario import _hypothesis_model
+    from twip_fmu.paper.hypotheses import hypothesis_model
 
     def model(term: str, coefficient: str) -> object:
         h = Hypothesis("h", (TermChange(28, term, coefficient),))
-        return _hypothesis_model(h, TABLE1)
+        return hypothesis_model(h, TABLE1)
 
     with pytest.raises(ScenarioError, match=r"\(28\) has no term 'psi_ddot'; its terms"):
         model("psi_ddot", "0")

@@ -20,12 +20,12 @@ import numpy as np
 import pytest
 from distributed import Client
 
+from twip_fmu.analysis.reference import initial_state, simulate_reference
 from twip_fmu.control.lqr import design_lqr
 from twip_fmu.io.ssv import read_ssv
 from twip_fmu.model.controller_variables import DEFAULT_TAU_MAX
 from twip_fmu.model.physics import TABLE1
 from twip_fmu.simulate.cosim import CLOSED_LOOP_DIR, ClosedLoopScenario, cosimulate
-from twip_fmu.simulate.reference import initial_state, simulate_reference
 from twip_fmu.simulate.scenario import SCENARIO_DIR, run_scenario
 from twip_fmu.sweep import core as sw
 from twip_fmu.sweep.core import (

@@ -33,7 +33,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from twip_fmu.build.fmu import DEFAULT_OUTPUT
-from twip_fmu.simulate.scenario import DEFAULT_FMU, DEFAULT_OUT, SCENARIO_DIR, ScenarioError
+from twip_fmu.io.files import ScenarioError
+from twip_fmu.simulate.scenario import DEFAULT_FMU, DEFAULT_OUT, SCENARIO_DIR
 
 _TABLE1_COMMENT = (
     "The paper's Table 1 (Muhammad et al., CIMSim 2011), all parameters in the units of the FMU, "
@@ -76,10 +77,10 @@ def _parser() -> argparse.ArgumentParser:
     ssv_write.add_argument("output", type=Path, metavar="OUT.ssv")
 
     # Subcommands that live with their library code: each registers itself with a `run`.
+    from twip_fmu.analysis import linearize
     from twip_fmu.control import lqr as control
     from twip_fmu.simulate import cosim
     from twip_fmu.sweep import core as sweep
-    from twip_fmu.symbolic import linearize
 
     linearize.add_parser(sub)
     control.add_parser(sub)
@@ -158,14 +159,9 @@ def _main(argv: Sequence[str] | None) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from twip_fmu.io.files import ScenarioRunError, check_outputs
     from twip_fmu.io.ssv import SsvError, read_ssv
-    from twip_fmu.simulate.scenario import (
-        ScenarioRunError,
-        check_outputs,
-        load_scenario,
-        run_scenario,
-        scenario_files,
-    )
+    from twip_fmu.simulate.scenario import load_scenario, run_scenario, scenario_files
 
     if args.command == "simulate":
         files = [args.scenario]

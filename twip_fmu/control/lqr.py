@@ -2,7 +2,7 @@
 
 Design
 ------
-The linear model (``twip_fmu.symbolic.linearize``) splits upright into two independent subsystems, each
+The linear model (``twip_fmu.analysis.linearize``) splits upright into two independent subsystems, each
 with one input, and each gets its own LQR (``scipy.linalg.solve_continuous_are``), minimising
 ``integral (e' Q e + r u^2) dt`` with diagonal ``Q`` (``Weights``):
 
@@ -37,6 +37,14 @@ from typing import Any, Literal
 import numpy as np
 import scipy.linalg
 
+from twip_fmu.analysis.linearize import (
+    FULL_STATES,
+    INPUT_TRANSFORM,
+    PITCH_STATES,
+    YAW_STATES,
+    Linearization,
+    linearize,
+)
 from twip_fmu.model.controller_variables import (
     CONTROLLER_VARIABLES,
     DEFAULT_TAU_MAX,
@@ -45,14 +53,6 @@ from twip_fmu.model.controller_variables import (
     REFERENCES,
 )
 from twip_fmu.model.physics import TABLE1, Parameters
-from twip_fmu.symbolic.linearize import (
-    FULL_STATES,
-    INPUT_TRANSFORM,
-    PITCH_STATES,
-    YAW_STATES,
-    Linearization,
-    linearize,
-)
 
 Mode = Literal["position", "speed"]
 MODES: tuple[Mode, ...] = ("position", "speed")
@@ -459,10 +459,10 @@ def run(args: argparse.Namespace) -> int:
     is written (outputs are checked first; the FMU is written under a temporary name)."""
     import json
 
+    from twip_fmu.analysis.linearize import parameters_from
     from twip_fmu.build.fmu import check_output_file
     from twip_fmu.cli.main import fail
     from twip_fmu.io.ssv import SsvError, read_ssv
-    from twip_fmu.symbolic.linearize import parameters_from
 
     for target, what in ((args.output, "FMU"), (args.json, "JSON")):
         if target is not None and (why := check_output_file(target, what)) is not None:

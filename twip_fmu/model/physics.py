@@ -24,7 +24,7 @@ positive torque rolls the wheel forward. With ``s = sin(phi)``, ``c = cos(phi)``
     f_phi = m_B g d s - (tau_L + tau_R) + (m_B d^2 + I_1 - I_2) s c psi_dot^2        (paper eq. 30)
 
 The wheels are uniform discs (axial inertia m_W R^2/2, diametral m_W R^2/4) rolling without slip.
-``twip_fmu.symbolic.derivation`` derives these equations with Kane's method and checks them against
+``twip_fmu.analysis.derivation`` derives these equations with Kane's method and checks them against
 Lagrange's equations with the rolling constraints; the test suite checks this module against both.
 The planar position of C obeys ``X_dot = x_dot cos(psi)``, ``Y_dot = x_dot sin(psi)``.
 """

@@ -131,6 +131,8 @@ PARAMETERS = tuple(v for v in VARIABLES if v.causality == "parameter")
 INPUTS = tuple(v for v in VARIABLES if v.causality == "input")
 OUTPUTS = tuple(v for v in VARIABLES if v.causality == "output")
 STATES = tuple(v for v in OUTPUTS if v.initial == "exact")
+INPUT_NAMES = tuple(v.name for v in INPUTS)
+OUTPUT_NAMES = tuple(v.name for v in OUTPUTS)
 
 #: SI base-unit exponents of every unit in the table, for ``UnitDefinitions`` and for converting
 #: parameter files. Keys are the unit strings used above.

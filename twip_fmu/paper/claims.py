@@ -1,4 +1,4 @@
-"""The paper's printed claims as data, and their comparison with ``twip_fmu.symbolic.derivation``.
+"""The paper's printed claims as data, and their comparison with ``twip_fmu.analysis.derivation``.
 
 Muhammad, Buyamin, Ahmad, Nawawi, "Dynamic Modeling and Analysis of a Two-Wheeled Inverted
 Pendulum Robot", CIMSim 2011, pp. 159-164 (DOI 10.1109/CIMSim.2011.36). The equations are the
@@ -31,8 +31,8 @@ from typing import Literal
 import numpy as np
 import sympy as sp
 
+from twip_fmu.analysis import derivation as dv
 from twip_fmu.model.physics import TABLE1, Parameters
-from twip_fmu.symbolic import derivation as dv
 
 alpha_3, beta_3 = sp.symbols("alpha_3 beta_3", real=True)
 

@@ -59,6 +59,7 @@ from typing import Any
 
 import numpy as np
 
+from twip_fmu.analysis.linearize import parameters_from
 from twip_fmu.control.lqr import (
     LOOP_COLUMNS,
     MODES,
@@ -80,7 +81,6 @@ from twip_fmu.model.controller_variables import (
 from twip_fmu.model.physics import Parameters
 from twip_fmu.model.variables import BY_NAME, PARAMETERS
 from twip_fmu.simulate.timegrid import TIME_TOL, grid_steps
-from twip_fmu.symbolic.linearize import parameters_from
 
 DEFAULT_PLANT = Path("dist") / "TWIP.fmu"
 DEFAULT_CONTROLLER = Path("dist") / "TWIP_LQR.fmu"
@@ -462,8 +462,8 @@ def closed_loop_files(folder: Path = CLOSED_LOOP_DIR) -> list[Path]:
 def load_closed_loop(path: Path | str) -> ClosedLoopScenario:
     """Read and check a closed-loop scenario; raises ``ClosedLoopScenarioError`` naming every
     problem (or ``ssv.SsvError`` for its parameter file)."""
+    from twip_fmu.io.files import problem_report, read_toml
     from twip_fmu.io.ssv import SsvError
-    from twip_fmu.simulate.scenario import problem_report, read_toml
 
     path = Path(path)
     data = read_toml(path, ClosedLoopScenarioError, "closed-loop scenario")
@@ -489,14 +489,9 @@ def _table(data: Mapping[str, Any], key: str) -> dict[str, Any]:
 
 
 def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopScenario:
+    from twip_fmu.io.files import check_keys, check_name, finite_number, list_of
     from twip_fmu.io.ssv import SETTABLE, read_ssv
-    from twip_fmu.simulate.scenario import (
-        check_keys,
-        check_name,
-        finite_number,
-        list_of,
-        parse_signal,
-    )
+    from twip_fmu.simulate.signals import parse_signal
 
     check_keys(data, sorted(_TOP_KEYS), "scenario")
     for key in ("title", "stop_time", "step"):
@@ -675,7 +670,7 @@ def run_closed_loop(scenario: ClosedLoopScenario, *, plant: Path | str = DEFAULT
     """
     from fmpy.util import write_csv
 
-    from twip_fmu.simulate.scenario import atomic_outputs, check_outputs, extreme_values
+    from twip_fmu.io.files import atomic_outputs, check_outputs, extreme_values
 
     out = Path(out_dir)
     check_outputs(out, [scenario.name])
@@ -860,7 +855,7 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"{error.filename}: {error.strerror}")
     if (why := _missing_fmu(args)) is not None:
         return _fail(why)
-    from twip_fmu.simulate.scenario import OutputError, check_outputs
+    from twip_fmu.io.files import OutputError, check_outputs
 
     try:
         check_outputs(args.out, [s.name for s in scenarios])

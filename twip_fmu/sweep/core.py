@@ -119,7 +119,9 @@ from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 import numpy as np
 
+from twip_fmu.analysis.linearize import parameters_from
 from twip_fmu.control.lqr import PHI_SETTLED, design_lqr
+from twip_fmu.io.files import ScenarioError, check_keys, finite_number
 from twip_fmu.io.ssv import SETTABLE, SsvError
 from twip_fmu.model.controller_variables import CONTROLLER_BY_NAME
 from twip_fmu.model.physics import Parameters
@@ -142,15 +144,11 @@ from twip_fmu.simulate.scenario import (
     SCENARIO_DIR,
     InputSchedule,
     Scenario,
-    ScenarioError,
-    check_keys,
-    finite_number,
     input_schedule,
     load_scenario,
     result_table,
 )
 from twip_fmu.simulate.timegrid import grid_steps
-from twip_fmu.symbolic.linearize import parameters_from
 
 if TYPE_CHECKING:
     from distributed import Client, LocalCluster

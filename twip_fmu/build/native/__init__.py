@@ -8,7 +8,7 @@ sign conventions are those of ``dist/TWIP.fmu``; the state derivatives ``der(x)`
 
 Where the code comes from
 -------------------------
-* ``codegen``: the equations of motion (``twip_fmu.symbolic.derivation.accelerations()``), the energy and
+* ``codegen``: the equations of motion (``twip_fmu.analysis.derivation.accelerations()``), the energy and
   the wheel angles become C through sympy's C99 printer, their parameter-only coefficients
   computed once per parameter set; the variable table becomes a C table; DOP853's step and dense
   output are unrolled from scipy's tableau in the same order of operations as the Python FMU's.

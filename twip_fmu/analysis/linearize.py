@@ -2,7 +2,7 @@
 
 The equilibrium is the body upright and at rest, ``phi = 0``, every speed zero, no torque; ``x``
 and ``psi`` are arbitrary (they do not enter the equations: the ground is flat and level). The
-Jacobians of the Kane-derived accelerations ``u_dot = M(phi)^-1 f`` (``twip_fmu.symbolic.derivation``)
+Jacobians of the Kane-derived accelerations ``u_dot = M(phi)^-1 f`` (``twip_fmu.analysis.derivation``)
 are taken symbolically and evaluated there, so the linear model is exact for any parameter set,
 including ``I_1 != I_2`` (which enters only at second order and drops out).
 
@@ -206,7 +206,7 @@ def symbolic_state_space() -> tuple[sp.ImmutableMatrix, sp.ImmutableMatrix]:
     The first three rows are the definitions ``d(x, psi, phi)/dt = (x_dot, psi_dot, phi_dot)``;
     the last three are the Jacobians of ``derivation.accelerations()`` at the equilibrium.
     """
-    from twip_fmu.symbolic import derivation as dv
+    from twip_fmu.analysis import derivation as dv
 
     acc = dv.accelerations()
     rest = {dv.phi: 0, **dict.fromkeys(dv.SPEEDS, 0), dv.tau_L: 0, dv.tau_R: 0}
@@ -229,7 +229,7 @@ def symbolic_state_space() -> tuple[sp.ImmutableMatrix, sp.ImmutableMatrix]:
 
 @functools.lru_cache(maxsize=1)
 def _numeric() -> Callable[..., list[Any]]:
-    from twip_fmu.symbolic import derivation as dv
+    from twip_fmu.analysis import derivation as dv
 
     A, B = symbolic_state_space()
     return sp.lambdify(dv.PARAMETER_SYMBOLS, [A, B], modules="numpy")

@@ -1,0 +1,2 @@
+"""The model analysed offline: the symbolic derivation (sympy), the linearisation and the
+scipy reference integration."""
