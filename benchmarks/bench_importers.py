@@ -2,7 +2,8 @@
 
 Two figures per host, each the minimum over ``--repeats`` runs, all in one process and one run:
 
-* "recorded": the adapter of ``twip_fmu.simulate.importers`` end to end: load (unzip) the FMU, instantiate,
+* "recorded": the adapter of ``twip_fmu.simulate.importers`` end to end: load (unzip) the FMU,
+  instantiate,
   initialize, 2500 steps reading all 12 Real outputs after every step, free. For the Ecos runner
   it is the child process's whole life plus packing the SSP it runs and reading its CSV.
 * "steps only": the same host stepping to 2.5 s without reading anything per step

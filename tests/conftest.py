@@ -22,7 +22,7 @@ def fmu_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def controller_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The LQR controller FMU with its default design (Table 1, default weights)."""
-    from twip_fmu.control.lqr import build_controller_fmu
+    from twip_fmu.build.controller import build_controller_fmu
 
     return build_controller_fmu(tmp_path_factory.mktemp("controller") / "TWIP_LQR.fmu")
 

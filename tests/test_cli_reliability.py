@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 from twip_fmu.cli import main as cli
 from twip_fmu.io.files import MAX_FILE_BYTES, ScenarioError
 from twip_fmu.simulate import scenario
-from twip_fmu.simulate.cosim import ClosedLoopScenarioError, load_closed_loop
+from twip_fmu.simulate.closed_loop import ClosedLoopScenarioError, load_closed_loop
 from twip_fmu.simulate.scenario import load_scenario
 from twip_fmu.simulate.timegrid import MAX_STEPS, grid_steps
 

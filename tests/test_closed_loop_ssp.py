@@ -1,7 +1,8 @@
 """The closed loop as one SSP package: plant and LQR controller run by libcosim and by Ecos.
 
 The case is the shipped balance recovery (scenarios/closed_loop/balance_recovery.toml: phi0 =
-0.1 rad, 5 s at 1 ms, the default design for Table 1). Reference: twip_fmu.simulate.cosim's fmpy master
+0.1 rad, 5 s at 1 ms, the default design for Table 1). Reference: twip_fmu.simulate.cosim's fmpy
+master
 on the same two FMUs. The controller delays its command by one communication step, so a Jacobi
 master (libcosim, Ecos) and fmpy's compute the same sequence: every plant state and command
 must agree to 1e-9 at every communication point, and the robot must settle.
@@ -48,12 +49,8 @@ from twip_fmu.model.controller_variables import (
     MEASURED,
 )
 from twip_fmu.model.variables import BASE_UNITS, VARIABLES, Variable
-from twip_fmu.simulate.cosim import (
-    CLOSED_LOOP_DIR,
-    ClosedLoop,
-    ClosedLoopScenario,
-    load_closed_loop,
-)
+from twip_fmu.simulate.closed_loop import CLOSED_LOOP_DIR, ClosedLoopScenario, load_closed_loop
+from twip_fmu.simulate.cosim import ClosedLoop
 from twip_fmu.simulate.importers import (
     Result,
     Run,

@@ -29,15 +29,14 @@ from twip_fmu.model.controller_variables import (
     REFERENCES,
 )
 from twip_fmu.model.physics import Coefficients, accelerations
-from twip_fmu.simulate.cosim import (
+from twip_fmu.simulate.closed_loop import (
     CLOSED_LOOP_DIR,
-    ClosedLoop,
     ClosedLoopScenarioError,
     closed_loop_files,
     load_closed_loop,
-    recovered,
     run_closed_loop,
 )
+from twip_fmu.simulate.cosim import ClosedLoop, recovered
 
 VR = CONTROLLER_VALUE_REFERENCE
 FMI2_DISCARD, FMI2_ERROR = 2, 3
@@ -350,10 +349,10 @@ def test_closed_loop_command_reports_missing_fmus(tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
     import argparse
 
-    from twip_fmu.simulate import cosim
+    from twip_fmu.simulate import closed_loop
 
     parser = argparse.ArgumentParser()
-    cosim.add_parser(parser.add_subparsers(dest="command"))
+    closed_loop.add_parser(parser.add_subparsers(dest="command"))
     args = parser.parse_args(["closed-loop", str(CLOSED_LOOP_DIR), "--plant",
                               str(tmp_path / "none.fmu"), "--out", str(tmp_path)])
     assert args.run(args) == 2

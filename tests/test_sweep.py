@@ -25,7 +25,8 @@ from twip_fmu.control.lqr import design_lqr
 from twip_fmu.io.ssv import read_ssv
 from twip_fmu.model.controller_variables import DEFAULT_TAU_MAX
 from twip_fmu.model.physics import TABLE1
-from twip_fmu.simulate.cosim import CLOSED_LOOP_DIR, ClosedLoopScenario, cosimulate
+from twip_fmu.simulate.closed_loop import CLOSED_LOOP_DIR, ClosedLoopScenario
+from twip_fmu.simulate.cosim import cosimulate
 from twip_fmu.simulate.scenario import SCENARIO_DIR, run_scenario
 from twip_fmu.sweep import core as sw
 from twip_fmu.sweep.core import (

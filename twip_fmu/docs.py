@@ -85,7 +85,7 @@ GENERATED_PAGES: dict[str, tuple[str, ...]] = {
 
 def generated_blocks() -> dict[str, str]:
     """Every generated block's current content, by block name."""
-    from twip_fmu.control.lqr import controller_variable_table_markdown
+    from twip_fmu.build.controller import controller_variable_table_markdown
     from twip_fmu.paper.claims import (
         comparison_markdown,  # sympy: only when the pages are regenerated
     )

@@ -1,7 +1,8 @@
 """Symbolic derivation of the TWIP's equations of motion, from kinematics, with Kane's method.
 
 The paper (Muhammad et al., CIMSim 2011) derives its equations (28)-(30) with Kane's method; this
-module does the same derivation in code, from the geometry up, so that ``twip_fmu.model.physics`` (and
+module does the same derivation in code, from the geometry up, so that
+``twip_fmu.model.physics`` (and
 the paper's printed equations, see ``twip_fmu.paper.claims``) can be checked against it. It is a
 development tool and is not bundled in the FMU, so it may import sympy freely.
 

@@ -2,7 +2,8 @@
 
 The equilibrium is the body upright and at rest, ``phi = 0``, every speed zero, no torque; ``x``
 and ``psi`` are arbitrary (they do not enter the equations: the ground is flat and level). The
-Jacobians of the Kane-derived accelerations ``u_dot = M(phi)^-1 f`` (``twip_fmu.analysis.derivation``)
+Jacobians of the Kane-derived accelerations ``u_dot = M(phi)^-1 f``
+(``twip_fmu.analysis.derivation``)
 are taken symbolically and evaluated there, so the linear model is exact for any parameter set,
 including ``I_1 != I_2`` (which enters only at second order and drops out).
 

@@ -26,13 +26,11 @@ Every subcommand is a thin layer over a library function (``build.main``,
 from __future__ import annotations
 
 import argparse
-import signal
-import sys
-import threading
 from collections.abc import Sequence
 from pathlib import Path
 
 from twip_fmu.build.fmu import DEFAULT_OUTPUT
+from twip_fmu.io.console import fail, run_command
 from twip_fmu.io.files import ScenarioError
 from twip_fmu.simulate.scenario import DEFAULT_FMU, DEFAULT_OUT, SCENARIO_DIR
 
@@ -78,58 +76,20 @@ def _parser() -> argparse.ArgumentParser:
 
     # Subcommands that live with their library code: each registers itself with a `run`.
     from twip_fmu.analysis import linearize
-    from twip_fmu.control import lqr as control
-    from twip_fmu.simulate import cosim
+    from twip_fmu.build import controller
+    from twip_fmu.simulate import closed_loop
     from twip_fmu.sweep import core as sweep
 
     linearize.add_parser(sub)
-    control.add_parser(sub)
-    cosim.add_parser(sub)
+    controller.add_parser(sub)
+    closed_loop.add_parser(sub)
     sweep.add_parser(sub)
     return parser
 
 
-#: Set by the SIGINT handler of :func:`main`. A Ctrl-C that lands while an FMU's Python code
-#: runs reaches the command as that FMU's error, not as KeyboardInterrupt: :func:`fail` then
-#: reports the interruption instead of the error it caused.
-_interrupted = threading.Event()
-INTERRUPTED = 130
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """The command line; returns the exit status (module docstring)."""
-    _interrupted.clear()
-
-    def on_sigint(_signum: int, _frame: object) -> None:
-        _interrupted.set()
-        raise KeyboardInterrupt
-
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGINT, on_sigint)
-    try:
-        return _main(argv)
-    except KeyboardInterrupt:
-        # Every `with` and `finally` on the way here has run: temporary folders are gone.
-        print("twip-fmu: interrupted", file=sys.stderr)
-        return INTERRUPTED
-    except BaseException:
-        if _interrupted.is_set():
-            print("twip-fmu: interrupted", file=sys.stderr)
-            return INTERRUPTED
-        raise
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
-
-
-def fail(message: str) -> int:
-    """Print ``twip-fmu: error: message`` and return 2; after a Ctrl-C, report that instead
-    (the error is then a consequence of the interruption)."""
-    if _interrupted.is_set():
-        raise KeyboardInterrupt
-    print(f"twip-fmu: error: {message}", file=sys.stderr)
-    return 2
+    return run_command(_main, argv)
 
 
 def _main(argv: Sequence[str] | None) -> int:

@@ -2,7 +2,8 @@
 
 Design
 ------
-The linear model (``twip_fmu.analysis.linearize``) splits upright into two independent subsystems, each
+The linear model (``twip_fmu.analysis.linearize``) splits upright into two independent
+subsystems, each
 with one input, and each gets its own LQR (``scipy.linalg.solve_continuous_are``), minimising
 ``integral (e' Q e + r u^2) dt`` with diagonal ``Q`` (``Weights``):
 
@@ -26,12 +27,9 @@ prediction; the co-simulation (``twip_fmu.simulate.cosim``) measures the nonline
 
 from __future__ import annotations
 
-import argparse
-import html
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, fields
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -46,7 +44,6 @@ from twip_fmu.analysis.linearize import (
     linearize,
 )
 from twip_fmu.model.controller_variables import (
-    CONTROLLER_VARIABLES,
     DEFAULT_TAU_MAX,
     GAINS,
     MEASURED,
@@ -58,7 +55,6 @@ Mode = Literal["position", "speed"]
 MODES: tuple[Mode, ...] = ("position", "speed")
 #: |phi| below this is "upright" for the settling time [rad].
 PHI_SETTLED = 0.002
-DEFAULT_CONTROLLER_FMU = Path("dist") / "TWIP_LQR.fmu"
 #: A time function of a reference or disturbance: value at the communication point ``t``.
 Signal = Callable[[float], float]
 #: Columns of ``predict`` and of ``cosim.cosimulate``'s result, after ``time``.
@@ -347,164 +343,3 @@ def _complex(z: complex) -> str:
     return f"{z.real:.4g}{z.imag:+.4g}j"
 
 
-# ---------------------------------------------------------------------------------------------
-# The controller FMU
-
-
-def documentation_html(design: LqrDesign) -> str:
-    """``documentation/index.html`` of the controller FMU: the design and the variable table."""
-    starts = design.fmu_start_values()
-    rows = "\n".join(
-        "<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in (
-            vr, v.name, v.causality, v.unit or "",
-            "(calculated)" if v.initial == "calculated" else f"{starts.get(v.name, v.start):g}",
-            v.description,
-        )) + "</tr>"
-        for vr, v in enumerate(CONTROLLER_VARIABLES)
-    )
-    return f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>TWIP LQR controller FMU</title></head>
-<body>
-<h1>TWIP_LQR: LQR balancing controller for the TWIP plant</h1>
-<p>FMI 2.0 co-simulation FMU. Connect the plant's outputs x, psi, phi, x_dot, psi_dot, phi_dot
-to the inputs of the same names, and the outputs tau_L, tau_R to the plant's inputs. The command
-output at t + h is computed from the inputs set before doStep(t, h): one communication step of
-delay, no direct feedthrough.</p>
-<h2>Control law</h2>
-<pre>
-tau_sum  = tau_L + tau_R
-         = -(K_x (x - x_ref) + K_phi phi + K_x_dot (x_dot - v_ref) + K_phi_dot phi_dot)
-tau_diff = tau_R - tau_L = -(K_psi (psi - psi_ref) + K_psi_dot psi_dot)
-</pre>
-<p>track_speed drops the position term. |tau_sum| is limited to 2 tau_max first, then
-|tau_diff| to 2 tau_max - |tau_sum|: each wheel stays within +-tau_max, yaw yields first.</p>
-<h2>Default design</h2>
-<pre>
-{html.escape(design.describe())}
-</pre>
-<h2>Variables</h2>
-<table border="1" cellspacing="0" cellpadding="3">
-<tr><th>vr</th><th>name</th><th>causality</th><th>unit</th><th>start</th><th>description</th></tr>
-{rows}
-</table>
-</body></html>
-"""
-
-
-def controller_variable_table_markdown(design: LqrDesign | None = None) -> str:
-    """The controller's variable table for the README, with the design's start values."""
-    design = design or design_lqr()
-    starts = design.fmu_start_values()
-    lines = [
-        "| vr | name | causality | unit | start | range | description |",
-        "|---:|---|---|---|---|---|---|",
-    ]
-    for vr, v in enumerate(CONTROLLER_VARIABLES):
-        start = starts.get(v.name, v.start)
-        shown = ("(calculated)" if v.initial == "calculated" else
-                 str(bool(start)).lower() if v.type == "Boolean" else f"{start:.6g}")
-        rng = v.valid_range() if (v.min is not None or v.max is not None) else ""
-        cells = (f"`{v.name}`", v.causality, v.unit or "", shown, rng, v.description)
-        lines.append(f"| {vr} | " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
-    return "\n".join(lines)
-
-
-def build_controller_fmu(output: Path | str = DEFAULT_CONTROLLER_FMU,
-                         design: LqrDesign | None = None) -> Path:
-    """Build the controller FMU with ``design``'s gains, limit and mode as its start values
-    (default: ``design_lqr()``, position tracking for Table 1)."""
-    from twip_fmu.build.fmu import build_fmu
-    from twip_fmu.build.model_description import Experiment
-
-    design = design or design_lqr()
-    return build_fmu(
-        output,
-        design.fmu_start_values(),
-        slave_class="TWIP_LQR",
-        experiment=Experiment(stop_time=5.0, step_size=1e-3),
-        variables=CONTROLLER_VARIABLES,
-        slave_module="fmu.controller",
-        documentation=documentation_html(design),
-    )
-
-
-# ---------------------------------------------------------------------------------------------
-# Command line: ``twip-fmu build-controller``
-
-
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``build-controller [-o FMU] [--params FILE.ssv] [--mode M] [--tau-max N]
-    [--json FILE]``."""
-    parser = subparsers.add_parser(
-        "build-controller", help="design the LQR controller and build its FMU",
-        description="Design the LQR balancing controller for a parameter set, print the design "
-                    "and build the controller FMU with its gains as start values.",
-    )
-    parser.add_argument("-o", "--output", type=Path, default=DEFAULT_CONTROLLER_FMU,
-                        help=f"FMU to write (default {DEFAULT_CONTROLLER_FMU})")
-    parser.add_argument("--params", type=Path, metavar="FILE.ssv",
-                        help="design for this SSP parameter set (default: Table 1)")
-    parser.add_argument("--mode", choices=MODES, default="position",
-                        help="track a position (x_ref) or a speed (v_ref); default position")
-    parser.add_argument("--tau-max", type=float, default=DEFAULT_TAU_MAX, metavar="N.m",
-                        help=f"torque limit of each wheel (default {DEFAULT_TAU_MAX:g})")
-    parser.add_argument("--json", type=Path, metavar="FILE",
-                        help="also write the design (gains, poles, weights) as JSON")
-    parser.set_defaults(run=run)
-    return parser
-
-
-def run(args: argparse.Namespace) -> int:
-    """``twip-fmu build-controller``: every user error exits 2 with one message, before anything
-    is written (outputs are checked first; the FMU is written under a temporary name)."""
-    import json
-
-    from twip_fmu.analysis.linearize import parameters_from
-    from twip_fmu.build.fmu import check_output_file
-    from twip_fmu.cli.main import fail
-    from twip_fmu.io.ssv import SsvError, read_ssv
-
-    for target, what in ((args.output, "FMU"), (args.json, "JSON")):
-        if target is not None and (why := check_output_file(target, what)) is not None:
-            return fail(why)
-    try:
-        params = parameters_from(read_ssv(args.params)) if args.params else TABLE1
-    except SsvError as error:
-        return fail(str(error))
-    except IsADirectoryError:
-        return fail(f"--params {args.params}: is a folder; give a .ssv file")
-    except OSError as error:
-        return fail(f"--params {args.params}: cannot read it ({error.strerror}); give an "
-                    "existing .ssv file")
-    try:
-        design = design_lqr(params, mode=args.mode, tau_max=args.tau_max)
-        # The FMU's own checks on its start values (the gains' and tau_max's ranges), before
-        # anything is printed or written.
-        _check_start_values(design)
-    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as error:
-        return fail(f"no controller for --tau-max {args.tau_max:g} and this parameter set: "
-                    f"{error}")
-    print(design.describe())
-    try:
-        if args.json is not None:
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            part = args.json.with_name(f".{args.json.name}.part")
-            try:
-                part.write_text(json.dumps(design.to_dict(), indent=1) + "\n", encoding="utf-8")
-                part.replace(args.json)
-            finally:
-                part.unlink(missing_ok=True)
-            print(f"wrote {args.json}")
-        print(f"wrote {build_controller_fmu(args.output, design)}")
-    except OSError as error:
-        return fail(f"{error.filename}: cannot write it ({error.strerror})")
-    return 0
-
-
-def _check_start_values(design: LqrDesign) -> None:
-    """A ValueError naming every start value of ``design`` the controller FMU would refuse."""
-    by_name = {v.name: v for v in CONTROLLER_VARIABLES}
-    problems = [why for name, value in design.fmu_start_values().items()
-                if (why := by_name[name].check(float(value))) is not None]
-    if problems:
-        raise ValueError("; ".join(problems))

@@ -32,7 +32,8 @@ A scenario is a small TOML file (see ``scenarios/*.toml``)::
 
     [[hypothesis]]                      # optional: a changed Kane model, integrated alike
     label = "x equation without its coupling term"
-    # set the coefficient of a term of Kane's (28), (29) or (30) (twip_fmu.analysis.derivation.kane());
+    # set the coefficient of a term of Kane's (28), (29) or (30)
+    # (twip_fmu.analysis.derivation.kane());
     # a product of x_ddot, psi_ddot, phi_ddot, the speeds and torques, or "1" for the rest
     change = [{ equation = 28, term = "phi_ddot", coefficient = "0" }]
     params = { m_W = 16.2 }             # and/or changed parameters
@@ -551,7 +552,8 @@ def _evaluate(scenario: Scenario, result: np.ndarray, schedule: InputSchedule, m
     reported = tuple(r for m in scenario.paper if (r := reported_result(m, tilt)) is not None)
     x_fall = fall.state["x"] if fall else None
     comparisons = tuple(
-        compare_model(name, acc, p, y0, scenario.stop_time, torques, result, reported) for name, acc in compared
+        compare_model(name, acc, p, y0, scenario.stop_time, torques, result, reported)
+        for name, acc in compared
     )
     hypotheses = tuple(
         run_hypothesis(h, acc, p, y0, scenario.stop_time, torques, reported) for h, acc in changed

@@ -1,6 +1,7 @@
 """Soak runs: many communication steps, many instantiations, memory measured as RSS.
 
-``python -m twip_fmu.simulate.soak [--steps N] [--cycles N]`` (``make soak``) runs the long versions;
+``python -m twip_fmu.simulate.soak [--steps N] [--cycles N]`` (``make soak``) runs the long
+versions;
 tests/test_soak.py runs short ones. The torque-driven run turns the robot on the spot with a
 sinusoidal differential torque that changes every step: with ``tau_L + tau_R = 0`` the body stays
 exactly upright, and the yaw obeys ``J_0 psi_ddot = (L / R)(tau_R - tau_L)`` with the torque held

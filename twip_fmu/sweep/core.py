@@ -126,17 +126,13 @@ from twip_fmu.io.ssv import SETTABLE, SsvError
 from twip_fmu.model.controller_variables import CONTROLLER_BY_NAME
 from twip_fmu.model.physics import Parameters
 from twip_fmu.model.variables import BY_NAME, INPUTS, OUTPUTS, Variable
-from twip_fmu.simulate.cosim import COLUMNS as CLOSED_LOOP_COLUMNS
-from twip_fmu.simulate.cosim import (
-    DEFAULT_CONTROLLER,
+from twip_fmu.simulate.closed_loop import (
     ClosedLoopScenario,
     ClosedLoopScenarioError,
-    Port,
-    built_parameters,
-    drive,
-    instantiate,
     load_closed_loop,
 )
+from twip_fmu.simulate.cosim import COLUMNS as CLOSED_LOOP_COLUMNS
+from twip_fmu.simulate.cosim import DEFAULT_CONTROLLER, Port, built_parameters, drive, instantiate
 from twip_fmu.simulate.scenario import (
     DEFAULT_FMU,
     DEFAULT_OUT,
