@@ -98,8 +98,11 @@ static int parse(const char *text, fmi2ValueReference *vr, double *value)
 #define LOAD(f, name) do { void *p_ = symbol(library, name); memcpy(&(f), &p_, sizeof(f)); } \
     while (0)
 
+/* After an error FMI 2.0 still allows fmi2FreeInstance: a host that frees the instance leaves
+   nothing behind, which the valgrind test of a failing step checks. */
 #define CHECK(call) do { fmi2Status s_ = (call); if (s_ > fmi2Warning) { \
-    fprintf(stderr, "host_loop: %s returned %d\n", #call, (int)s_); return 1; } } while (0)
+    fprintf(stderr, "host_loop: %s returned %d\n", #call, (int)s_); release(c); \
+    close_library(library); return 1; } } while (0)
 
 int main(int argc, char **argv)
 {

@@ -7,9 +7,11 @@ scenarios, to 1e-9; Co-Simulation also through two hosts without Python: Ecos's 
 runner and benchmarks/host_loop.c.
 
 ``test_sanitizers`` runs the tests named ``test_cs_*``, ``test_me_*``, ``test_state_*`` and
-``test_bad_*`` again, in a child pytest, against a build of the same sources with AddressSanitizer
-and UndefinedBehaviorSanitizer (the environment variable TWIP_NATIVE_FMU points the fixtures at
-it); ``test_valgrind_host_loop`` runs the C host under valgrind's memcheck.
+``test_bad_*`` of this module and of ``test_reliability_native.py`` (overflows, tiny tolerances,
+crafted states) again, in a child pytest, against a build of the same sources with
+AddressSanitizer and UndefinedBehaviorSanitizer (the environment variable TWIP_NATIVE_FMU points
+the fixtures at it); ``test_valgrind_host_loop`` runs the C host under valgrind's memcheck,
+through the fall and through steps that fail on an overflow.
 """
 
 from __future__ import annotations
@@ -583,18 +585,35 @@ def test_c_host_loop_computes_what_fmpy_does(native_unzipped: Path, tmp_path: Pa
         assert final[name] == fmpy[name][-1], name
 
 
-def test_valgrind_host_loop(native_unzipped: Path, tmp_path: Path) -> None:
-    """memcheck on the whole life of an instance, through the fall: no invalid access, no use
-    of an undefined value, nothing leaked."""
+#: Start values for the C host whose first step fails: the overflow diagnosis runs under memcheck.
+OVERFLOWING_STARTS = {
+    "m_B=1e200": f"{VR['m_B']}=1e200,{VR['phi']}=0.1",
+    "psi_dot=1e150": f"{VR['psi_dot']}=1e150",
+    "phi_dot=1e308": f"{VR['phi_dot']}=1e308",
+}
+
+
+@pytest.mark.parametrize("starts", [None, *OVERFLOWING_STARTS.values()],
+                         ids=["through the fall", *OVERFLOWING_STARTS])
+def test_valgrind_host_loop(native_unzipped: Path, tmp_path: Path, starts: str | None) -> None:
+    """memcheck on the whole life of an instance, through the fall or a step that fails on an
+    overflow: no invalid access, no use of an undefined value, nothing leaked."""
     valgrind = shutil.which("valgrind")
     if valgrind is None:
         pytest.fail("valgrind is not installed: make test installs it")
+    host = _host_command(_host_loop(tmp_path), native_unzipped, 2500)
+    if starts is not None:
+        host[6] = starts
     command = [valgrind, "--error-exitcode=9", "--leak-check=full",
-               "--errors-for-leak-kinds=definite,indirect", "--quiet",
-               *_host_command(_host_loop(tmp_path), native_unzipped, 2500)]
+               "--errors-for-leak-kinds=definite,indirect", "--quiet", *host]
     done = subprocess.run(command, capture_output=True, text=True, timeout=300, check=False)
-    assert done.returncode == 0, done.stderr
-    assert _final(done.stdout)["phi"] == math.pi / 2
+    if starts is None:
+        assert done.returncode == 0, done.stderr
+        assert _final(done.stdout)["phi"] == math.pi / 2
+    else:
+        assert done.returncode == 1, done.stderr  # the host's own failure, not memcheck's 9
+        assert "doStep failed at t = 0.0" in done.stderr
+        assert "==" not in done.stderr, done.stderr  # no memcheck report at all
 
 
 # -- FMU state -----------------------------------------------------------------------------
@@ -887,9 +906,11 @@ def test_sanitizers(native_fmu: Path, tmp_path: Path) -> None:
                # Python itself is not built for leak checking; valgrind checks leaks instead.
                ASAN_OPTIONS="detect_leaks=0:abort_on_error=0:exitcode=86",
                UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:exitcode=87")
+    # With the refusal paths of tests/test_reliability_native.py: overflows, crafted states.
+    reliability = Path(__file__).with_name("test_reliability_native.py")
     done = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", __file__,
-         "-k", "test_cs_ or test_me_ or test_state_ or test_bad_"],
+         str(reliability), "-k", "test_cs_ or test_me_ or test_state_ or test_bad_"],
         capture_output=True, text=True, env=env, timeout=900, check=False,
         cwd=Path(__file__).resolve().parents[1])
     output = done.stdout + done.stderr

@@ -39,5 +39,29 @@ Differences from the pythonfmu FMU, all where pythonfmu cannot do better:
   communication point, wrong phase) returns ``fmi2Discard`` and changes nothing, as in Python;
 * errors and warnings reach the logger even with ``loggingOn = fmi2False``;
 * the FMU state is the whole instance as plain data, solver internals included; serialized, it
-  carries the FMU's GUID and is accepted only by the same build.
+  carries the FMU's GUID and a checksum and is accepted only by the same build.
+
+Bounded work, no silent NaN
+---------------------------
+No value, start value, tolerance or FMU state makes a call fail to return. A tolerance below
+``twip_fmu.integrator.MIN_TOLERANCE`` (1e-14) is raised to it with a warning. A step that cannot
+be computed returns ``fmi2Error`` and fails the instance, logging ``doStep failed at t = ...``
+with the cause: derivatives, error estimate or a new state not finite (an overflow: the message
+lists the derivatives that are not finite and the variables of extreme magnitude, beyond 1e100 or
+below 1e-100), step size underflow, or more than ``MAX_STEP_ATTEMPTS`` (1e6) step attempts in one
+call (with the step size and the tolerance); at about 0.7 us an attempt, no ``fmi2DoStep``
+takes more than about a second. Huge-but-finite parameters stay legal (the variable table has no
+upper bounds): they fail the step, not ``fmi2SetReal``. ``fmi2LastSuccessfulTime`` is then the
+end of the last step that succeeded. A calculated output or derivative that is not finite
+(``fmi2GetReal``, ``fmi2GetDerivatives``, ``fmi2GetEventIndicators``) makes that read return
+``fmi2Error`` with the same diagnosis; a read does not fail the instance.
+``fmi2SetContinuousStates`` refuses NaN and inf as ``fmi2SetReal`` does (the instance fails).
+
+``fmi2SetFMUstate`` and ``fmi2DeSerializeFMUstate`` check every field of a state as strictly as
+``fmi2SetReal`` checks a value: the build (GUID), type and phase; parameters and inputs through
+the variable table's ranges, start values too before initialization; states, time and solver
+fields finite and consistent (tolerances in range, step sizes in (0, 0.25], flags 0 or 1, counts
+whole, the dense output finite, the solver's key the state's right-hand side, a fallen body on
+the ground); the coefficients equal to those of the parameters. A bad state is refused with
+``fmi2Error`` and the field's name, and the instance is left as it was.
 """

@@ -11,7 +11,13 @@
    - errors and warnings reach the logger whether or not logging is on (pythonfmu forwards
      nothing with loggingOn = fmi2False); other messages need logging on;
    - the FMU state (fmi2GetFMUstate, serialization) holds everything, the solver's internals
-     included, as plain data.
+     included, as plain data; a state given back is checked field by field first.
+
+   No call runs without bound or answers NaN under fmi2OK: a step that cannot be computed (an
+   overflow, a step size underflow, the budget of step attempts) fails with the cause and the
+   variables of extreme magnitude named; a non-finite output read is an fmi2Error. The checks
+   stay off the hot path: the solver tests finiteness where a step is rejected, and 8 isfinite
+   calls per accepted step and per doStep are all the rest costs.
 
    Model Exchange exposes the same variables plus the state derivatives, and one event
    indicator, pi/2 - |phi|: at its zero fmi2NewDiscreteStates puts the body on the ground
@@ -61,6 +67,7 @@ typedef struct {
     double rhs_id;                    /* changes whenever rhs_inputs do */
     twip_solver solver;
     int phase, fallen, failed, type;
+    char guid[40];                   /* TWIP_GUID: the build whose state this is */
     char failure[TWIP_MESSAGE_SIZE]; /* the first failure, the reason every step is refused */
 } model_state;
 
@@ -72,11 +79,13 @@ typedef struct {
     unsigned categories;
 } instance;
 
-/* The serialized form: a header that identifies the FMU and the layout, then the state. */
+/* The serialized form: a header that identifies the FMU and the layout, then the state. The
+   checksum (64-bit FNV-1a of the state's bytes) refuses bytes damaged in storage or transit. */
 typedef struct {
     char magic[8];
     char guid[40];
     unsigned long long size;
+    unsigned long long checksum;
 } state_header;
 static const char STATE_MAGIC[8] = {'T', 'W', 'I', 'P', 's', 't', 'a', '1'};
 
@@ -147,6 +156,17 @@ static void format(char *out, size_t size, const char *fmt, ...)
     va_end(args);
 }
 
+/* format, after what out already holds (truncated at size). */
+static void append(char *out, size_t size, const char *fmt, ...)
+{
+    va_list args;
+    const size_t used = strlen(out);
+    if (used + 1 >= size) return;
+    va_start(args, fmt);
+    vsnprintf(out + used, size - used, fmt, args);
+    va_end(args);
+}
+
 static void emit(const fmi2CallbackFunctions *cb, fmi2String name, fmi2Status status,
                  const char *category, const char *text)
 {
@@ -203,6 +223,7 @@ static void start_values(model_state *s)
 {
     int vr, i;
     memset(s, 0, sizeof *s);
+    format(s->guid, sizeof s->guid, "%s", TWIP_GUID);
     for (vr = 0; vr < TWIP_N_VARIABLES; ++vr) {
         const twip_variable *v = &twip_variables[vr];
         if (v->kind == TWIP_PARAMETER || v->kind == TWIP_INPUT) s->values[vr] = v->start;
@@ -240,6 +261,80 @@ static void derivatives(const model_state *s, double *dy)
     }
     inputs(s, u);
     twip_derivatives(s->k, s->y, u, dy);
+}
+
+/* The table's row of the state y[index]. */
+static const twip_variable *state_variable(int index)
+{
+    int vr;
+    for (vr = 0; vr < TWIP_N_VARIABLES; ++vr) {
+        if (twip_variables[vr].kind == TWIP_STATE && twip_variables[vr].index == index) break;
+    }
+    return &twip_variables[vr < TWIP_N_VARIABLES ? vr : 0];
+}
+
+/* Appends to out what makes the equations overflow at the state y: the derivatives that are not
+   finite there, and the variables of extreme magnitude (beyond 1e100 or below 1e-100), or if
+   none is and with_largest, the largest. Off the hot path: only a failure calls it. */
+static void explain(const model_state *s, const double *y, int with_largest, char *out,
+                    size_t size)
+{
+    double u[TWIP_N_INPUTS], dy[TWIP_N_STATES], k[TWIP_N_COEFFICIENTS], largest = -1.0;
+    char text[32];
+    int vr, i, listed = 0, largest_vr = -1, coefficients_finite = 1;
+    twip_coefficients(s->values, k);
+    for (i = 0; i < TWIP_N_COEFFICIENTS; ++i) coefficients_finite &= isfinite(k[i]) != 0;
+    if (!coefficients_finite) append(out, size, "; the parameters overflow the equations");
+    inputs(s, u);
+    twip_derivatives(k, y, u, dy);
+    for (vr = 0; vr < TWIP_N_VARIABLES; ++vr) {
+        const twip_variable *v = &twip_variables[vr];
+        if (v->kind != TWIP_DERIVATIVE || isfinite(dy[v->index])) continue;
+        repr(dy[v->index], text, sizeof text);
+        append(out, size, "%s %s = %s", listed++ ? "," : "; not finite:", v->name, text);
+    }
+    listed = 0;
+    for (vr = 0; vr < TWIP_N_VARIABLES; ++vr) {
+        const twip_variable *v = &twip_variables[vr];
+        double value, magnitude;
+        if (v->kind == TWIP_PARAMETER || v->kind == TWIP_INPUT) {
+            value = s->values[vr];
+        } else if (v->kind == TWIP_STATE) {
+            value = y[v->index];
+        } else {
+            continue;
+        }
+        magnitude = fabs(value);
+        if (!(magnitude <= largest)) {
+            largest = magnitude;
+            largest_vr = vr;
+        }
+        if (!(magnitude <= 1e100) || (magnitude > 0.0 && magnitude < 1e-100)) {
+            repr(value, text, sizeof text);
+            append(out, size, "%s %s = %s [%s]", listed++ ? "," : "; extreme values:",
+                   v->name, text, v->unit);
+        }
+    }
+    if (listed == 0 && largest_vr >= 0 && with_largest) {
+        const twip_variable *v = &twip_variables[largest_vr];
+        repr(v->kind == TWIP_STATE ? y[v->index] : s->values[largest_vr], text, sizeof text);
+        append(out, size, "; the largest value: %s = %s [%s]", v->name, text, v->unit);
+    }
+}
+
+/* Logs that an output computed at the state y is not finite; fmi2Error. A read changes nothing:
+   the instance is not failed by it. */
+static fmi2Status not_finite(const instance *m, const char *caller, const twip_variable *v,
+                             double value, const double *y)
+{
+    char message[TWIP_MESSAGE_SIZE], text[32], time[32];
+    repr(value, text, sizeof text);
+    repr(m->s.time, time, sizeof time);
+    format(message, sizeof message, "%s: %s = %s is not finite at t = %s", caller, v->name,
+           text, time);
+    explain(&m->s, y, 1, message, sizeof message);
+    log_message(m, fmi2Error, message);
+    return fmi2Error;
 }
 
 /* -- checks, as twip_fmu/slave.py and twip_fmu/variables.py make them --------------------- */
@@ -408,8 +503,18 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
     }
     set_time(&m->s, startTime);
     if (toleranceDefined) {
-        if (isfinite(tolerance) && tolerance > 0.0 && tolerance < 1.0) {
+        if (isfinite(tolerance) && tolerance >= TWIP_MIN_TOLERANCE && tolerance < 1.0) {
             m->s.tolerance = tolerance;
+        } else if (isfinite(tolerance) && tolerance > 0.0 && tolerance < 1.0) {
+            /* Below it the error test asks for less than the round-off of a step: every step
+               is rejected until the step size underflows. */
+            repr(tolerance, text, sizeof text);
+            format(message, sizeof message, "setupExperiment: tolerance = %s is below %g, the "
+                   "smallest DOP853 can honour in double precision; using %g", text,
+                   TWIP_MIN_TOLERANCE, TWIP_MIN_TOLERANCE);
+            m->s.tolerance = TWIP_MIN_TOLERANCE;
+            log_message(m, fmi2Warning, message);
+            return fmi2Warning;
         } else {
             repr(tolerance, text, sizeof text);
             format(message, sizeof message, "setupExperiment: tolerance = %s ignored (valid: 0 "
@@ -500,11 +605,13 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
             break;
         case TWIP_CALCULATED:
             value[i] = twip_calculated(m->s.k, m->s.y, (int)vr[i]);
+            if (!isfinite(value[i])) status = not_finite(m, "getReal", v, value[i], m->s.y);
             break;
         case TWIP_DERIVATIVE:
             if (!have_dy) derivatives(&m->s, dy);
             have_dy = 1;
             value[i] = dy[v->index];
+            if (!isfinite(value[i])) status = not_finite(m, "getReal", v, value[i], m->s.y);
             break;
         default:
             format(message, sizeof message, "getReal: value reference %u is not a Real variable",
@@ -679,26 +786,202 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
     return fmi2OK;
 }
 
-/* 0 if s is a state this instance can take, else -1 with the reason logged: a state from
-   another FMU type, or bytes that are not one, must not put the instance in an impossible
-   phase or leave its failure message unterminated. */
+/* -- validating a state -------------------------------------------------------------------- */
+
+/* Each check below writes the reason into why and returns 0 if the state fails it. A state is
+   data from outside (a host's buffer, bytes from a file): every field is checked as fmi2SetReal
+   checks a value, so that no restored state can make a call hang, crash or return NaN. */
+
+static int is_flag(double v) { return v == 0.0 || v == 1.0; }
+
+static int is_count(double v) { return v >= 0.0 && v <= 9007199254740992.0 && v == floor(v); }
+
+static int all_finite(const double *v, size_t n)
+{
+    size_t i;
+    for (i = 0; i < n; ++i) {
+        if (!isfinite(v[i])) return 0;
+    }
+    return 1;
+}
+
+/* "the state's <field> = <value>; valid: <range>", returning 0. */
+static int bad_field(char *why, size_t size, const char *field, double value, const char *range)
+{
+    char text[32];
+    repr(value, text, sizeof text);
+    format(why, size, "the state's %s = %s; valid: %s", field, text, range);
+    return 0;
+}
+
+static int solver_ok(const model_state *s, char *why, size_t size)
+{
+    const twip_solver *v = &s->solver;
+    const int running = s->phase == PHASE_STEP || s->phase == PHASE_EVENT
+                        || s->phase == PHASE_CONTINUOUS;
+    char range[64];
+    int i;
+    format(range, sizeof range, "%g <= rtol < 1", TWIP_MIN_TOLERANCE);
+    if (!(v->rtol >= TWIP_MIN_TOLERANCE && v->rtol < 1.0))
+        return bad_field(why, size, "solver rtol", v->rtol, range);
+    if (v->atol != v->rtol) return bad_field(why, size, "solver atol", v->atol, "atol = rtol");
+    if (running && v->rtol != s->tolerance)
+        return bad_field(why, size, "solver rtol", v->rtol, "the state's tolerance");
+    format(range, sizeof range, "%g", TWIP_DOP853_H_MAX);
+    if (v->h_max != TWIP_DOP853_H_MAX) return bad_field(why, size, "solver h_max", v->h_max, range);
+    if (!is_flag(v->has_h)) return bad_field(why, size, "solver has_h", v->has_h, "0 or 1");
+    if (!is_flag(v->has_event))
+        return bad_field(why, size, "solver has_event", v->has_event, "0 or 1");
+    if (!is_flag(v->has_k)) return bad_field(why, size, "solver has_k", v->has_k, "0 or 1");
+    if (!is_flag(v->has_segment))
+        return bad_field(why, size, "solver has_segment", v->has_segment, "0 or 1");
+    if (!is_flag(v->has_key)) return bad_field(why, size, "solver has_key", v->has_key, "0 or 1");
+    if (!is_flag(v->just_rejected))
+        return bad_field(why, size, "solver just_rejected", v->just_rejected, "0 or 1");
+    format(range, sizeof range, "0 < h <= %g s", TWIP_DOP853_H_MAX);
+    if (v->has_h && !(v->h > 0.0 && v->h <= v->h_max))
+        return bad_field(why, size, "solver step size h", v->h, range);
+    if (!isfinite(v->t)) return bad_field(why, size, "solver time t", v->t, "a finite number");
+    for (i = 0; i < TWIP_N_STATES; ++i) {
+        if (!isfinite(v->y[i]))
+            return bad_field(why, size, "solver state y", v->y[i], "finite numbers");
+    }
+    if (!(v->err_prev >= 1e-4 && v->err_prev <= 1.0))
+        return bad_field(why, size, "solver err_prev", v->err_prev, "1e-4 <= err_prev <= 1");
+    if (v->has_event && !isfinite(v->event_time))
+        return bad_field(why, size, "solver event_time", v->event_time, "a finite number");
+    if (v->has_k && !all_finite(v->k, TWIP_N_STATES)) {
+        format(why, size, "the state's solver stage k is not finite; valid: finite numbers");
+        return 0;
+    }
+    if (v->has_segment) {
+        if (!isfinite(v->segment_t0) || v->segment_t0 > v->t)
+            return bad_field(why, size, "solver segment_t0", v->segment_t0,
+                             "a finite number <= the solver's t");
+        format(range, sizeof range, "0 < segment_h <= %g s", TWIP_DOP853_H_MAX);
+        if (!(v->segment_h > 0.0 && v->segment_h <= v->h_max))
+            return bad_field(why, size, "solver segment_h", v->segment_h, range);
+        if (!all_finite(&v->rows[0][0], TWIP_N_STATES * TWIP_DOP853_ROWS)) {
+            format(why, size, "the state's solver dense output is not finite; valid: finite "
+                   "numbers");
+            return 0;
+        }
+    }
+    if (v->has_key && v->key != s->rhs_id)
+        return bad_field(why, size, "solver key", v->key, "the state's rhs_id");
+    if (!is_count(v->steps)) return bad_field(why, size, "solver steps", v->steps, "a count");
+    if (!is_count(v->rejected))
+        return bad_field(why, size, "solver rejected", v->rejected, "a count");
+    return 1;
+}
+
+static int state_ok(const instance *m, const model_state *s, char *why, size_t size)
+{
+    char check[TWIP_MESSAGE_SIZE];
+    double k[TWIP_N_COEFFICIENTS];
+    const int before_exit = s->phase == PHASE_INSTANTIATED || s->phase == PHASE_INITIALIZATION;
+    int vr, i, nan_inputs = 0;
+    const char *end;
+    if (memchr(s->guid, '\0', sizeof s->guid) == NULL || strcmp(s->guid, TWIP_GUID) != 0) {
+        format(why, size, "the state is not of this FMU (another FMU or build, GUID %s)",
+               TWIP_GUID);
+        return 0;
+    }
+    if (s->type != m->s.type) {
+        format(why, size, "the state is of an instance of the other FMU type");
+        return 0;
+    }
+    if (s->phase < 0 || s->phase >= PHASE_COUNT
+        || (s->type == fmi2CoSimulation
+            && (s->phase == PHASE_EVENT || s->phase == PHASE_CONTINUOUS))
+        || (s->type == fmi2ModelExchange && s->phase == PHASE_STEP)) {
+        format(why, size, "the state has no valid phase (%d)", s->phase);
+        return 0;
+    }
+    if (s->fallen != 0 && s->fallen != 1) {
+        format(why, size, "the state's fallen = %d; valid: 0 or 1", s->fallen);
+        return 0;
+    }
+    end = memchr(s->failure, '\0', sizeof s->failure);
+    if ((s->failed != 0 && s->failed != 1) || end == NULL
+        || (s->failed == 1) != (s->failure[0] != '\0')) {
+        format(why, size, "the state's failure record is malformed");
+        return 0;
+    }
+    for (i = 0; s->failure + i < end; ++i) {
+        if (s->failure[i] < ' ' || s->failure[i] > '~') {
+            format(why, size, "the state's failure message is not printable text");
+            return 0;
+        }
+    }
+    for (vr = 0; vr < TWIP_N_VARIABLES; ++vr) {
+        const twip_variable *v = &twip_variables[vr];
+        if (v->kind == TWIP_PARAMETER || v->kind == TWIP_INPUT) {
+            if (!valid(v, s->values[vr], check, sizeof check)) {
+                format(why, size, "the state's %s", check);
+                return 0;
+            }
+        } else if (s->values[vr] != 0.0) {
+            format(why, size, "the state's slot of %s (value reference %d) holds a value; "
+                   "valid: 0", v->name, vr);
+            return 0;
+        } else if (v->kind == TWIP_STATE
+                   && !(before_exit ? valid(v, s->y[v->index], check, sizeof check)
+                                    : (isfinite(s->y[v->index]) != 0
+                                       || valid(v, s->y[v->index], check, sizeof check)))) {
+            /* Before initialization a state is a start value, with its range; after it, the
+               solution, any finite value (Model Exchange may go past the ground). */
+            format(why, size, "the state's %s", check);
+            return 0;
+        }
+    }
+    if (s->fallen && s->type == fmi2CoSimulation) {
+        if (fabs(s->y[TWIP_PHI]) != HALF_PI)
+            return bad_field(why, size, "phi", s->y[TWIP_PHI], "+-pi/2 once fallen");
+        for (i = 0; i < TWIP_N_SPEEDS; ++i) {
+            if (s->y[twip_speeds[i]] != 0.0)
+                return bad_field(why, size, state_variable(twip_speeds[i])->name,
+                                 s->y[twip_speeds[i]], "0 once fallen");
+        }
+    }
+    twip_coefficients(s->values, k);
+    if (memcmp(k, s->k, sizeof k) != 0) {
+        format(why, size, "the state's coefficients do not match its parameters");
+        return 0;
+    }
+    if (!isfinite(s->time)) return bad_field(why, size, "time", s->time, "a finite number");
+    {
+        model_state slack;
+        set_time(&slack, s->time);
+        if (slack.time_slack != s->time_slack)
+            return bad_field(why, size, "time_slack", s->time_slack, "1e-9 max(1, |time|)");
+    }
+    format(check, sizeof check, "%g <= tolerance < 1", TWIP_MIN_TOLERANCE);
+    if (!(s->tolerance >= TWIP_MIN_TOLERANCE && s->tolerance < 1.0))
+        return bad_field(why, size, "tolerance", s->tolerance, check);
+    for (i = 0; i < TWIP_N_INPUTS; ++i) {
+        if (isnan(s->rhs_inputs[i])) {
+            ++nan_inputs;
+        } else if (!valid(&twip_variables[twip_input_vr[i]], s->rhs_inputs[i], check,
+                          sizeof check)) {
+            format(why, size, "the state's solver input %s", check);
+            return 0;
+        }
+    }
+    if (nan_inputs != 0 && nan_inputs != TWIP_N_INPUTS) {
+        format(why, size, "the state's solver inputs are partly unset; valid: all or none");
+        return 0;
+    }
+    if (!is_count(s->rhs_id)) return bad_field(why, size, "rhs_id", s->rhs_id, "a count");
+    return solver_ok(s, why, size);
+}
+
+/* 0 if s is a state this instance can take, else -1 with the reason logged. */
 static int acceptable(const instance *m, const model_state *s, const char *caller)
 {
-    char message[TWIP_MESSAGE_SIZE];
-    const char *problem = NULL;
-    if (s->type != m->s.type) {
-        problem = "the state is of an instance of the other FMU type";
-    } else if (s->phase < 0 || s->phase >= PHASE_COUNT
-               || (s->type == fmi2CoSimulation
-                   && (s->phase == PHASE_EVENT || s->phase == PHASE_CONTINUOUS))
-               || (s->type == fmi2ModelExchange && s->phase == PHASE_STEP)) {
-        problem = "the state has no valid phase";
-    } else if ((s->fallen != 0 && s->fallen != 1) || (s->failed != 0 && s->failed != 1)
-               || memchr(s->failure, '\0', sizeof s->failure) == NULL) {
-        problem = "the state is malformed";
-    }
-    if (problem == NULL) return 0;
-    format(message, sizeof message, "%s rejected: %s", caller, problem);
+    char message[TWIP_MESSAGE_SIZE], why[TWIP_MESSAGE_SIZE];
+    if (state_ok(m, s, why, sizeof why)) return 0;
+    format(message, sizeof message, "%s rejected: %s; the instance is unchanged", caller, why);
     log_message(m, fmi2Error, message);
     return -1;
 }
@@ -723,6 +1006,18 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
     if (*FMUstate != NULL) m->cb.freeMemory(*FMUstate);
     *FMUstate = NULL;
     return fmi2OK;
+}
+
+static unsigned long long checksum(const void *data, size_t size)
+{
+    const unsigned char *p = (const unsigned char *)data;
+    unsigned long long hash = 14695981039346656037ULL;
+    size_t i;
+    for (i = 0; i < size; ++i) {
+        hash ^= p[i];
+        hash *= 1099511628211ULL;
+    }
+    return hash;
 }
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
@@ -751,6 +1046,7 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
     memcpy(header.magic, STATE_MAGIC, sizeof header.magic);
     format(header.guid, sizeof header.guid, "%s", TWIP_GUID);
     header.size = sizeof(model_state);
+    header.checksum = checksum(FMUstate, sizeof(model_state));
     memcpy(serializedState, &header, sizeof header);
     memcpy(serializedState + sizeof header, FMUstate, sizeof(model_state));
     return fmi2OK;
@@ -761,11 +1057,15 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
 {
     instance *m = (instance *)c;
     state_header header;
+    model_state candidate; /* an aligned copy: the host's bytes may sit at any address */
     model_state *s;
+    char message[TWIP_MESSAGE_SIZE];
     if (m == NULL || FMUstate == NULL) return fmi2Error;
     if (serializedState == NULL || size != sizeof header + sizeof(model_state)) {
-        log_message(m, fmi2Error, "deSerializeFMUstate rejected: the bytes are not a state of "
-                    "this FMU (wrong size)");
+        format(message, sizeof message, "deSerializeFMUstate rejected: the bytes are not a "
+               "state of this FMU (wrong size: %lu bytes; valid: %lu)", (unsigned long)size,
+               (unsigned long)(sizeof header + sizeof(model_state)));
+        log_message(m, fmi2Error, message);
         return fmi2Error;
     }
     memcpy(&header, serializedState, sizeof header);
@@ -776,17 +1076,20 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
                     "this FMU (another FMU, build or layout)");
         return fmi2Error;
     }
-    if (acceptable(m, (const model_state *)(const void *)(serializedState + sizeof header),
-                   "deSerializeFMUstate") != 0) {
+    memcpy(&candidate, serializedState + sizeof header, sizeof candidate);
+    if (checksum(&candidate, sizeof candidate) != header.checksum) {
+        log_message(m, fmi2Error, "deSerializeFMUstate rejected: the bytes are damaged (their "
+                    "checksum does not match)");
         return fmi2Error;
     }
+    if (acceptable(m, &candidate, "deSerializeFMUstate") != 0) return fmi2Error;
     s = (model_state *)(*FMUstate != NULL ? *FMUstate
                                           : m->cb.allocateMemory(1, sizeof(model_state)));
     if (s == NULL) {
         log_message(m, fmi2Error, "deSerializeFMUstate: out of memory");
         return fmi2Error;
     }
-    memcpy(s, serializedState + sizeof header, sizeof *s);
+    memcpy(s, &candidate, sizeof *s);
     *FMUstate = s;
     return fmi2OK;
 }
@@ -908,6 +1211,7 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
 {
     instance *m = (instance *)c;
     char message[TWIP_MESSAGE_SIZE];
+    size_t i;
     if (m == NULL) return fmi2Error;
     if (me_allowed(m, "setContinuousStates", IN(PHASE_CONTINUOUS))) return fmi2Error;
     if (x == NULL || nx != TWIP_N_STATES) {
@@ -916,7 +1220,18 @@ fmi2Status fmi2SetContinuousStates(fmi2Component c, const fmi2Real x[], size_t n
         reject(m, message);
         return fmi2Error;
     }
-    /* Any value: an integrator may try a state past the event before it locates it. */
+    /* Any finite value: an integrator may try a state past the event before it locates it. */
+    for (i = 0; i < nx; ++i) {
+        if (!isfinite(x[i])) {
+            const twip_variable *v = state_variable((int)i);
+            char text[32];
+            repr(x[i], text, sizeof text);
+            format(message, sizeof message, "setContinuousStates rejected: %s = %s is not a "
+                   "finite number; valid: any finite value [%s]", v->name, text, v->unit);
+            reject(m, message);
+            return fmi2Error;
+        }
+    }
     memcpy(m->s.y, x, sizeof m->s.y);
     return fmi2OK;
 }
@@ -935,10 +1250,22 @@ static fmi2Status check_size(instance *m, const char *caller, const void *array,
 fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives_[], size_t nx)
 {
     instance *m = (instance *)c;
+    int i;
     if (m == NULL) return fmi2Error;
     if (me_allowed(m, "getDerivatives", EVALUATION_PHASES)) return fmi2Error;
     if (check_size(m, "getDerivatives", derivatives_, nx, TWIP_N_STATES)) return fmi2Error;
     derivatives(&m->s, derivatives_);
+    for (i = 0; i < TWIP_N_STATES; ++i) {
+        if (!isfinite(derivatives_[i])) {
+            int vr;
+            for (vr = 0; vr < TWIP_N_VARIABLES; ++vr) {
+                if (twip_variables[vr].kind == TWIP_DERIVATIVE && twip_variables[vr].index == i)
+                    break;
+            }
+            return not_finite(m, "getDerivatives", &twip_variables[vr], derivatives_[i],
+                              m->s.y);
+        }
+    }
     return fmi2OK;
 }
 
@@ -950,6 +1277,10 @@ fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], s
     if (check_size(m, "getEventIndicators", eventIndicators, ni, 1)) return fmi2Error;
     /* Positive while upright; after the fall a constant, so that no further event fires. */
     eventIndicators[0] = m->s.fallen ? 1.0 : HALF_PI - fabs(m->s.y[TWIP_PHI]);
+    if (!isfinite(eventIndicators[0])) {
+        return not_finite(m, "getEventIndicators", state_variable(TWIP_PHI), m->s.y[TWIP_PHI],
+                          m->s.y);
+    }
     return fmi2OK;
 }
 
@@ -1036,7 +1367,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     instance *m = (instance *)c;
     model_state *s;
     char message[TWIP_MESSAGE_SIZE], a[32], b[32], error[TWIP_MESSAGE_SIZE];
-    double lag, t_end;
+    double lag, t_end, y[TWIP_N_STATES];
     (void)noSetFMUStatePriorToCurrentPoint; /* a state saved earlier stays valid regardless */
     if (m == NULL) return fmi2Error;
     s = &m->s;
@@ -1069,7 +1400,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     t_end = currentCommunicationPoint + communicationStepSize;
     if (!s->fallen) {
         twip_rhs rhs;
-        int i, changed = 0;
+        int i, changed = 0, failure;
         rhs.k = s->k;
         inputs(s, rhs.u);
         for (i = 0; i < TWIP_N_INPUTS; ++i) changed |= rhs.u[i] != s->rhs_inputs[i];
@@ -1078,13 +1409,35 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
             memcpy(s->rhs_inputs, rhs.u, sizeof rhs.u);
             s->rhs_id += 1.0;
         }
-        if (twip_solver_advance(&s->solver, &rhs, s->rhs_id, currentCommunicationPoint, t_end,
-                                1, s->y, error, sizeof error) != 0) {
+        /* Into y, not s->y: a failed step leaves the outputs where the last good one did. */
+        failure = twip_solver_advance(&s->solver, &rhs, s->rhs_id, currentCommunicationPoint,
+                                      t_end, 1, y, error, sizeof error);
+        if (failure != TWIP_SOLVER_OK) {
             repr(currentCommunicationPoint, a, sizeof a);
-            format(message, sizeof message, "doStep failed at t = %s: %s", a, error);
+            repr(s->solver.t, b, sizeof b);
+            format(message, sizeof message, "doStep failed at t = %s: %s at t = %s", a, error, b);
+            if (failure == TWIP_SOLVER_BUDGET || failure == TWIP_SOLVER_UNDERFLOW) {
+                /* Too many or too small steps: the tolerance is part of the cause. */
+                repr(s->solver.h, a, sizeof a);
+                repr(s->solver.rtol, b, sizeof b);
+                append(message, sizeof message, " (step size %s s, tolerance %s)", a, b);
+            }
+            explain(s, s->solver.y, failure == TWIP_SOLVER_NOT_FINITE, message, sizeof message);
             reject(m, message);
             return fmi2Error;
         }
+        for (i = 0; i < TWIP_N_STATES; ++i) {
+            if (!isfinite(y[i])) { /* the dense output of huge values can overflow */
+                repr(currentCommunicationPoint, a, sizeof a);
+                repr(y[i], b, sizeof b);
+                format(message, sizeof message, "doStep failed at t = %s: %s = %s is not "
+                       "finite", a, state_variable(i)->name, b);
+                explain(s, s->solver.y, 1, message, sizeof message);
+                reject(m, message);
+                return fmi2Error;
+            }
+        }
+        memcpy(s->y, y, sizeof y);
         if (s->solver.has_event && s->solver.event_time <= t_end) {
             rest_on_ground(s);
             repr(s->solver.event_time, a, sizeof a);

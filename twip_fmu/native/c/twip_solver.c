@@ -104,7 +104,7 @@ int twip_solver_advance(twip_solver *s, const twip_rhs *f, double rhs_id, double
                         size_t error_size)
 {
     twip_stages k;
-    int landing;
+    int landing, attempts = 0;
     if (s->has_key && s->key == rhs_id && t_end < s->t && s->has_segment) {
         segment_at(s, t_end, out); /* the hot path: answered by the step already taken */
         return 0;
@@ -132,7 +132,13 @@ int twip_solver_advance(twip_solver *s, const twip_rhs *f, double rhs_id, double
     while (s->t < t_end && !s->has_event) {
         double y_new[TWIP_N_STATES];
         double h, e, remaining;
-        int fired;
+        int fired, i;
+        if (++attempts > TWIP_MAX_STEP_ATTEMPTS) {
+            snprintf(error, error_size, "more than %d step attempts in one call: the "
+                     "solution needs steps far below the communication step",
+                     TWIP_MAX_STEP_ATTEMPTS);
+            return TWIP_SOLVER_BUDGET;
+        }
         if (s->has_k) {
             memcpy(k[0], s->k, sizeof s->k);
         } else {
@@ -142,6 +148,14 @@ int twip_solver_advance(twip_solver *s, const twip_rhs *f, double rhs_id, double
             s->h = initial_step(s, s->y, k[0]);
             s->has_h = 1.0;
         }
+        /* NaN, 0 or negative (an overflowing starting step, or restored that way) would never
+           advance t, and NaN passes no comparison below. */
+        if (!(s->h > 0.0)) {
+            snprintf(error, error_size, "no starting step size can be computed (the "
+                     "derivatives or their norm overflow)");
+            s->has_h = 0.0; /* no step size rather than an impossible one */
+            return TWIP_SOLVER_NOT_FINITE;
+        }
         remaining = t_end - s->t;
         if (landing && s->h >= remaining * 0.99) {
             h = remaining; /* land exactly on t_end; stretch a little rather than leave a sliver */
@@ -150,19 +164,32 @@ int twip_solver_advance(twip_solver *s, const twip_rhs *f, double rhs_id, double
         }
         e = twip_dop853_step(f, s->y, h, s->atol, s->rtol, y_new, k);
         if (!(e <= 1.0)) { /* also catches NaN */
-            const double factor = isfinite(e) ? TWIP_DOP853_SAFETY * pow(e, -TWIP_DOP853_EXPONENT)
-                                              : TWIP_DOP853_FAC_MIN;
+            double factor;
+            if (!isfinite(e)) {
+                /* An overflow in the equations: a smaller step does not cure huge values. */
+                snprintf(error, error_size, "the error estimate is %s: the equations "
+                         "overflow", isnan(e) ? "nan" : "inf");
+                return TWIP_SOLVER_NOT_FINITE;
+            }
+            factor = TWIP_DOP853_SAFETY * pow(e, -TWIP_DOP853_EXPONENT);
             s->rejected += 1.0;
             s->h = h * py_max(TWIP_DOP853_FAC_MIN, factor);
             memcpy(s->k, k[0], sizeof s->k);
             s->has_k = 1.0;
             s->just_rejected = 1.0;
             if (s->h < 1e-14 * py_max(1.0, fabs(s->t))) {
-                snprintf(error, error_size,
-                         "step size underflow at t = %.17g: the solution is not smooth", s->t);
-                return -1;
+                snprintf(error, error_size, "step size underflow: the solution is not smooth");
+                return TWIP_SOLVER_UNDERFLOW;
             }
             continue;
+        }
+        /* A state that overflows within an accepted step (its error is measured relative to
+           itself, so inf passes) must not become the answer. */
+        for (i = 0; i < TWIP_N_STATES; ++i) {
+            if (!isfinite(y_new[i])) {
+                snprintf(error, error_size, "a state overflows within a step");
+                return TWIP_SOLVER_NOT_FINITE;
+            }
         }
         s->steps += 1.0;
         fired = with_event && fall_event(y_new) >= 0.0;

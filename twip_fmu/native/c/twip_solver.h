@@ -31,6 +31,13 @@ typedef struct {
     double has_h, has_event, has_k, has_segment, has_key, just_rejected; /* 0 or 1 */
 } twip_solver;
 
+enum {
+    TWIP_SOLVER_OK = 0,
+    TWIP_SOLVER_UNDERFLOW = -1,  /* the step size fell below the round-off of t */
+    TWIP_SOLVER_NOT_FINITE = -2, /* the derivatives, the error estimate or a state overflowed */
+    TWIP_SOLVER_BUDGET = -3      /* more than TWIP_MAX_STEP_ATTEMPTS steps in one call */
+};
+
 /* A solver with tolerances rtol = atol and no history. */
 void twip_solver_init(twip_solver *s, double tolerance);
 /* Forget all history and start from y at t. */
@@ -39,7 +46,9 @@ void twip_solver_start(twip_solver *s, double t, const double *y);
    the last step taken. rhs_id identifies the right-hand side f: equal ids, equal f. With
    with_event, integration stops where |phi| reaches pi/2, located to ~1e-13 s: event_time then
    holds the time, and once t_end reaches it, the node (at the root) is the answer.
-   Returns 0, or -1 with a message in error (the step size underflowed). */
+   Returns 0, or one of the failures below with a message in error (the time, the step size):
+   the work of one call is bounded by TWIP_MAX_STEP_ATTEMPTS steps. On failure out is not
+   written; the solver may have moved on and must be restarted (or restored) before reuse. */
 int twip_solver_advance(twip_solver *s, const twip_rhs *f, double rhs_id, double t_start,
                         double t_end, int with_event, double *out, char *error,
                         size_t error_size);
