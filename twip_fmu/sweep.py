@@ -93,6 +93,7 @@ the columns it ``needs``.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import atexit
 import csv
 import difflib
@@ -101,15 +102,17 @@ import importlib.util
 import itertools
 import math
 import os
-import re
+import queue
 import shutil
+import signal
 import sys
 import tempfile
 import threading
-import tomllib
 import zlib
 from collections import OrderedDict
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
 from contextlib import ExitStack
 from dataclasses import dataclass, field, fields, replace
 from functools import partial
@@ -140,15 +143,21 @@ from .scenario import (
     FALL_LOG,
     SCENARIO_DIR,
     InputSchedule,
+    OutputError,
     Scenario,
     ScenarioError,
+    atomic_outputs,
     check_keys,
+    check_name,
+    check_outputs,
     finite_number,
     input_schedule,
     load_scenario,
+    problem_report,
+    read_toml,
     result_table,
 )
-from .ssv import SETTABLE, SsvError
+from .ssv import MAX_REPORTED, SETTABLE, SsvError
 from .timegrid import grid_steps
 from .variables import BY_NAME, INPUTS, OUTPUTS, Variable
 
@@ -170,7 +179,20 @@ _FMI2_DISCARD, _FMI2_FATAL = 2, 4
 
 
 class SweepError(ValueError):
-    """A sweep spec (or a value given to the runner) is invalid; nothing has run."""
+    """A sweep spec (or a value given to the runner) is invalid; nothing has run. ``problems``
+    lists every problem of a spec, one per entry (the message shows the first
+    ``ssv.MAX_REPORTED`` and counts the rest)."""
+
+    def __init__(self, message: str, problems: Sequence[str] = ()) -> None:
+        super().__init__(message)
+        self.problems = tuple(problems)
+
+    @classmethod
+    def of(cls, path: Path, problems: Sequence[str]) -> SweepError:
+        shown = list(problems[:MAX_REPORTED])
+        if len(problems) > MAX_REPORTED:
+            shown.append(f"... and {len(problems) - MAX_REPORTED} more")
+        return cls(problem_report(path, "invalid sweep", shown), problems)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -365,7 +387,7 @@ class FmuInstance:
         self.fmu.freeInstance()
 
 
-_COUNTS = {"extractions": 0, "instantiations": 0, "resets": 0, "runs": 0}
+_COUNTS = {"extractions": 0, "instantiations": 0, "resets": 0, "runs": 0, "timeouts": 0}
 _EXTRACTED: dict[str, tuple[str, Any]] = {}
 _EXTRACT_LOCK = threading.Lock()
 _THREAD = threading.local()
@@ -484,6 +506,8 @@ class RunPlan:
     controller_starts: Mapping[str, float | bool] = field(default_factory=dict)
     #: The plant FMU's own parameter values, under the run's (for ``"matched"``).
     plant_parameters: Parameters | None = None
+    #: [s] of wall time a run may take (:func:`run_time_limit`); None: no limit.
+    time_limit: float | None = None
 
 
 def open_loop(plant: FmuInstance, plan: RunPlan, starts: Mapping[str, float]) -> RunOutput:
@@ -597,9 +621,84 @@ def _ready(fmu: FmuFile) -> FmuInstance:
     return instance
 
 
-def run_cases(plan: RunPlan, cases: Sequence[Case]) -> list[RunRow]:
-    """:func:`run_case` for each case: one Dask task."""
-    return [run_case(plan, case) for case in cases]
+class _RunThread:
+    """A thread that executes the runs of one task thread, so that the task thread can stop
+    waiting for a run that does not end (a hung ``doStep``: no Python code can interrupt a call
+    into an FMU). Its FMU instances are its own (thread-local), so an abandoned run keeps them
+    and the next runs get fresh ones."""
+
+    def __init__(self) -> None:
+        self._jobs: queue.SimpleQueue[tuple[RunPlan, Case, Future[RunRow]]] = queue.SimpleQueue()
+        threading.Thread(target=self._serve, name="twip-sweep-run", daemon=True).start()
+
+    def _serve(self) -> None:
+        while True:
+            plan, case, done = self._jobs.get()
+            try:
+                done.set_result(run_case(plan, case))
+            except BaseException as error:  # SystemExit from a runner: the task thread's now
+                done.set_exception(error)
+
+    def run(self, plan: RunPlan, case: Case) -> RunRow | None:
+        """The run's row, or None if it did not end within the plan's time limit."""
+        done: Future[RunRow] = Future()
+        self._jobs.put((plan, case, done))
+        try:
+            return done.result(timeout=plan.time_limit)
+        except FutureTimeout:
+            return None
+
+
+def _guarded(plan: RunPlan, case: Case) -> RunRow | None:
+    """:func:`run_case` on this thread's run thread, within ``plan.time_limit``; None (and the
+    run thread abandoned) if it took longer."""
+    runner: _RunThread | None = getattr(_THREAD, "runner", None)
+    if runner is None:
+        runner = _THREAD.runner = _RunThread()
+    row = runner.run(plan, case)
+    if row is None:
+        _THREAD.runner = None
+        _COUNTS["timeouts"] += 1
+    return row
+
+
+def _timed_out(case: Case, limit: float) -> RunRow:
+    return _error_row(case, f"TimedOut: the run took more than run_timeout = {limit:g} s of wall "
+                            "time and was stopped; raise run_timeout in the sweep spec if it "
+                            "needs longer")
+
+
+@dataclass(frozen=True)
+class Batch:
+    """What one task returns: the rows of its runs, and, if one of them timed out, the runs it
+    left (for the client to send again) and the worker whose thread that run still holds (for
+    the client to restart)."""
+
+    rows: tuple[RunRow, ...]
+    left: tuple[Case, ...] = ()
+    hung_worker: str | None = None
+
+
+def run_cases(plan: RunPlan, cases: Sequence[Case]) -> Batch:
+    """:func:`run_case` for each case, each within the plan's time limit: one Dask task. A run
+    that takes longer is a failed row and ends the task, since its thread still runs it."""
+    rows = []
+    for i, case in enumerate(cases):
+        row = _guarded(plan, case)
+        if row is None:
+            rows.append(_timed_out(case, plan.time_limit))
+            return Batch(tuple(rows), tuple(cases[i + 1:]), _worker_address())
+        rows.append(row)
+    return Batch(tuple(rows))
+
+
+def _worker_address() -> str | None:
+    from distributed import get_worker
+
+    try:
+        return str(get_worker().address)
+    except ValueError:  # not in a worker
+        return None
 
 
 def _error_row(case: Case, message: str) -> RunRow:
@@ -676,6 +775,9 @@ class Sweep:
     design: Design = "nominal"
     plot_metric: str | None = None
     source: Path | None = None
+    #: [s] of wall time one run may take (``run_timeout`` in the spec); None: the default of
+    #: :func:`run_time_limit`, from the run's length.
+    run_timeout: float | None = None
 
     @property
     def closed_loop(self) -> bool:
@@ -707,58 +809,68 @@ def _generator(seed: int | None, name: str) -> np.random.Generator:
 
 
 _AnyScenario = TypeVar("_AnyScenario", Scenario, ClosedLoopScenario)
+_T = TypeVar("_T")
 
 _TOP_KEYS = ("name", "title", "scenario", "stop_time", "step", "runner", "design", "metrics",
-             "start", "grid", "random", "runs", "seed", "plot")
+             "start", "grid", "random", "runs", "seed", "plot", "run_timeout")
+
+#: The most runs one sweep may have: every case and every row is kept in memory on the
+#: submitting process (about 1 KB each), so a larger product of grid sizes and draws is refused
+#: when the spec is read, before anything is drawn or run.
+MAX_RUNS = 1_000_000
 
 
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep spec and its scenario; raises :class:`SweepError` naming every
-    problem before anything runs."""
+    problem of the spec at once (a problem in one key never hides those of the others) before
+    anything runs."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as error:
-        raise SweepError(f"{path}: not valid TOML: {error}") from None
+        data = read_toml(path, SweepError, "sweep spec")
     except OSError as error:
-        raise SweepError(f"{path}: {error.strerror}") from None
+        raise SweepError(f"{path}: {error.strerror or error}") from None
     problems: list[str] = []
     try:
         sweep = _parse(data, path, problems)
-    except (TypeError, ValueError) as error:
+    except (TypeError, ValueError) as error:  # a check that raises instead of collecting
         problems.append(str(error))
         sweep = None
     if problems or sweep is None:
-        lines = "\n".join(f"  - {p}" for p in problems)
-        raise SweepError(f"{path}: invalid sweep:\n{lines}")
+        raise SweepError.of(path, problems)
     return sweep
 
 
-def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | None:
-    check_keys(data, _TOP_KEYS, "sweep")
-    name = data.get("name", path.stem)
-    if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
-        raise ValueError(f"name {name!r} must be a file-name-safe word (letters, digits, _ . -)")
-    runner = data.get("runner", "open_loop")
-    if runner not in RUNNERS:
-        raise ValueError(f"runner {runner!r} is not one of {', '.join(RUNNERS)}")
-    closed = runner in CLOSED_LOOP_RUNNERS
-    kind = "closed-loop scenario (scenarios/closed_loop/)" if closed else "scenario"
-    if not isinstance(data.get("scenario"), str):
-        raise ValueError(f"scenario must be the path of a {kind} file (.toml), relative to "
-                         "this file")
-    scenario_path = (path.parent / data["scenario"]).resolve()
+def _attempt(problems: list[str], check: Callable[..., _T], *args: Any) -> _T | None:
+    """``check(*args)``, or None with its ValueError's message entered as a problem."""
     try:
-        scenario = (load_closed_loop if closed else load_scenario)(scenario_path)
-    except (ScenarioError, ClosedLoopScenarioError, SsvError) as error:
-        raise ValueError(f"scenario {data['scenario']} (the {runner} runner takes a {kind}): "
-                         f"{error}") from None
-    except OSError as error:
-        raise ValueError(f"scenario {data['scenario']}: {error.strerror}") from None
-    scenario = _timing(scenario, data)
+        return check(*args)
+    except (TypeError, ValueError) as error:
+        problems.append(str(error))
+        return None
+
+
+def _table(data: Mapping[str, Any], key: str, what: str, problems: list[str]) -> dict[str, Any]:
+    value = data.get(key, {})
+    if isinstance(value, dict):
+        return value
+    problems.append(f"[{key}] must be a table of {what}, not {type(value).__name__} {value!r}")
+    return {}
+
+
+def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | None:
+    _attempt(problems, check_keys, data, _TOP_KEYS, "sweep")
+    name = _attempt(problems, check_name, data.get("name", path.stem))
+    runner = data.get("runner", "open_loop")
+    if not isinstance(runner, str) or runner not in RUNNERS:
+        problems.append(f"runner {runner!r} is not one of {', '.join(RUNNERS)}")
+        runner = None
+    closed = runner in CLOSED_LOOP_RUNNERS
+    scenario = _scenario(data, path, runner, problems)
+    scenario = _timing(scenario, data, problems)
+    run_timeout = _run_timeout(data, problems)
 
     design = data.get("design", "nominal")
-    if "design" in data and not closed:
+    if "design" in data and runner is not None and not closed:
         runners = ", ".join(sorted(CLOSED_LOOP_RUNNERS))
         problems.append(f"design (the controller's gains) applies to the runners {runners}, "
                         f"not to {runner}")
@@ -766,53 +878,61 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | Non
         problems.append(f"design {design!r} is not one of {', '.join(DESIGNS)}")
     metrics = data.get("metrics")
     if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
-        raise ValueError("metrics must be a non-empty list of metric names")
-    for metric in metrics:
-        if metric not in METRICS:
-            problems.append(f"metrics: {_unknown(metric, METRICS, 'metric')}")
-        elif missing := sorted(set(METRICS[metric].needs) - _COLUMNS[closed]):
-            problems.append(f"metrics: {metric} needs {', '.join(missing)}, which the {runner} "
-                            "runner does not record")
-    if len(set(metrics)) != len(metrics):
-        problems.append(f"metrics: each metric once (one column each), not {metrics}")
+        problems.append(f"metrics must be a non-empty list of metric names (of "
+                        f"{', '.join(METRICS)}), not {metrics!r}")
+        metrics = None
+    else:
+        for metric in metrics:
+            if metric not in METRICS:
+                problems.append(f"metrics: {_unknown(metric, METRICS, 'metric')}")
+            elif runner is not None and (
+                    missing := sorted(set(METRICS[metric].needs) - _COLUMNS[closed])):
+                problems.append(f"metrics: {metric} needs {', '.join(missing)}, which the "
+                                f"{runner} runner does not record")
+        if len(set(metrics)) != len(metrics):
+            problems.append(f"metrics: each metric once (one column each), not {metrics}")
 
     sweepable = {**SWEEPABLE, **CONTROLLER_SWEEPABLE} if closed else SWEEPABLE
-    start = _values(data.get("start", {}), "[start]", problems, sweepable)
-    grid = _grid(data.get("grid", {}), problems, sweepable)
-    random = _random(data.get("random", {}), problems, sweepable)
-    tables = {"[start]": start, "[grid]": grid, "[random]": random}
+    start_table = _table(data, "start", "variable = value", problems)
+    grid_table = _table(data, "grid", "variable = values", problems)
+    random_table = _table(data, "random", "variable = { distribution = ... }", problems)
+    start = _values(start_table, "[start]", problems, sweepable)
+    grid = _grid(grid_table, problems, sweepable)
+    random = _random(random_table, problems, sweepable)
+    tables = {"[start]": start_table, "[grid]": grid_table, "[random]": random_table}
     for a, b in itertools.combinations(tables, 2):
         for both in sorted(set(tables[a]) & set(tables[b])):
             problems.append(f"{both} is in both {a} and {b}; give it one value or one range")
-    if not grid and not random:
+    if not grid_table and not random_table:
         problems.append("nothing to vary: give a [grid] or a [random] table")
 
-    runs, seed = data.get("runs"), data.get("seed")
-    if random:
-        if isinstance(runs, bool) or not isinstance(runs, int) or runs < 1:
-            problems.append(f"runs (Monte Carlo draws per grid point) must be an integer >= 1, "
-                            f"not {runs!r}")
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            problems.append(f"seed must be an integer >= 0 (a Monte Carlo sweep is reproducible), "
-                            f"not {seed!r}")
-    else:
+    monte_carlo = bool(random_table)
+    runs = _count(data, "runs", 1, "runs (Monte Carlo draws per grid point)", monte_carlo,
+                  problems)
+    seed = _count(data, "seed", 0, "seed", monte_carlo,
+                  problems)
+    if not monte_carlo:
         for key in ("runs", "seed"):
             if key in data:
                 problems.append(f"{key} applies to Monte Carlo draws ([random]); a grid runs "
                                 "each of its points once")
+    if runs is not None or not monte_carlo:
+        total = math.prod(len(v) for v in grid.values()) * ((runs or 1) if monte_carlo else 1)
+        if total > MAX_RUNS:
+            problems.append(f"{total:,} runs (the product of the [grid] sizes, times runs with "
+                            f"[random]); at most {MAX_RUNS:,} are allowed in one sweep (each "
+                            "run's case and row are kept in memory): split the sweep")
 
-    plot = data.get("plot", {})
-    if not isinstance(plot, dict):
-        raise ValueError("[plot] must be a table")
-    check_keys(plot, ("metric",), "[plot]")
+    plot = _table(data, "plot", "metric = name", problems)
+    _attempt(problems, check_keys, plot, ("metric",), "[plot]")
     plot_metric = plot.get("metric")
-    if plot_metric is not None and plot_metric not in metrics:
+    if plot_metric is not None and metrics is not None and plot_metric not in metrics:
         problems.append(f"[plot] metric {plot_metric!r} is not one of the sweep's metrics "
                         f"{metrics}")
-    title = data.get("title", scenario.title)
+    title = data.get("title", scenario.title if scenario is not None else "")
     if not isinstance(title, str):
-        raise ValueError("title must be a string")
-    if problems:
+        problems.append(f"title must be a string, not {title!r}")
+    if problems or name is None or scenario is None or runner is None or metrics is None:
         return None
     return Sweep(
         name=name,
@@ -821,21 +941,79 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | Non
         metrics=tuple(metrics),
         grid=grid,
         random=random,
-        runs=runs if random else 1,
+        runs=runs or 1 if random else 1,
         seed=seed if random else None,
         start=start,
         runner=runner,
         design=design,
         plot_metric=plot_metric,
         source=path,
+        run_timeout=run_timeout,
     )
 
 
-def _timing(scenario: _AnyScenario, data: Mapping[str, Any]) -> _AnyScenario:
-    stop_time = finite_number(data.get("stop_time", scenario.stop_time), "stop_time")
-    step = finite_number(data.get("step", scenario.step), "step")
-    grid_steps(stop_time, step)
+def _scenario(data: Mapping[str, Any], path: Path, runner: str | None,
+              problems: list[str]) -> Scenario | ClosedLoopScenario | None:
+    closed = runner in CLOSED_LOOP_RUNNERS
+    kind = "closed-loop scenario (scenarios/closed_loop/)" if closed else "scenario"
+    if not isinstance(data.get("scenario"), str):
+        problems.append(f"scenario must be the path of a {kind} file (.toml), relative to this "
+                        f"file, not {data.get('scenario')!r}")
+        return None
+    if runner is None:  # which kind of scenario to read depends on the runner
+        return None
+    try:
+        return (load_closed_loop if closed else load_scenario)(path.parent / data["scenario"])
+    except (ScenarioError, ClosedLoopScenarioError, SsvError) as error:
+        problems.append(f"scenario {data['scenario']} (the {runner} runner takes a {kind}): "
+                        f"{error}")
+    except OSError as error:
+        problems.append(f"scenario {data['scenario']}: {error.strerror or error}")
+    return None
+
+
+def _timing(scenario: _AnyScenario | None, data: Mapping[str, Any],
+            problems: list[str]) -> _AnyScenario | None:
+    """The scenario with the spec's stop time and step; the grid is checked even when the
+    scenario could not be read, if the spec gives both."""
+    given = {k: _attempt(problems, finite_number, data[k], k)
+             for k in ("stop_time", "step") if k in data}
+    if any(v is None for v in given.values()):
+        return None
+    if scenario is None:
+        if len(given) == 2:
+            _attempt(problems, grid_steps, given["stop_time"], given["step"])
+        return None
+    stop_time = given.get("stop_time", scenario.stop_time)
+    step = given.get("step", scenario.step)
+    if _attempt(problems, grid_steps, stop_time, step) is None:
+        return None
     return replace(scenario, stop_time=stop_time, step=step)
+
+
+def _run_timeout(data: Mapping[str, Any], problems: list[str]) -> float | None:
+    if "run_timeout" not in data:
+        return None
+    value = _attempt(problems, finite_number, data["run_timeout"], "run_timeout")
+    if value is not None and not value > 0:
+        problems.append(f"run_timeout = {value!r} [s] must be > 0 (the wall time one run may "
+                        "take before it is stopped and its row fails)")
+        return None
+    return value
+
+
+def _count(data: Mapping[str, Any], key: str, low: int, what: str, required: bool,
+           problems: list[str]) -> int | None:
+    if key not in data:
+        if required:
+            problems.append(f"{what} must be an integer >= {low}, given with [random]; it is "
+                            "missing")
+        return None
+    value = data[key]
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        problems.append(f"{what} must be an integer >= {low}, not {value!r}")
+        return None
+    return value
 
 
 def _unknown(name: str, valid: Iterable[str], what: str) -> str:
@@ -875,34 +1053,36 @@ def _checked(variable: Variable, value: float, where: str, problems: list[str]) 
         problems.append(f"{where}: {why}")
 
 
-def _values(table: object, where: str, problems: list[str],
+def _values(table: Mapping[str, Any], where: str, problems: list[str],
             sweepable: Mapping[str, Variable]) -> dict[str, float]:
-    if not isinstance(table, dict):
-        raise ValueError(f"{where} must be a table of variable = value")
     values: dict[str, float] = {}
     for name, value in table.items():
         variable = _variable(name, where, problems, sweepable)
-        number = finite_number(value, f"{where} {name}")
-        if variable is not None:
+        number = _attempt(problems, finite_number, value, f"{where} {name}")
+        if variable is not None and number is not None:
             _checked(variable, number, where, problems)
             values[name] = number
     return values
 
 
-def _grid(table: object, problems: list[str],
+def _grid(table: Mapping[str, Any], problems: list[str],
           sweepable: Mapping[str, Variable]) -> dict[str, tuple[float, ...]]:
-    if not isinstance(table, dict):
-        raise ValueError("[grid] must be a table of variable = values")
     grid: dict[str, tuple[float, ...]] = {}
     for name, spec in table.items():
         where = f"[grid] {name}"
         variable = _variable(name, "[grid]", problems, sweepable)
+        values: tuple[float, ...] | None
         if isinstance(spec, list):
-            values = tuple(finite_number(v, where) for v in spec)
+            numbers = [_attempt(problems, finite_number, v, where) for v in spec]
+            values = None if None in numbers else tuple(n for n in numbers if n is not None)
         elif isinstance(spec, dict):
-            values = _spaced(spec, where)
+            values = _spaced(spec, where, problems)
         else:
-            raise ValueError(f"{where} must be a list of values or {{ start, stop, num }}")
+            problems.append(f"{where} must be a list of values or {{ start, stop, num }}, not "
+                            f"{spec!r}")
+            values = None
+        if values is None:
+            continue
         if not values:
             problems.append(f"{where}: no values")
         if len(set(values)) != len(values):
@@ -914,56 +1094,71 @@ def _grid(table: object, problems: list[str],
     return grid
 
 
-def _spaced(spec: Mapping[str, object], where: str) -> tuple[float, ...]:
-    check_keys(spec, ("start", "stop", "num", "spacing"), where)
+def _spaced(spec: Mapping[str, object], where: str,
+            problems: list[str]) -> tuple[float, ...] | None:
+    before = len(problems)
+    _attempt(problems, check_keys, spec, ("start", "stop", "num", "spacing"), where)
     missing = [k for k in ("start", "stop", "num") if k not in spec]
     if missing:
-        raise ValueError(f"{where}: missing {', '.join(missing)}")
-    start = finite_number(spec["start"], f"{where} start")
-    stop = finite_number(spec["stop"], f"{where} stop")
-    num = spec["num"]
-    if isinstance(num, bool) or not isinstance(num, int) or num < 1:
-        raise ValueError(f"{where}: num must be an integer >= 1, not {num!r}")
+        problems.append(f"{where}: missing {', '.join(missing)}")
+    start = _attempt(problems, finite_number, spec["start"], f"{where} start") \
+        if "start" in spec else None
+    stop = _attempt(problems, finite_number, spec["stop"], f"{where} stop") \
+        if "stop" in spec else None
+    num = spec.get("num")
+    if "num" in spec and (isinstance(num, bool) or not isinstance(num, int)
+                          or not 1 <= num <= MAX_RUNS):
+        # Bounded before numpy allocates the values.
+        problems.append(f"{where}: num must be an integer from 1 to {MAX_RUNS:,}, not {num!r}")
     spacing = spec.get("spacing", "linear")
-    if spacing == "linear":
-        return tuple(float(v) for v in np.linspace(start, stop, num))
-    if spacing == "log":
-        if start <= 0 or stop <= 0:
-            raise ValueError(f"{where}: a log spacing needs start and stop > 0")
-        return tuple(float(v) for v in np.geomspace(start, stop, num))
-    raise ValueError(f"{where}: spacing must be 'linear' or 'log', not {spacing!r}")
+    if spacing not in ("linear", "log"):
+        problems.append(f"{where}: spacing must be 'linear' or 'log', not {spacing!r}")
+    elif spacing == "log" and start is not None and stop is not None and (start <= 0 or stop <= 0):
+        problems.append(f"{where}: a log spacing needs start and stop > 0, not {start!r} and "
+                        f"{stop!r}")
+    if len(problems) > before or start is None or stop is None or not isinstance(num, int):
+        return None
+    space = np.geomspace if spacing == "log" else np.linspace
+    return tuple(float(v) for v in space(start, stop, num))
 
 
-def _random(table: object, problems: list[str],
+def _random(table: Mapping[str, Any], problems: list[str],
             sweepable: Mapping[str, Variable]) -> dict[str, Distribution]:
-    if not isinstance(table, dict):
-        raise ValueError("[random] must be a table of variable = { distribution = ... }")
     random: dict[str, Distribution] = {}
     for name, spec in table.items():
         where = f"[random] {name}"
         variable = _variable(name, "[random]", problems, sweepable)
         if not isinstance(spec, dict) or spec.get("distribution") not in DISTRIBUTIONS:
-            raise ValueError(f"{where} must be {{ distribution = ..., ... }} with a distribution "
-                             f"of {', '.join(DISTRIBUTIONS)}")
+            problems.append(f"{where} must be {{ distribution = ..., ... }} with a distribution "
+                            f"of {', '.join(DISTRIBUTIONS)}, not {spec!r}")
+            continue
+        before = len(problems)
         cls = DISTRIBUTIONS[spec["distribution"]]
         arguments = tuple(f.name for f in fields(cls))
-        check_keys(spec, ("distribution", *arguments), f"{where} ({spec['distribution']})")
+        _attempt(problems, check_keys, spec, ("distribution", *arguments),
+                 f"{where} ({spec['distribution']})")
         missing = [a for a in arguments if a not in spec]
         if missing:
-            raise ValueError(f"{where} ({spec['distribution']}): missing {', '.join(missing)}")
-        numbers = {a: finite_number(spec[a], f"{where} {a}") for a in arguments}
-        dist = cls(**numbers)
+            problems.append(f"{where} ({spec['distribution']}): missing {', '.join(missing)}")
+        numbers = {a: _attempt(problems, finite_number, spec[a], f"{where} {a}")
+                   for a in arguments if a in spec}
+        if len(problems) > before:
+            continue
+        dist = cls(**{a: float(v) for a, v in numbers.items() if v is not None})
         if isinstance(dist, Normal) and not dist.std > 0:
-            problems.append(f"{where}: std must be > 0")
+            problems.append(f"{where}: std must be > 0, not {dist.std!r}")
         if isinstance(dist, Uniform) and not dist.low < dist.high:
-            problems.append(f"{where}: low must be < high")
+            problems.append(f"{where}: low must be < high, not {dist.low!r} and {dist.high!r}")
         if isinstance(dist, LogNormal) and not (dist.sigma > 0 and dist.median > 0):
-            problems.append(f"{where}: median and sigma must be > 0")
+            problems.append(f"{where}: median and sigma must be > 0, not {dist.median!r} and "
+                            f"{dist.sigma!r}")
         if variable is not None:
             for value in dist.checked():
                 _checked(variable, value, "[random]", problems)
             random[name] = dist
     return random
+
+
 
 
 # ---------------------------------------------------------------------------------------------
@@ -979,6 +1174,8 @@ class SweepResult:
     elapsed: float  # [s] from the first submission to the last result
     workers: int  # worker processes (1 for run_serial)
     where: str  # "local cluster", the scheduler address, or "this process"
+    #: False for the runs that finished before the sweep was interrupted (Ctrl-C).
+    complete: bool = True
 
     @property
     def columns(self) -> tuple[str, ...]:
@@ -997,6 +1194,32 @@ class SweepResult:
         return "\n".join(_summary_lines(self))
 
 
+class SweepInterrupted(KeyboardInterrupt):
+    """The sweep was interrupted (Ctrl-C); ``result`` has the rows of the runs that finished
+    (``complete`` is False)."""
+
+    def __init__(self, result: SweepResult) -> None:
+        super().__init__(f"{len(result.rows)} of {len(result.sweep.cases())} runs finished")
+        self.result = result
+
+
+#: [s] of wall time any run may take, whatever its length: the first run on a worker also
+#: extracts and instantiates the FMU (about 0.5 s), and a loaded machine is slower.
+RUN_TIMEOUT_BASE = 60.0
+#: [s] more per communication step: a step of the closed loop (both FMUs) takes about 0.05 ms
+#: here, so a run of the longest grid (1,000,000 steps) may take 40 times what it needs.
+RUN_TIMEOUT_PER_STEP = 2e-3
+
+
+def run_time_limit(sweep: Sweep) -> float:
+    """The wall time one run of ``sweep`` may take [s]: the spec's ``run_timeout``, else
+    ``RUN_TIMEOUT_BASE + RUN_TIMEOUT_PER_STEP`` times its communication steps."""
+    if sweep.run_timeout is not None:
+        return sweep.run_timeout
+    steps = grid_steps(sweep.scenario.stop_time, sweep.scenario.step)
+    return RUN_TIMEOUT_BASE + RUN_TIMEOUT_PER_STEP * steps
+
+
 def make_plan(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, runner: Runner | None = None,
               controller: str | Path = DEFAULT_CONTROLLER) -> RunPlan:
     """What every run of ``sweep`` shares. ``runner`` overrides the spec's named runner;
@@ -1012,6 +1235,7 @@ def make_plan(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, runner: Runner | None
         "metrics": metrics,
         "outputs": tuple(n for n in _OUTPUT_NAMES if n in needed),
         "runner": runner or RUNNERS[sweep.runner],
+        "time_limit": run_time_limit(sweep),
     }
     if isinstance(scenario, Scenario):
         schedule = input_schedule(scenario)
@@ -1037,16 +1261,32 @@ def make_plan(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, runner: Runner | None
 def run_serial(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, *, progress: bool = False,
                runner: Runner | None = None,
                controller: str | Path = DEFAULT_CONTROLLER) -> SweepResult:
-    """The same cases one after the other in this process, without Dask."""
+    """The same cases one after the other in this process, without Dask. A run that exceeds
+    its time limit is a failed row, but its thread (a daemon) cannot be stopped and stays in
+    this process: :func:`run_sweep` restarts the worker instead."""
     plan = make_plan(sweep, fmu, runner, controller)
     cases = sweep.cases()
     start = perf_counter()
-    with _progress(sweep, len(cases), progress) as bar:
-        rows = []
-        for case in cases:
-            rows.append(run_case(plan, case))
-            bar.update(1)
+    rows: list[RunRow] = []
+    try:
+        with _progress(sweep, len(cases), progress) as bar:
+            for case in cases:
+                row = _guarded(plan, case)
+                rows.append(_timed_out(case, plan.time_limit) if row is None else row)
+                bar.update(1)
+    except KeyboardInterrupt:
+        raise SweepInterrupted(SweepResult(sweep, tuple(rows), perf_counter() - start, 1,
+                                           "this process", complete=False)) from None
     return SweepResult(sweep, tuple(rows), perf_counter() - start, 1, "this process")
+
+
+def dask_setup(worker: Any) -> None:
+    """Dask runs this in each worker process of :func:`local_cluster` at start-up (its
+    preload). A Ctrl-C in a terminal signals every process of the foreground group; the
+    submitting process alone handles it (it cancels the runs left, closes the cluster and
+    writes what finished), so a worker ignores it rather than die with a traceback."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def local_cluster(workers: int | None = None) -> LocalCluster:
@@ -1094,7 +1334,10 @@ def run_sweep(
     is at ``scheduler`` (``tcp://host:port``), else on a new ``LocalCluster`` of ``workers``
     processes (default: one per core) that is closed afterwards. ``batch`` runs go to a worker
     per task (default: see :func:`_batch_size`); ``runner`` (importable on the workers)
-    overrides the spec's; ``controller`` is the controller FMU of a closed-loop sweep."""
+    overrides the spec's; ``controller`` is the controller FMU of a closed-loop sweep.
+
+    Ctrl-C (KeyboardInterrupt) cancels what is left and raises :class:`SweepInterrupted` with
+    the rows of the runs that finished."""
     from distributed import Client
 
     if workers is not None and (client is not None or scheduler is not None):
@@ -1105,72 +1348,149 @@ def run_sweep(
         raise SweepError(f"batch must be >= 1, not {batch}")
     plan = make_plan(sweep, fmu, runner, controller)
     cases = sweep.cases()
-    with ExitStack() as stack:
-        if client is not None:
-            where = str(client.scheduler.address)
-        elif scheduler is not None:
-            client = stack.enter_context(Client(scheduler))
-            where = scheduler
-        else:
-            cluster = stack.enter_context(local_cluster(workers))
-            client = stack.enter_context(Client(cluster))
-            where = "local cluster"
-        # Task slots, not workers: a worker of an existing cluster may run several threads.
-        size = batch or _batch_size(len(cases), sum(client.nthreads().values()))
-        batches = [cases[i:i + size] for i in range(0, len(cases), size)]
-        start = perf_counter()
+    rows: dict[int, RunRow] = {}
+    start = perf_counter()
+    where, count = "local cluster", 0
+    try:
+        with ExitStack() as stack:
+            if client is not None:
+                where = str(client.scheduler.address)
+            elif scheduler is not None:
+                client = stack.enter_context(Client(scheduler))
+                where = scheduler
+            else:
+                cluster = stack.enter_context(local_cluster(workers))
+                client = stack.enter_context(Client(cluster))
+            # Task slots, not workers: a worker of an existing cluster may run several threads.
+            size = batch or _batch_size(len(cases), sum(client.nthreads().values()))
+            start = perf_counter()
+            with _progress(sweep, len(cases), progress) as bar:
+                tasks = _Tasks(client, plan, rows, bar)
+                try:
+                    _run_all(tasks, [cases[i:i + size] for i in range(0, len(cases), size)])
+                finally:
+                    tasks.close()
+            count = len(client.nthreads())
+    except KeyboardInterrupt:
+        done = tuple(rows[c.run] for c in cases if c.run in rows)
+        raise SweepInterrupted(SweepResult(sweep, done, perf_counter() - start, count, where,
+                                           complete=False)) from None
+    return SweepResult(sweep, tuple(rows[c.run] for c in cases), perf_counter() - start, count,
+                       where)
+
+
+def _run_all(tasks: _Tasks, batches: Sequence[Sequence[Case]]) -> None:
+    """Every batch, then the runs whose task failed without a row (its worker died, its result
+    or the plan was lost): a worker that dies takes down every task queued on it and every
+    result not yet collected from it, not only the run that killed it. Those runs go again, one
+    per task, while that clears some of them; the rest then one at a time, alone on the
+    cluster: a run whose own task is killed while it is alone is to blame, and its row says so.
+    A run failed by the plan's task instead (Dask fails every task of a dying worker, the plan
+    too if a restarted worker was computing it again) is given another chance alone."""
+    suspects = tasks.collect(batches)
+    while len(suspects) > 1:
+        again = tasks.collect([[s.case] for s in suspects])
+        if len(again) == len(suspects):
+            break
+        suspects = again
+    for suspect in suspects:
+        for _ in range(2):
+            alone = tasks.collect([[suspect.case]])
+            if not alone or alone[0].own:
+                break
+        if alone:
+            tasks.enter(_error_row(suspect.case, alone[0].error))
+
+
+@dataclass(frozen=True)
+class _Suspect:
+    """A run whose task failed without giving rows; ``own``: the task Dask blamed was the
+    run's own (not the plan it needs)."""
+
+    case: Case
+    error: str
+    own: bool
+
+
+class _Tasks:
+    """The client's side of a sweep: the plan shared by the workers, the tasks in flight, the
+    rows collected."""
+
+    def __init__(self, client: Client, plan: RunPlan, rows: dict[int, RunRow], bar: Any) -> None:
+        self.client = client
+        self.plan = plan
+        self.rows = rows
+        self.bar = bar
+        self.shared = self._share()
+        self.futures: dict[Any, Sequence[Case]] = {}
+
+    def _share(self) -> Any:
         # The plan (with the FMU's bytes) reaches each worker once, as the result of a task
         # rather than scattered data: if the worker holding it dies, the scheduler computes it
         # again from the task, where scattered data would be lost with every run needing it.
-        shared = client.submit(_identity, plan, pure=False)
+        shared = self.client.submit(_identity, self.plan, pure=False)
         # On every worker before the runs: else the scheduler queues them all on the one worker
-        # that holds it, and work stealing has to spread them out again.
-        client.replicate([shared])
-        rows: dict[int, RunRow] = {}
-        with _progress(sweep, len(cases), progress) as bar:
-            died = _collect(client, shared, batches, rows, bar)
-            # A worker that dies takes down every task queued on it, not only the run that
-            # killed it. Those runs go again, one per task, while that clears some of them; if
-            # it clears none, one at a time, alone. A run that dies by itself is to blame.
-            while len(died) > 1:
-                again = _collect(client, shared, [[c] for c, _ in died], rows, bar)
-                if len(again) == len(died):
-                    died = [d for c, _ in died for d in _collect(client, shared, [[c]], rows, bar)]
-                    break
-                died = again
-            for case, message in died:
-                rows[case.run] = _error_row(case, message)
-                bar.update(1)
-        elapsed = perf_counter() - start
-        shared.release()
-        count = len(client.nthreads())
-    return SweepResult(sweep, tuple(rows[c.run] for c in cases), elapsed, count, where)
+        # that holds it, and work stealing has to spread them out again. Not when the plan is
+        # shared again after a worker died: there may be no worker yet (replicate refuses), and
+        # the few runs retried then need no spreading.
+        if not hasattr(self, "shared"):
+            self.client.replicate([shared])
+        return shared
 
+    def enter(self, row: RunRow) -> None:
+        self.rows[row.run] = row
+        self.bar.update(1)
 
-def _collect(client: Client, shared: Any, groups: Sequence[Sequence[Case]],
-             rows: dict[int, RunRow], bar: Any) -> list[tuple[Case, str]]:
-    """Run each group of cases as one task and enter their rows; return the cases whose worker
-    died under them, with the error, for the caller to run again."""
-    from distributed import KilledWorker, as_completed
+    def collect(self, groups: Sequence[Sequence[Case]]) -> list[_Suspect]:
+        """Run each group of cases as one task and enter their rows; return the cases whose
+        task failed without giving rows, with the error, for the caller to run again."""
+        from distributed import KilledWorker, as_completed
 
-    futures = {client.submit(run_cases, shared, group, pure=False): group for group in groups}
-    died: list[tuple[Case, str]] = []
-    for future in as_completed(futures):
-        group = futures[future]
+        if self.shared.status in ("error", "cancelled", "lost"):
+            self.shared.release()
+            self.shared = self._share()
+        self.futures = {self.client.submit(run_cases, self.shared, group, pure=False): group
+                        for group in groups}
+        failed: list[_Suspect] = []
+        queue_ = as_completed(self.futures)
+        for future in queue_:
+            group = self.futures.pop(future)
+            try:
+                batch: Batch = future.result()
+            except (Exception, asyncio.CancelledError) as error:
+                # run_cases never raises: the task itself failed (a worker died under it, its
+                # result was lost with its worker, the plan could not be computed).
+                own = isinstance(error, KilledWorker) and error.task == future.key
+                failed.extend(_Suspect(case, f"{type(error).__name__}: {error}", own)
+                              for case in group)
+                continue
+            finally:
+                future.release()
+            for row in batch.rows:
+                self.enter(row)
+            if batch.hung_worker is not None:
+                self._restart(batch.hung_worker)
+            if batch.left:
+                again = self.client.submit(run_cases, self.shared, batch.left, pure=False)
+                self.futures[again] = batch.left
+                queue_.add(again)
+        return failed
+
+    def _restart(self, worker: str) -> None:
+        """Restart the worker whose thread still runs a run that timed out (its nanny starts a
+        new process), so that it stops taking a core; its other tasks go elsewhere or wait."""
         try:
-            rows.update((row.run, row) for row in future.result())
-        except KilledWorker as error:
-            died.extend((case, f"KilledWorker: {error}") for case in group)
-            continue
-        except Exception as error:
-            # run_cases never raises: the task itself could not run (say, twip_fmu missing on
-            # the workers), and would not for any of its runs.
-            rows.update((case.run, _error_row(case, f"{type(error).__name__}: {error}"))
-                        for case in group)
-        finally:
-            future.release()
-        bar.update(len(group))
-    return died
+            self.client.restart_workers([worker], timeout=60, raise_for_error=False)
+        except Exception as error:  # no nanny, or it did not answer: the sweep goes on
+            print(f"twip-fmu: warning: could not restart worker {worker} after a run timed "
+                  f"out ({type(error).__name__}: {error}); it keeps running that run",
+                  file=sys.stderr)
+
+    def close(self) -> None:
+        """Cancel what is still in flight (after Ctrl-C) and release the plan."""
+        if self.futures:
+            self.client.cancel(list(self.futures))
+        self.shared.release()
 
 
 def _identity(plan: RunPlan) -> RunPlan:
@@ -1260,24 +1580,44 @@ def write_parquet(result: SweepResult, path: Path) -> None:
     pq.write_table(pa.Table.from_arrays(arrays, schema=pa.schema(fields_)), path)
 
 
-def write_outputs(result: SweepResult, out_dir: str | Path = DEFAULT_OUT) -> Written:
-    """``<out_dir>/<name>.csv``, ``.parquet`` if pyarrow is installed, and ``.png``."""
+def output_paths(name: str, out_dir: str | Path = DEFAULT_OUT, *,
+                 complete: bool = True) -> dict[str, Path]:
+    """Format -> file of the outputs of the sweep ``name``: ``<out_dir>/<name>.csv``,
+    ``.parquet`` and ``.png``; ``<name>.partial.*`` for an interrupted sweep, so that its table
+    never replaces a complete one."""
+    stem = name if complete else f"{name}.partial"
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    name = result.sweep.name
-    files: dict[str, Path] = {"CSV": out_dir / f"{name}.csv"}
+    return {fmt: out_dir / f"{stem}.{ext}"
+            for fmt, ext in (("CSV", "csv"), ("Parquet", "parquet"), ("PNG", "png"))}
+
+
+def check_output_paths(name: str, out_dir: str | Path = DEFAULT_OUT) -> None:
+    """Raise ``scenario.OutputError`` naming the folder or file if the outputs of the sweep
+    ``name`` (complete or partial) could not be written: checked before anything runs."""
+    check_outputs(out_dir, [name, f"{name}.partial"])
+    for complete in (True, False):
+        for target in output_paths(name, out_dir, complete=complete).values():
+            if target.is_dir():
+                raise OutputError(f"output file {target} is a folder; remove it or choose "
+                                  "another --out")
+
+
+def write_outputs(result: SweepResult, out_dir: str | Path = DEFAULT_OUT) -> Written:
+    """``<out_dir>/<name>.csv``, ``.parquet`` if pyarrow is installed, and ``.png``
+    (``<name>.partial.*`` if the sweep was interrupted). Each is written under a temporary name
+    and all are renamed together at the end: an error or a Ctrl-C leaves none half-written."""
+    paths = output_paths(result.sweep.name, out_dir, complete=result.complete)
     skipped: dict[str, str] = {}
-    write_csv(result, files["CSV"])
     # Parquet is an optional format, not an optional dependency of the code: it is decided by
     # looking, and the output says which formats were written.
-    if importlib.util.find_spec("pyarrow") is not None:
-        files["Parquet"] = out_dir / f"{name}.parquet"
-        write_parquet(result, files["Parquet"])
-    else:
+    if importlib.util.find_spec("pyarrow") is None:
         skipped["Parquet"] = "pyarrow is not installed (pip install pyarrow)"
-    files["PNG"] = out_dir / f"{name}.png"
-    plot_sweep(result, files["PNG"])
-    return Written(files, skipped)
+        del paths["Parquet"]
+    writers = {"CSV": write_csv, "Parquet": write_parquet, "PNG": plot_sweep}
+    with atomic_outputs(*paths.values()) as temporaries:
+        for fmt, temporary in zip(paths, temporaries, strict=True):
+            writers[fmt](result, temporary)
+    return Written(paths, skipped)
 
 
 def _label(name: str) -> str:
@@ -1314,8 +1654,11 @@ def plot_sweep(result: SweepResult, path: Path, metric: str | None = None) -> No
             ax.set_visible(False)
     errors = int(np.count_nonzero(~ok))
     note = f", {errors} failed" if errors else ""
+    if not result.complete:
+        note += f" (interrupted: {len(result.rows)} of {len(sweep.cases())} runs finished)"
     fig.suptitle(f"{sweep.title}\n{len(result.rows)} runs{note}", fontsize="medium")
-    fig.savefig(path, dpi=110)
+    # The format is given: the file may be a temporary name without the .png suffix.
+    fig.savefig(path, dpi=110, format="png")
 
 
 def _line(ax: Any, result: SweepResult, metric: str, values: np.ndarray, ok: np.ndarray) -> None:
@@ -1421,7 +1764,8 @@ def _summary_lines(result: SweepResult) -> list[str]:
     rate = n / result.elapsed if result.elapsed > 0 else math.inf
     workers = f"{result.workers} worker{'s' if result.workers != 1 else ''}"
     lines = [
-        f"{sweep.name}: {sweep.title}",
+        f"{sweep.name}: {sweep.title}" + ("" if result.complete else
+                                          f" (interrupted: {n} of {len(sweep.cases())} runs)"),
         f"  {n} runs of {sweep.scenario.name} on {workers} ({result.where}) in "
         f"{result.elapsed:.2f} s ({rate:.1f} runs/s): {n - len(failed)} ok, {len(failed)} failed",
     ]
@@ -1492,7 +1836,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """``twip-fmu sweep``: 0 when the sweep ran (failed runs are rows of its table), 2 when the
-    spec, the FMU or the options are wrong, or the scheduler cannot be reached."""
+    spec, the FMU, the options or the output folder are wrong, or the scheduler cannot be
+    reached (checked before anything runs), 130 when interrupted (Ctrl-C): the runs that
+    finished are written as ``<name>.partial.*``."""
     try:
         sweep = load_sweep(args.spec)
     except SweepError as error:
@@ -1507,8 +1853,14 @@ def run(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         return _fail(f"--workers must be >= 1, not {args.workers}")
     try:
+        check_output_paths(sweep.name, args.out)
+    except OutputError as error:
+        return _fail(str(error))
+    try:
         result = run_sweep(sweep, args.fmu, scheduler=args.scheduler, workers=args.workers,
                            progress=not args.no_progress, controller=args.controller)
+    except SweepInterrupted as interrupted:
+        return _interrupted(interrupted.result, args.out)
     except OSError as error:
         if args.scheduler is None:
             raise
@@ -1518,6 +1870,27 @@ def run(args: argparse.Namespace) -> int:
     print(result.summary())
     print(written.describe(), flush=True)
     return 0
+
+
+#: The exit status after Ctrl-C (SIGINT), the shell's convention (128 + 2).
+INTERRUPTED = 130
+
+
+def _interrupted(result: SweepResult, out_dir: Path) -> int:
+    total = len(result.sweep.cases())
+    what = f"{len(result.rows)} of {total} runs finished"
+    if not result.rows:
+        print(f"twip-fmu: interrupted: {what}; nothing written", file=sys.stderr)
+        return INTERRUPTED
+    try:
+        written = write_outputs(result, out_dir)
+    except KeyboardInterrupt:
+        print(f"twip-fmu: interrupted: {what}; interrupted again while writing them: nothing "
+              "written", file=sys.stderr)
+        return INTERRUPTED
+    print(f"twip-fmu: interrupted: {what}; partial table: {written.files['CSV']}",
+          file=sys.stderr, flush=True)
+    return INTERRUPTED
 
 
 def _fail(message: str) -> int:
