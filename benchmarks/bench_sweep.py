@@ -41,16 +41,11 @@ from fmpy import extract, instantiate_fmu, read_model_description, simulate_fmu
 
 from twip_fmu.build.fmu import build_fmu
 from twip_fmu.simulate.scenario import result_table
-from twip_fmu.sweep.core import (
-    SWEEP_DIR,
-    Case,
-    RunOutput,
-    Sweep,
-    load_sweep,
-    local_cluster,
-    make_plan,
-    run_sweep,
-)
+from twip_fmu.sweep.base import SWEEP_DIR
+from twip_fmu.sweep.execute import local_cluster, make_plan, run_sweep
+from twip_fmu.sweep.metrics import RunOutput
+from twip_fmu.sweep.runs import Case
+from twip_fmu.sweep.spec import Sweep, load_sweep
 
 if TYPE_CHECKING:
     from distributed import Client

@@ -28,19 +28,15 @@ from twip_fmu.model.physics import TABLE1
 from twip_fmu.simulate.closed_loop import CLOSED_LOOP_DIR, ClosedLoopScenario
 from twip_fmu.simulate.cosim import cosimulate
 from twip_fmu.simulate.scenario import SCENARIO_DIR, run_scenario
-from twip_fmu.sweep import core as sw
-from twip_fmu.sweep.core import (
-    METRICS,
-    SWEEP_DIR,
-    RunOutput,
-    SweepError,
-    load_sweep,
-    local_cluster,
-    open_loop,
-    run_serial,
-    run_sweep,
-    write_outputs,
-)
+from twip_fmu.sweep import spec as sweep_spec
+from twip_fmu.sweep.base import SWEEP_DIR, SweepError
+from twip_fmu.sweep.cli import add_parser
+from twip_fmu.sweep.execute import local_cluster, run_serial, run_sweep
+from twip_fmu.sweep.instances import FmuFile, FmuInstance, _extracted, cache_info
+from twip_fmu.sweep.metrics import METRICS, RunOutput
+from twip_fmu.sweep.outputs import SweepResult, write_outputs
+from twip_fmu.sweep.runs import RunPlan, open_loop
+from twip_fmu.sweep.spec import Normal, Sweep, load_sweep
 
 TILT = (SCENARIO_DIR / "positive_tilt.toml").as_posix()
 PARAMS = SCENARIO_DIR / "params"
@@ -106,7 +102,7 @@ m_B = { distribution = "normal", mean = 1.0, std = 2.0 }
 """
 
 
-def metrics_of(result: sw.SweepResult) -> list[dict[str, float]]:
+def metrics_of(result: SweepResult) -> list[dict[str, float]]:
     return [dict(r.metrics) for r in result.rows]
 
 
@@ -143,7 +139,7 @@ def test_cluster_sweep_equals_runs_one_by_one(client: Client, fmu_path: Path,
     assert all(same(a, b) for a, b in zip(metrics_of(run_serial(sweep, fmu_path)),
                                           metrics_of(result)))
     # Each worker extracted and instantiated the FMU once, and reset it between its runs.
-    for counts in client.run(sw.cache_info).values():
+    for counts in client.run(cache_info).values():
         if counts["runs"]:
             assert counts["extractions"] == 1 and counts["instantiations"] == 1
             assert counts["resets"] == counts["runs"] - 1
@@ -159,7 +155,7 @@ def test_seeded_monte_carlo_is_reproducible(client: Client, fmu_path: Path,
     assert len(set(m_b)) == 6 and np.all((0.19 <= d) & (d <= 0.235)) and np.all(r > 0)
     # Another seed draws other values; one more variable leaves the others' draws alone.
     assert replace(sweep, seed=8).cases()[0].values["m_B"] != cases[0].values["m_B"]
-    wider = replace(sweep, random={**sweep.random, "I_3": sw.Normal(1.12, 0.05)})
+    wider = replace(sweep, random={**sweep.random, "I_3": Normal(1.12, 0.05)})
     assert [{k: c.values[k] for k in ("m_B", "d", "R")} for c in wider.cases()] == \
         [dict(c.values) for c in cases]
 
@@ -198,7 +194,7 @@ def test_a_run_the_fmu_rejects_is_a_row_with_its_message(client: Client, fmu_pat
 
 def test_an_exception_in_a_run_is_a_row_and_the_sweep_goes_on(fmu_path: Path,
                                                               tmp_path: Path) -> None:
-    def flaky(plant: sw.FmuInstance, plan: sw.RunPlan, starts: Mapping[str, float]) -> RunOutput:
+    def flaky(plant: FmuInstance, plan: RunPlan, starts: Mapping[str, float]) -> RunOutput:
         if starts["d"] > 0.2:
             raise RuntimeError("no such robot")
         return open_loop(plant, plan, starts)
@@ -211,7 +207,7 @@ def test_an_exception_in_a_run_is_a_row_and_the_sweep_goes_on(fmu_path: Path,
     assert same(result.rows[2].metrics, run_serial(sweep, fmu_path).rows[2].metrics)
 
 
-def dies_for_the_heavy_tall_robot(plant: sw.FmuInstance, plan: sw.RunPlan,
+def dies_for_the_heavy_tall_robot(plant: FmuInstance, plan: RunPlan,
                                    starts: Mapping[str, float]) -> RunOutput:
     """A runner that takes its worker process down, as a crash inside an FMU would."""
     if starts["m_B"] > 15.0 and starts["d"] > 0.2:
@@ -281,7 +277,7 @@ def nominal_gains() -> dict[str, float | bool]:
     return design_lqr(TABLE1.replace(**read_ssv(PARAMS / "table1.ssv"))).fmu_start_values()
 
 
-def one_by_one(sweep: sw.Sweep, fmu: Path, controller: Path, values: Mapping[str, float],
+def one_by_one(sweep: Sweep, fmu: Path, controller: Path, values: Mapping[str, float],
                gains: Mapping[str, float | bool]) -> dict[str, float]:
     """A run as `twip-fmu closed-loop` makes it: new instances of both FMUs, then the metrics
     over the applied torques."""
@@ -302,9 +298,9 @@ def one_by_one(sweep: sw.Sweep, fmu: Path, controller: Path, values: Mapping[str
 def test_closed_loop_sweep_on_the_cluster_equals_cosimulations_one_by_one(
         client: Client, fmu_path: Path, controller_fmu: Path, tmp_path: Path) -> None:
     sweep = load_sweep(closed_spec(tmp_path, "[grid]\nphi = [0.1, 0.6, 0.9]\nm_B = [12.0, 18.0]\n"))
-    before = client.run(sw.cache_info)
+    before = client.run(cache_info)
     result = run_sweep(sweep, fmu_path, client=client, controller=controller_fmu, progress=False)
-    after = client.run(sw.cache_info)
+    after = client.run(cache_info)
     assert all(r.status == "ok" for r in result.rows), result.summary()
     # The nominal design: the one the scenario's robot gets, the same for every run.
     nominal = nominal_gains()
@@ -332,9 +328,9 @@ def test_closed_loop_sweep_on_the_cluster_equals_cosimulations_one_by_one(
 def test_closed_loop_instances_are_reused_and_reset(fmu_path: Path, controller_fmu: Path,
                                                     tmp_path: Path) -> None:
     sweep = load_sweep(closed_spec(tmp_path, "[grid]\nphi = [0.05, 0.1, 0.2, 0.3]\n"))
-    before = sw.cache_info()
+    before = cache_info()
     first = run_serial(sweep, fmu_path, controller=controller_fmu)
-    after = sw.cache_info()
+    after = cache_info()
     # Both FMUs at most once each (none if this thread already held them), then resets only.
     assert after["instantiations"] - before["instantiations"] <= 2
     assert after["resets"] - before["resets"] >= 2 * (len(first.rows) - 1)
@@ -408,8 +404,8 @@ def test_a_closed_loop_run_the_plant_rejects_is_a_row(fmu_path: Path, controller
 def test_each_instance_gets_its_own_messages(fmu_path: Path, controller_fmu: Path) -> None:
     # fmpy's instantiate_fmu logger proxy keeps one logger per process: with it, the plant's
     # messages would reach whichever instance was made last.
-    plant = sw.FmuInstance(*sw._extracted(sw.FmuFile.read(fmu_path)))
-    controller = sw.FmuInstance(*sw._extracted(sw.FmuFile.read(controller_fmu)))
+    plant = FmuInstance(*_extracted(FmuFile.read(fmu_path)))
+    controller = FmuInstance(*_extracted(FmuFile.read(controller_fmu)))
     try:
         vr = {v.name: v.valueReference for v in plant.model_description.modelVariables}
         plant.fmu.setReal([vr["m_B"]], [-1.0])
@@ -531,9 +527,9 @@ def test_the_shipped_specs_load() -> None:
 
 
 def test_the_spec_format_in_the_docstring_is_a_valid_spec(tmp_path: Path) -> None:
-    assert sw.__doc__ is not None
+    assert sweep_spec.__doc__ is not None
     lines = []
-    for line in sw.__doc__.split("::\n\n", 1)[1].splitlines():
+    for line in sweep_spec.__doc__.split("::\n\n", 1)[1].splitlines():
         if line and not line.startswith("    "):
             break  # the end of the indented block
         lines.append(line[4:])
@@ -580,7 +576,7 @@ def test_outputs_table_parquet_and_plots(fmu_path: Path, tmp_path: Path,
 def test_command_line_on_an_existing_cluster(client: Client, fmu_path: Path, tmp_path: Path,
                                              capsys: pytest.CaptureFixture[str]) -> None:
     parser = argparse.ArgumentParser(prog="twip-fmu")
-    sw.add_parser(parser.add_subparsers(dest="command", required=True))
+    add_parser(parser.add_subparsers(dest="command", required=True))
     path = spec(tmp_path, GRID, name="cli")
     out = tmp_path / "cli-out"
 
@@ -604,7 +600,7 @@ def test_command_line_on_an_existing_cluster(client: Client, fmu_path: Path, tmp
 def test_command_line_closed_loop_sweep(fmu_path: Path, controller_fmu: Path, tmp_path: Path,
                                         capsys: pytest.CaptureFixture[str]) -> None:
     parser = argparse.ArgumentParser(prog="twip-fmu")
-    sw.add_parser(parser.add_subparsers(dest="command", required=True))
+    add_parser(parser.add_subparsers(dest="command", required=True))
     path = closed_spec(tmp_path, "[grid]\nphi = [0.1, 0.3]\n", "cli_closed")
     out = tmp_path / "out"
 

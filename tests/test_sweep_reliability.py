@@ -20,15 +20,19 @@ from hypothesis import strategies as st
 
 from twip_fmu.simulate.scenario import SCENARIO_DIR
 from twip_fmu.simulate.timegrid import MAX_STEPS
-from twip_fmu.sweep import core as sw
-from twip_fmu.sweep.core import (
-    RunOutput,
-    SweepError,
-    load_sweep,
+from twip_fmu.sweep.base import SweepError
+from twip_fmu.sweep.execute import (
+    RUN_TIMEOUT_BASE,
     local_cluster,
-    open_loop,
+    run_serial,
     run_sweep,
+    run_time_limit,
 )
+from twip_fmu.sweep.instances import FmuInstance
+from twip_fmu.sweep.metrics import RunOutput
+from twip_fmu.sweep.outputs import SweepResult, write_outputs
+from twip_fmu.sweep.runs import RunPlan, open_loop
+from twip_fmu.sweep.spec import load_sweep
 
 TILT = (SCENARIO_DIR / "positive_tilt.toml").as_posix()
 HEADER = f'scenario = "{TILT}"\nstop_time = 1.0\nstep = 0.01\nmetrics = ["fallen"]\n'
@@ -156,7 +160,7 @@ def test_the_longest_allowed_grid_is_accepted(tmp_path: Path) -> None:
                     'metrics = ["fallen"]\n[grid]\nm_B = [10.0]\n', encoding="utf-8")
     sweep = load_sweep(path)
     # The default time limit grows with the run's length.
-    assert sw.run_time_limit(sweep) > sw.RUN_TIMEOUT_BASE + 1000.0
+    assert run_time_limit(sweep) > RUN_TIMEOUT_BASE + 1000.0
 
 
 def test_too_many_runs_are_refused_before_anything_is_drawn(tmp_path: Path) -> None:
@@ -208,18 +212,18 @@ def test_an_output_that_cannot_be_written_is_refused_before_running(
 
 def test_outputs_are_written_atomically(fmu_path: Path, tmp_path: Path,
                                         monkeypatch: pytest.MonkeyPatch) -> None:
-    result = sw.run_serial(load_sweep(spec_file(tmp_path)), fmu_path)
+    result = run_serial(load_sweep(spec_file(tmp_path)), fmu_path)
     out = tmp_path / "out"
-    sw.write_outputs(result, out)
+    write_outputs(result, out)
     before = {p.name: p.read_bytes() for p in out.iterdir()}
     assert set(before) == {"s.csv", "s.parquet", "s.png"}
 
     def broken(*_: object) -> None:
         raise RuntimeError("plot failed")
 
-    monkeypatch.setattr(sw, "plot_sweep", broken)
+    monkeypatch.setattr("twip_fmu.sweep.outputs.plot_sweep", broken)
     with pytest.raises(RuntimeError, match="plot failed"):
-        sw.write_outputs(result, out)
+        write_outputs(result, out)
     # Nothing replaced, nothing half-written or temporary left.
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
@@ -281,7 +285,7 @@ def test_ctrl_c_writes_the_runs_that_finished_and_exits_130(fmu_path: Path,
 # A run that never ends
 
 
-def hangs_for_the_heavy_robot(plant: sw.FmuInstance, plan: sw.RunPlan,
+def hangs_for_the_heavy_robot(plant: FmuInstance, plan: RunPlan,
                               starts: Mapping[str, float]) -> RunOutput:
     """A runner that never returns for one robot, as a doStep that loops forever would."""
     if starts["m_B"] == 20.0:
@@ -294,7 +298,7 @@ def test_a_run_that_hangs_is_a_failed_row_and_its_worker_is_restarted(
         fmu_path: Path, tmp_path: Path) -> None:
     sweep = load_sweep(spec_file(tmp_path, "run_timeout = 3.0\n[grid]\n"
                                  "m_B = [10.0, 20.0, 11.0, 12.0]\n"))
-    result: list[sw.SweepResult] = []
+    result: list[SweepResult] = []
     with local_cluster(1) as cluster, Client(cluster) as own:
         before = list(own.nthreads())
 
@@ -310,7 +314,7 @@ def test_a_run_that_hangs_is_a_failed_row_and_its_worker_is_restarted(
     (done,) = result
     assert [r.status for r in done.rows] == ["ok", "error", "ok", "ok"]
     assert done.rows[1].error.startswith("TimedOut: the run took more than run_timeout = 3 s")
-    alone = sw.run_serial(load_sweep(spec_file(tmp_path)), fmu_path)
+    alone = run_serial(load_sweep(spec_file(tmp_path)), fmu_path)
     assert repr(dict(done.rows[0].metrics)) == repr(dict(alone.rows[0].metrics))  # NaN too
     assert before != after  # the worker whose thread still ran the hung run was replaced
 

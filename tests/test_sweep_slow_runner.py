@@ -7,16 +7,18 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping
 
-from twip_fmu.sweep import core as sw
+from twip_fmu.sweep.instances import FmuInstance
+from twip_fmu.sweep.metrics import RunOutput
+from twip_fmu.sweep.runs import RUNNERS, RunPlan, open_loop
 
 
-def slow_after_two(plant: sw.FmuInstance, plan: sw.RunPlan,
-                   starts: Mapping[str, float]) -> sw.RunOutput:
+def slow_after_two(plant: FmuInstance, plan: RunPlan,
+                   starts: Mapping[str, float]) -> RunOutput:
     if starts["m_B"] not in (10.0, 20.0):
         time.sleep(60.0)
-    return sw.open_loop(plant, plan, starts)
+    return open_loop(plant, plan, starts)
 
 
 def install() -> None:
     """Make the spec's default runner the slow one, in the process that plans the sweep."""
-    sw.RUNNERS["open_loop"] = slow_after_two
+    RUNNERS["open_loop"] = slow_after_two

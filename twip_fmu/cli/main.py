@@ -78,7 +78,7 @@ def _parser() -> argparse.ArgumentParser:
     from twip_fmu.analysis import linearize
     from twip_fmu.build import controller
     from twip_fmu.simulate import closed_loop
-    from twip_fmu.sweep import core as sweep
+    from twip_fmu.sweep import cli as sweep
 
     linearize.add_parser(sub)
     controller.add_parser(sub)

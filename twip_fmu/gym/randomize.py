@@ -30,7 +30,7 @@ import numpy as np
 
 from twip_fmu.io.ssv import read_ssv
 from twip_fmu.model.variables import BY_NAME, PARAMETERS
-from twip_fmu.sweep.core import Distribution, _random
+from twip_fmu.sweep.spec import Distribution, _random
 
 #: Draws of one parameter before a distribution is called mostly invalid.
 MAX_REDRAWS = 100

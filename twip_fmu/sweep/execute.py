@@ -1,0 +1,376 @@
+"""Running a sweep: serially, or on a Dask cluster with batches, retries of runs caught in a
+worker's death, interruption and progress."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from twip_fmu.model.variables import OUTPUT_NAMES
+from twip_fmu.sweep.base import SweepError
+from twip_fmu.sweep.outputs import SweepResult
+from twip_fmu.sweep.spec import Sweep
+
+if TYPE_CHECKING:
+    from dask.distributed import Client, LocalCluster
+
+import asyncio
+import math
+import os
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from contextlib import ExitStack
+from dataclasses import dataclass
+from pathlib import Path
+from time import perf_counter
+from typing import Any
+
+from twip_fmu.analysis.linearize import parameters_from
+from twip_fmu.control.lqr import design_lqr
+from twip_fmu.simulate.cosim import DEFAULT_CONTROLLER, built_parameters
+from twip_fmu.simulate.scenario import (
+    DEFAULT_FMU,
+    Scenario,
+    input_schedule,
+)
+from twip_fmu.simulate.timegrid import grid_steps
+from twip_fmu.sweep.instances import FmuFile
+from twip_fmu.sweep.metrics import METRICS
+from twip_fmu.sweep.runs import (
+    RUNNERS,
+    Batch,
+    Case,
+    Runner,
+    RunPlan,
+    RunRow,
+    _error_row,
+    _guarded,
+    _timed_out,
+    run_cases,
+)
+
+# ---------------------------------------------------------------------------------------------
+# Running a sweep
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """The sweep was interrupted (Ctrl-C); ``result`` has the rows of the runs that finished
+    (``complete`` is False)."""
+
+    def __init__(self, result: SweepResult) -> None:
+        super().__init__(f"{len(result.rows)} of {len(result.sweep.cases())} runs finished")
+        self.result = result
+
+
+#: [s] of wall time any run may take, whatever its length: the first run on a worker also
+#: extracts and instantiates the FMU (about 0.5 s), and a loaded machine is slower.
+RUN_TIMEOUT_BASE = 60.0
+#: [s] more per communication step: a step of the closed loop (both FMUs) takes about 0.05 ms
+#: here, so a run of the longest grid (1,000,000 steps) may take 40 times what it needs.
+RUN_TIMEOUT_PER_STEP = 2e-3
+
+
+def run_time_limit(sweep: Sweep) -> float:
+    """The wall time one run of ``sweep`` may take [s]: the spec's ``run_timeout``, else
+    ``RUN_TIMEOUT_BASE + RUN_TIMEOUT_PER_STEP`` times its communication steps."""
+    if sweep.run_timeout is not None:
+        return sweep.run_timeout
+    steps = grid_steps(sweep.scenario.stop_time, sweep.scenario.step)
+    return RUN_TIMEOUT_BASE + RUN_TIMEOUT_PER_STEP * steps
+
+
+def make_plan(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, runner: Runner | None = None,
+              controller: str | Path = DEFAULT_CONTROLLER) -> RunPlan:
+    """What every run of ``sweep`` shares. ``runner`` overrides the spec's named runner;
+    ``controller`` is the controller FMU of a closed-loop sweep."""
+    fmu = Path(fmu)
+    if not fmu.is_file():
+        raise FileNotFoundError(f"{fmu}: no such FMU (build it with `twip-fmu build -o {fmu}`)")
+    scenario = sweep.scenario
+    metrics = tuple(METRICS[m] for m in sweep.metrics)
+    needed = {"fallen", *(n for m in metrics for n in m.needs)}
+    common = {
+        "fmu": FmuFile.read(fmu),
+        "metrics": metrics,
+        "outputs": tuple(n for n in OUTPUT_NAMES if n in needed),
+        "runner": runner or RUNNERS[sweep.runner],
+        "time_limit": run_time_limit(sweep),
+    }
+    if isinstance(scenario, Scenario):
+        schedule = input_schedule(scenario)
+        return RunPlan(scenario=scenario, schedule=schedule, fmpy_input=schedule.fmpy_input(),
+                       starts={**scenario.parameters, **scenario.start, **sweep.start},
+                       **common)
+    controller = Path(controller)
+    if not controller.is_file():
+        raise FileNotFoundError(f"{controller}: no such controller FMU (build it with "
+                                f"`twip-fmu build-controller -o {controller}`)")
+    starts = {**scenario.plant_starts(), **sweep.start}
+    from fmpy import read_model_description
+
+    own = built_parameters(read_model_description(str(fmu)))
+    # The nominal design, as `twip-fmu closed-loop` makes it for the scenario's robot.
+    nominal = design_lqr(parameters_from(starts, own), mode=scenario.mode,
+                         weights=scenario.weights, tau_max=scenario.tau_max)
+    return RunPlan(scenario=scenario, starts=starts, controller=FmuFile.read(controller),
+                   design=sweep.design, controller_starts=nominal.fmu_start_values(),
+                   plant_parameters=own, **common)
+
+
+def run_serial(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, *, progress: bool = False,
+               runner: Runner | None = None,
+               controller: str | Path = DEFAULT_CONTROLLER) -> SweepResult:
+    """The same cases one after the other in this process, without Dask. A run that exceeds
+    its time limit is a failed row, but its thread (a daemon) cannot be stopped and stays in
+    this process: :func:`run_sweep` restarts the worker instead."""
+    plan = make_plan(sweep, fmu, runner, controller)
+    cases = sweep.cases()
+    start = perf_counter()
+    rows: list[RunRow] = []
+    try:
+        with _progress(sweep, len(cases), progress) as bar:
+            for case in cases:
+                row = _guarded(plan, case)
+                rows.append(_timed_out(case, plan.time_limit) if row is None else row)
+                bar.update(1)
+    except KeyboardInterrupt:
+        raise SweepInterrupted(SweepResult(sweep, tuple(rows), perf_counter() - start, 1,
+                                           "this process", complete=False)) from None
+    return SweepResult(sweep, tuple(rows), perf_counter() - start, 1, "this process")
+
+
+def dask_setup(worker: Any) -> None:
+    """Dask runs this in each worker process of :func:`local_cluster` at start-up (its
+    preload). A Ctrl-C in a terminal signals every process of the foreground group; the
+    submitting process alone handles it (it cancels the runs left, closes the cluster and
+    writes what finished), so a worker ignores it rather than die with a traceback."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def local_cluster(workers: int | None = None) -> LocalCluster:
+    """The default cluster: ``workers`` processes (default: one per core) of one thread each."""
+    from distributed import LocalCluster
+
+    return LocalCluster(
+        n_workers=workers or os.cpu_count() or 1,
+        threads_per_worker=1,  # one interpreter per process: more threads would share its GIL
+        processes=True,
+        # Any free port: two sweeps, or a sweep beside a notebook's cluster, never collide on
+        # 8787. The dashboard is there if bokeh is installed; the progress bar is the display.
+        dashboard_address=":0",
+        # No retries of a task whose worker died: run_sweep runs its cases again itself, one
+        # per task, so that a run that kills its worker is found without killing it four times.
+        scheduler_kwargs={"allowed_failures": 0},
+        preload=[__name__],  # the imports happen at start-up, not in the first runs
+        # The statistical profiler feeds only the dashboard, and it takes the GIL from the runs
+        # every 10 ms to walk their stacks (fmpy, ctypes, the slave: deep ones). The event
+        # loop's tick (20 ms: it only measures the loop's own latency) and the system monitor
+        # (0.5 s: dashboard figures) take it too; slowed down, a plain loop of runs costs the
+        # same inside a worker as in a fresh process (medians of 6 rounds: 1.10 before, 1.00
+        # after). The memory monitor, which guards the workers, keeps its pace.
+        config={
+            "distributed.worker.profile.enabled": False,
+            "distributed.admin.tick.interval": "1s",
+            "distributed.admin.system-monitor.interval": "5s",
+        },
+    )
+
+
+def run_sweep(
+    sweep: Sweep,
+    fmu: str | Path = DEFAULT_FMU,
+    *,
+    client: Client | None = None,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    batch: int | None = None,
+    runner: Runner | None = None,
+    controller: str | Path = DEFAULT_CONTROLLER,
+) -> SweepResult:
+    """Run every case of ``sweep`` on Dask: on ``client``, else on the cluster whose scheduler
+    is at ``scheduler`` (``tcp://host:port``), else on a new ``LocalCluster`` of ``workers``
+    processes (default: one per core) that is closed afterwards. ``batch`` runs go to a worker
+    per task (default: see :func:`_batch_size`); ``runner`` (importable on the workers)
+    overrides the spec's; ``controller`` is the controller FMU of a closed-loop sweep.
+
+    Ctrl-C (KeyboardInterrupt) cancels what is left and raises :class:`SweepInterrupted` with
+    the rows of the runs that finished."""
+    from distributed import Client
+
+    if workers is not None and (client is not None or scheduler is not None):
+        raise SweepError("workers sizes a local cluster; an existing cluster has its own")
+    if workers is not None and workers < 1:
+        raise SweepError(f"workers must be >= 1, not {workers}")
+    if batch is not None and batch < 1:
+        raise SweepError(f"batch must be >= 1, not {batch}")
+    plan = make_plan(sweep, fmu, runner, controller)
+    cases = sweep.cases()
+    rows: dict[int, RunRow] = {}
+    start = perf_counter()
+    where, count = "local cluster", 0
+    try:
+        with ExitStack() as stack:
+            if client is not None:
+                where = str(client.scheduler.address)
+            elif scheduler is not None:
+                client = stack.enter_context(Client(scheduler))
+                where = scheduler
+            else:
+                cluster = stack.enter_context(local_cluster(workers))
+                client = stack.enter_context(Client(cluster))
+            # Task slots, not workers: a worker of an existing cluster may run several threads.
+            size = batch or _batch_size(len(cases), sum(client.nthreads().values()))
+            start = perf_counter()
+            with _progress(sweep, len(cases), progress) as bar:
+                tasks = _Tasks(client, plan, rows, bar)
+                try:
+                    _run_all(tasks, [cases[i:i + size] for i in range(0, len(cases), size)])
+                finally:
+                    tasks.close()
+            count = len(client.nthreads())
+    except KeyboardInterrupt:
+        done = tuple(rows[c.run] for c in cases if c.run in rows)
+        raise SweepInterrupted(SweepResult(sweep, done, perf_counter() - start, count, where,
+                                           complete=False)) from None
+    return SweepResult(sweep, tuple(rows[c.run] for c in cases), perf_counter() - start, count,
+                       where)
+
+
+def _run_all(tasks: _Tasks, batches: Sequence[Sequence[Case]]) -> None:
+    """Every batch, then the runs whose task failed without a row (its worker died, its result
+    or the plan was lost): a worker that dies takes down every task queued on it and every
+    result not yet collected from it, not only the run that killed it. Those runs go again, one
+    per task, while that clears some of them; the rest then one at a time, alone on the
+    cluster: a run whose own task is killed while it is alone is to blame, and its row says so.
+    A run failed by the plan's task instead (Dask fails every task of a dying worker, the plan
+    too if a restarted worker was computing it again) is given another chance alone."""
+    suspects = tasks.collect(batches)
+    while len(suspects) > 1:
+        again = tasks.collect([[s.case] for s in suspects])
+        if len(again) == len(suspects):
+            break
+        suspects = again
+    for suspect in suspects:
+        for _ in range(2):
+            alone = tasks.collect([[suspect.case]])
+            if not alone or alone[0].own:
+                break
+        if alone:
+            tasks.enter(_error_row(suspect.case, alone[0].error))
+
+
+@dataclass(frozen=True)
+class _Suspect:
+    """A run whose task failed without giving rows; ``own``: the task Dask blamed was the
+    run's own (not the plan it needs)."""
+
+    case: Case
+    error: str
+    own: bool
+
+
+class _Tasks:
+    """The client's side of a sweep: the plan shared by the workers, the tasks in flight, the
+    rows collected."""
+
+    def __init__(self, client: Client, plan: RunPlan, rows: dict[int, RunRow], bar: Any) -> None:
+        self.client = client
+        self.plan = plan
+        self.rows = rows
+        self.bar = bar
+        self.shared = self._share()
+        self.futures: dict[Any, Sequence[Case]] = {}
+
+    def _share(self) -> Any:
+        # The plan (with the FMU's bytes) reaches each worker once, as the result of a task
+        # rather than scattered data: if the worker holding it dies, the scheduler computes it
+        # again from the task, where scattered data would be lost with every run needing it.
+        shared = self.client.submit(_identity, self.plan, pure=False)
+        # On every worker before the runs: else the scheduler queues them all on the one worker
+        # that holds it, and work stealing has to spread them out again. Not when the plan is
+        # shared again after a worker died: there may be no worker yet (replicate refuses), and
+        # the few runs retried then need no spreading.
+        if not hasattr(self, "shared"):
+            self.client.replicate([shared])
+        return shared
+
+    def enter(self, row: RunRow) -> None:
+        self.rows[row.run] = row
+        self.bar.update(1)
+
+    def collect(self, groups: Sequence[Sequence[Case]]) -> list[_Suspect]:
+        """Run each group of cases as one task and enter their rows; return the cases whose
+        task failed without giving rows, with the error, for the caller to run again."""
+        from distributed import KilledWorker, as_completed
+
+        if self.shared.status in ("error", "cancelled", "lost"):
+            self.shared.release()
+            self.shared = self._share()
+        self.futures = {self.client.submit(run_cases, self.shared, group, pure=False): group
+                        for group in groups}
+        failed: list[_Suspect] = []
+        queue_ = as_completed(self.futures)
+        for future in queue_:
+            group = self.futures.pop(future)
+            try:
+                batch: Batch = future.result()
+            except (Exception, asyncio.CancelledError) as error:
+                # run_cases never raises: the task itself failed (a worker died under it, its
+                # result was lost with its worker, the plan could not be computed).
+                own = isinstance(error, KilledWorker) and error.task == future.key
+                failed.extend(_Suspect(case, f"{type(error).__name__}: {error}", own)
+                              for case in group)
+                continue
+            finally:
+                future.release()
+            for row in batch.rows:
+                self.enter(row)
+            if batch.hung_worker is not None:
+                self._restart(batch.hung_worker)
+            if batch.left:
+                again = self.client.submit(run_cases, self.shared, batch.left, pure=False)
+                self.futures[again] = batch.left
+                queue_.add(again)
+        return failed
+
+    def _restart(self, worker: str) -> None:
+        """Restart the worker whose thread still runs a run that timed out (its nanny starts a
+        new process), so that it stops taking a core; its other tasks go elsewhere or wait."""
+        try:
+            self.client.restart_workers([worker], timeout=60, raise_for_error=False)
+        except Exception as error:  # no nanny, or it did not answer: the sweep goes on
+            print(f"twip-fmu: warning: could not restart worker {worker} after a run timed "
+                  f"out ({type(error).__name__}: {error}); it keeps running that run",
+                  file=sys.stderr)
+
+    def close(self) -> None:
+        """Cancel what is still in flight (after Ctrl-C) and release the plan."""
+        if self.futures:
+            self.client.cancel(list(self.futures))
+        self.shared.release()
+
+
+def _identity(plan: RunPlan) -> RunPlan:
+    return plan
+
+
+def _batch_size(runs: int, slots: int) -> int:
+    """Runs per task: each task costs the scheduler, the client and the worker a few ms, as
+    much as 5 % of a run of the tilt test, so runs travel in batches; about 25 batches per
+    task slot keep the workers evenly loaded to the end, and at most 16 runs per batch keep the
+    progress bar moving."""
+    return max(1, min(16, math.ceil(runs / (25 * max(slots, 1)))))
+
+
+def _progress(sweep: Sweep, total: int, show: bool) -> Any:
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=sweep.name, unit="run", file=sys.stderr, dynamic_ncols=True,
+                disable=not show)
+
+
+
+

@@ -1,0 +1,586 @@
+"""Parameter sweeps and Monte Carlo runs of a scenario on Dask, one table row per run.
+
+A sweep SPEC is a small TOML file (see ``scenarios/sweeps/*.toml``); top-level keys first, since
+TOML puts every key after a ``[table]`` header into that table::
+
+    name = "fall_time_grid"          # output files <out>/<name>.csv, .parquet, .png; default: stem
+    title = "Fall time over body mass and CoG height"    # default: the scenario's title
+    scenario = "../positive_tilt.toml"   # the scenario every run executes, relative to this file
+    stop_time = 6.0                  # optional: override the scenario's stop time [s] ...
+    step = 0.005                     # ... and communication step [s] (stop_time = k * step)
+    runner = "open_loop"             # optional: how one run executes, a name in RUNNERS
+    metrics = ["fall_time", "distance_to_fall", "fallen", "peak_phi_dot"]   # names in METRICS
+    runs = 200                       # with [random]: draws per grid point (required)
+    seed = 2011                      # with [random]: the seed (required)
+
+    [start]                          # optional: start values for every run, over the scenario's
+    phi = 1e-4
+
+    [grid]                           # every combination of these values (the last varies fastest)
+    m_B = [5, 10, 15, 20, 25, 30]                   # a list of values [table unit]
+    d = { start = 0.1, stop = 0.4, num = 7 }        # or evenly spaced; spacing = "log" for a
+                                                    # geometric series
+    [random]                         # Monte Carlo: ``runs`` draws (at each grid point, if any)
+    I_3 = { distribution = "normal", mean = 1.12, std = 0.05 }
+    R = { distribution = "uniform", low = 0.1, high = 0.11 }
+    L = { distribution = "lognormal", median = 0.2, sigma = 0.05 }   # sigma of ln(L)
+
+    [plot]                           # optional
+    metric = "fall_time"             # default: the first metric
+
+Closed loop: ``runner = "closed_loop"`` takes a closed-loop scenario (``scenarios/closed_loop/``,
+``twip_fmu.simulate.cosim``) and runs the plant with the LQR controller FMU (``--controller``,
+default
+``dist/TWIP_LQR.fmu``) through the same master as ``twip-fmu closed-loop``. ``design =
+"nominal"`` (the default) designs the gains once, for the robot of the scenario and the sweep's
+``[start]``, and keeps them for every run: how robust is that controller? ``design = "matched"``
+designs them for each run's robot: what could a perfectly identified robot achieve? The
+controller's torque limit ``tau_max`` [N.m] may be given in ``[start]`` or varied like a
+parameter (the gains do not depend on it): which motors does the robot need? Metrics
+for the closed loop: ``recovered``, ``settling_time`` (counted from the scenario's
+``settle_from``), ``saturation_time``, and any metric whose columns the closed loop records
+(``peak_torque`` is then over the applied torque, command plus disturbance).
+
+Swept and ``[start]`` names are the parameters and states of ``twip_fmu.model.variables`` (torques
+are
+signals of the scenario's ``[inputs]``). Every grid value, every ``[start]`` value and the
+centre and bounds of each distribution (normal ``mean``; uniform ``low`` and ``high``; lognormal
+``median``) are checked with the variable's ``Variable.check`` when the spec is read; a problem
+names the variable, and all problems of a spec are reported together. A distribution may still
+draw a value outside the variable's range (a normal mass below zero): the FMU rejects it, that
+run fails and its row says why.
+
+Precedence of start values: the FMU's own, the scenario's parameter file, the scenario's
+``[start]``, the sweep's ``[start]``, then the run's swept values. Of the scenario the sweep uses
+the start values, inputs, stop time and step; its plots, summary, comparisons and hypotheses
+belong to ``twip-fmu simulate`` and are not run.
+
+Monte Carlo draws are made before anything runs, on the submitting process, from one NumPy
+generator per variable seeded with ``(seed, crc32(name))``: the same spec gives the same cases
+whatever the cluster, and adding a variable leaves the draws of the others unchanged. Run ids
+count grid points in order, with the ``runs`` draws of a point consecutive.
+
+Execution contract:
+
+* Runs execute on ``dask.distributed`` (:func:`run_sweep`): a ``LocalCluster`` of one worker
+  process per core, one thread each, by default (:func:`local_cluster`), or any cluster by its
+  scheduler address. Worker processes, not threads: a pythonfmu FMU runs its slave in the
+  interpreter of the process that loads it, so threads of one process share one GIL. Workers
+  need ``twip_fmu`` (and fmpy) installed; the FMU file itself travels to them with the plan,
+  which each worker receives once. Runs go to workers in small batches, one task each.
+* Each process extracts an FMU (keyed by the SHA-256 of its bytes) once, and each worker thread
+  instantiates it once and calls ``fmi2Reset`` between runs, as fmpy's parameter-variation
+  example does (:func:`cache_info` counts this).
+* A run that fails (the FMU rejects a value and refuses its ``doStep``, an exception, a worker
+  that died) is a row with ``status = "error"`` and the message; it never stops the sweep and is
+  never dropped. :func:`run_serial` runs the same cases in this process without Dask.
+* Results (:class:`SweepResult`) have one row per run, in run order: ``run``, the swept values,
+  the metrics, ``status`` and ``error``; :func:`write_outputs` writes them as CSV (an empty cell
+  is no value: a failed run, or a metric that does not apply, such as the fall time of a robot
+  that stays up), as Parquet if pyarrow is installed (null for no value, each column's unit and
+  description in its metadata) and plots them. The same spec and FMU give the same table.
+
+* A closed-loop sweep sends the controller FMU with the plan too; each worker thread keeps one
+  instance of each FMU and resets both between runs. Each instance has its own logger (not
+  fmpy's process-wide logger proxy, which would send the plant's messages to the controller's).
+
+Extension points: a runner is any importable function ``(plant, plan, starts) -> RunOutput``
+(see :func:`open_loop`, :func:`closed_loop`); add it to ``RUNNERS`` to name it in a spec (and to
+``CLOSED_LOOP_RUNNERS`` if it takes a closed-loop scenario), and load a further FMU per worker
+with :func:`fmu_instance`. A metric is a :class:`Metric` over :class:`RunOutput` (the result
+table and the plant's log); add it to ``METRICS``; a spec may name it where its runner records
+the columns it ``needs``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import itertools
+import math
+import zlib
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+from twip_fmu.io.files import (
+    ScenarioError,
+    check_keys,
+    check_name,
+    finite_number,
+    read_toml,
+)
+from twip_fmu.io.ssv import SsvError
+from twip_fmu.model.variables import BY_NAME, Variable
+from twip_fmu.simulate.closed_loop import (
+    ClosedLoopScenario,
+    ClosedLoopScenarioError,
+    load_closed_loop,
+)
+from twip_fmu.simulate.scenario import (
+    Scenario,
+    load_scenario,
+)
+from twip_fmu.simulate.timegrid import grid_steps
+from twip_fmu.sweep.base import CONTROLLER_SWEEPABLE, SWEEPABLE, SweepError
+from twip_fmu.sweep.metrics import METRICS
+from twip_fmu.sweep.runs import _COLUMNS, CLOSED_LOOP_RUNNERS, DESIGNS, RUNNERS, Case, Design
+
+# ---------------------------------------------------------------------------------------------
+# The spec
+
+
+@dataclass(frozen=True)
+class Normal:
+    mean: float
+    std: float
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return rng.normal(self.mean, self.std, n)
+
+    def checked(self) -> tuple[float, ...]:
+        return (self.mean,)
+
+
+@dataclass(frozen=True)
+class Uniform:
+    low: float
+    high: float
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return rng.uniform(self.low, self.high, n)
+
+    def checked(self) -> tuple[float, ...]:
+        return (self.low, self.high)
+
+
+@dataclass(frozen=True)
+class LogNormal:
+    """``exp(N(ln(median), sigma^2))``: positive, ``sigma`` is about the relative spread."""
+
+    median: float
+    sigma: float
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        return rng.lognormal(math.log(self.median), self.sigma, n)
+
+    def checked(self) -> tuple[float, ...]:
+        return (self.median,)
+
+
+Distribution = Normal | Uniform | LogNormal
+DISTRIBUTIONS: dict[str, type[Normal] | type[Uniform] | type[LogNormal]] = {
+    "normal": Normal,
+    "uniform": Uniform,
+    "lognormal": LogNormal,
+}
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated spec (:func:`load_sweep`): the scenario, with the spec's stop time and step,
+    and what varies."""
+
+    name: str
+    title: str
+    scenario: Scenario | ClosedLoopScenario
+    metrics: tuple[str, ...]
+    grid: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
+    random: Mapping[str, Distribution] = field(default_factory=dict)
+    #: Monte Carlo draws per grid point (1 without ``random``).
+    runs: int = 1
+    seed: int | None = None
+    start: Mapping[str, float] = field(default_factory=dict)
+    runner: str = "open_loop"
+    #: Closed loop: the controller's gains, designed for the nominal robot or for each run's.
+    design: Design = "nominal"
+    plot_metric: str | None = None
+    source: Path | None = None
+    #: [s] of wall time one run may take (``run_timeout`` in the spec); None: the default of
+    #: :func:`run_time_limit`, from the run's length.
+    run_timeout: float | None = None
+
+    @property
+    def closed_loop(self) -> bool:
+        return self.runner in CLOSED_LOOP_RUNNERS
+
+    @property
+    def swept(self) -> tuple[str, ...]:
+        return (*self.grid, *self.random)
+
+    def cases(self) -> tuple[Case, ...]:
+        points = list(itertools.product(*self.grid.values()))
+        per_point = self.runs if self.random else 1
+        n = len(points) * per_point
+        draws = {name: dist.draw(_generator(self.seed, name), n)
+                 for name, dist in self.random.items()}
+        cases = []
+        for run in range(n):
+            values = dict(zip(self.grid, points[run // per_point]))
+            values.update({name: float(d[run]) for name, d in draws.items()})
+            cases.append(Case(run, values))
+        return tuple(cases)
+
+
+def _generator(seed: int | None, name: str) -> np.random.Generator:
+    if seed is None:
+        raise SweepError("a Monte Carlo sweep needs a seed")
+    # crc32, not hash(): the stream of a variable must not change between interpreter runs.
+    return np.random.default_rng([seed, zlib.crc32(name.encode())])
+
+
+_AnyScenario = TypeVar("_AnyScenario", Scenario, ClosedLoopScenario)
+_T = TypeVar("_T")
+
+_TOP_KEYS = ("name", "title", "scenario", "stop_time", "step", "runner", "design", "metrics",
+             "start", "grid", "random", "runs", "seed", "plot", "run_timeout")
+
+#: The most runs one sweep may have: every case and every row is kept in memory on the
+#: submitting process (about 1 KB each), so a larger product of grid sizes and draws is refused
+#: when the spec is read, before anything is drawn or run.
+MAX_RUNS = 1_000_000
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and validate a sweep spec and its scenario; raises :class:`SweepError` naming every
+    problem of the spec at once (a problem in one key never hides those of the others) before
+    anything runs."""
+    path = Path(path)
+    try:
+        data = read_toml(path, SweepError, "sweep spec")
+    except OSError as error:
+        raise SweepError(f"{path}: {error.strerror or error}") from None
+    problems: list[str] = []
+    try:
+        sweep = _parse(data, path, problems)
+    except (TypeError, ValueError) as error:  # a check that raises instead of collecting
+        problems.append(str(error))
+        sweep = None
+    if problems or sweep is None:
+        raise SweepError.of(path, problems)
+    return sweep
+
+
+def _attempt(problems: list[str], check: Callable[..., _T], *args: Any) -> _T | None:
+    """``check(*args)``, or None with its ValueError's message entered as a problem."""
+    try:
+        return check(*args)
+    except (TypeError, ValueError) as error:
+        problems.append(str(error))
+        return None
+
+
+def _table(data: Mapping[str, Any], key: str, what: str, problems: list[str]) -> dict[str, Any]:
+    value = data.get(key, {})
+    if isinstance(value, dict):
+        return value
+    problems.append(f"[{key}] must be a table of {what}, not {type(value).__name__} {value!r}")
+    return {}
+
+
+def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | None:
+    _attempt(problems, check_keys, data, _TOP_KEYS, "sweep")
+    name = _attempt(problems, check_name, data.get("name", path.stem))
+    runner = data.get("runner", "open_loop")
+    if not isinstance(runner, str) or runner not in RUNNERS:
+        problems.append(f"runner {runner!r} is not one of {', '.join(RUNNERS)}")
+        runner = None
+    closed = runner in CLOSED_LOOP_RUNNERS
+    scenario = _scenario(data, path, runner, problems)
+    scenario = _timing(scenario, data, problems)
+    run_timeout = _run_timeout(data, problems)
+
+    design = data.get("design", "nominal")
+    if "design" in data and runner is not None and not closed:
+        runners = ", ".join(sorted(CLOSED_LOOP_RUNNERS))
+        problems.append(f"design (the controller's gains) applies to the runners {runners}, "
+                        f"not to {runner}")
+    elif design not in DESIGNS:
+        problems.append(f"design {design!r} is not one of {', '.join(DESIGNS)}")
+    metrics = data.get("metrics")
+    if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
+        problems.append(f"metrics must be a non-empty list of metric names (of "
+                        f"{', '.join(METRICS)}), not {metrics!r}")
+        metrics = None
+    else:
+        for metric in metrics:
+            if metric not in METRICS:
+                problems.append(f"metrics: {_unknown(metric, METRICS, 'metric')}")
+            elif runner is not None and (
+                    missing := sorted(set(METRICS[metric].needs) - _COLUMNS[closed])):
+                problems.append(f"metrics: {metric} needs {', '.join(missing)}, which the "
+                                f"{runner} runner does not record")
+        if len(set(metrics)) != len(metrics):
+            problems.append(f"metrics: each metric once (one column each), not {metrics}")
+
+    sweepable = {**SWEEPABLE, **CONTROLLER_SWEEPABLE} if closed else SWEEPABLE
+    start_table = _table(data, "start", "variable = value", problems)
+    grid_table = _table(data, "grid", "variable = values", problems)
+    random_table = _table(data, "random", "variable = { distribution = ... }", problems)
+    start = _values(start_table, "[start]", problems, sweepable)
+    grid = _grid(grid_table, problems, sweepable)
+    random = _random(random_table, problems, sweepable)
+    tables = {"[start]": start_table, "[grid]": grid_table, "[random]": random_table}
+    for a, b in itertools.combinations(tables, 2):
+        for both in sorted(set(tables[a]) & set(tables[b])):
+            problems.append(f"{both} is in both {a} and {b}; give it one value or one range")
+    if not grid_table and not random_table:
+        problems.append("nothing to vary: give a [grid] or a [random] table")
+
+    monte_carlo = bool(random_table)
+    runs = _count(data, "runs", 1, "runs (Monte Carlo draws per grid point)", monte_carlo,
+                  problems)
+    seed = _count(data, "seed", 0, "seed", monte_carlo,
+                  problems)
+    if not monte_carlo:
+        for key in ("runs", "seed"):
+            if key in data:
+                problems.append(f"{key} applies to Monte Carlo draws ([random]); a grid runs "
+                                "each of its points once")
+    if runs is not None or not monte_carlo:
+        total = math.prod(len(v) for v in grid.values()) * ((runs or 1) if monte_carlo else 1)
+        if total > MAX_RUNS:
+            problems.append(f"{total:,} runs (the product of the [grid] sizes, times runs with "
+                            f"[random]); at most {MAX_RUNS:,} are allowed in one sweep (each "
+                            "run's case and row are kept in memory): split the sweep")
+
+    plot = _table(data, "plot", "metric = name", problems)
+    _attempt(problems, check_keys, plot, ("metric",), "[plot]")
+    plot_metric = plot.get("metric")
+    if plot_metric is not None and metrics is not None and plot_metric not in metrics:
+        problems.append(f"[plot] metric {plot_metric!r} is not one of the sweep's metrics "
+                        f"{metrics}")
+    title = data.get("title", scenario.title if scenario is not None else "")
+    if not isinstance(title, str):
+        problems.append(f"title must be a string, not {title!r}")
+    if problems or name is None or scenario is None or runner is None or metrics is None:
+        return None
+    return Sweep(
+        name=name,
+        title=title,
+        scenario=scenario,
+        metrics=tuple(metrics),
+        grid=grid,
+        random=random,
+        runs=runs or 1 if random else 1,
+        seed=seed if random else None,
+        start=start,
+        runner=runner,
+        design=design,
+        plot_metric=plot_metric,
+        source=path,
+        run_timeout=run_timeout,
+    )
+
+
+def _scenario(data: Mapping[str, Any], path: Path, runner: str | None,
+              problems: list[str]) -> Scenario | ClosedLoopScenario | None:
+    closed = runner in CLOSED_LOOP_RUNNERS
+    kind = "closed-loop scenario (scenarios/closed_loop/)" if closed else "scenario"
+    if not isinstance(data.get("scenario"), str):
+        problems.append(f"scenario must be the path of a {kind} file (.toml), relative to this "
+                        f"file, not {data.get('scenario')!r}")
+        return None
+    if runner is None:  # which kind of scenario to read depends on the runner
+        return None
+    try:
+        return (load_closed_loop if closed else load_scenario)(path.parent / data["scenario"])
+    except (ScenarioError, ClosedLoopScenarioError, SsvError) as error:
+        problems.append(f"scenario {data['scenario']} (the {runner} runner takes a {kind}): "
+                        f"{error}")
+    except OSError as error:
+        problems.append(f"scenario {data['scenario']}: {error.strerror or error}")
+    return None
+
+
+def _timing(scenario: _AnyScenario | None, data: Mapping[str, Any],
+            problems: list[str]) -> _AnyScenario | None:
+    """The scenario with the spec's stop time and step; the grid is checked even when the
+    scenario could not be read, if the spec gives both."""
+    given = {k: _attempt(problems, finite_number, data[k], k)
+             for k in ("stop_time", "step") if k in data}
+    if any(v is None for v in given.values()):
+        return None
+    if scenario is None:
+        if len(given) == 2:
+            _attempt(problems, grid_steps, given["stop_time"], given["step"])
+        return None
+    stop_time = given.get("stop_time", scenario.stop_time)
+    step = given.get("step", scenario.step)
+    if _attempt(problems, grid_steps, stop_time, step) is None:
+        return None
+    return replace(scenario, stop_time=stop_time, step=step)
+
+
+def _run_timeout(data: Mapping[str, Any], problems: list[str]) -> float | None:
+    if "run_timeout" not in data:
+        return None
+    value = _attempt(problems, finite_number, data["run_timeout"], "run_timeout")
+    if value is not None and not value > 0:
+        problems.append(f"run_timeout = {value!r} [s] must be > 0 (the wall time one run may "
+                        "take before it is stopped and its row fails)")
+        return None
+    return value
+
+
+def _count(data: Mapping[str, Any], key: str, low: int, what: str, required: bool,
+           problems: list[str]) -> int | None:
+    if key not in data:
+        if required:
+            problems.append(f"{what} must be an integer >= {low}, given with [random]; it is "
+                            "missing")
+        return None
+    value = data[key]
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        problems.append(f"{what} must be an integer >= {low}, not {value!r}")
+        return None
+    return value
+
+
+def _unknown(name: str, valid: Iterable[str], what: str) -> str:
+    valid = list(valid)
+    close = difflib.get_close_matches(name, valid, n=3)
+    if not close:
+        # Case-insensitive, so that "mb" finds "m_B".
+        lowered = {v.lower(): v for v in valid}
+        close = [lowered[m] for m in difflib.get_close_matches(name.lower(), list(lowered), n=3)]
+    hint = f"did you mean {' or '.join(close)}?" if close else f"valid: {', '.join(valid)}"
+    return f"{name!r} is not a {what}; {hint}"
+
+
+def _variable(name: str, where: str, problems: list[str],
+              sweepable: Mapping[str, Variable]) -> Variable | None:
+    variable = sweepable.get(name)
+    if variable is not None:
+        return variable
+    if name in BY_NAME:
+        why = ("is an input: torques are signals of the scenario's [inputs]"
+               if BY_NAME[name].causality == "input" else "is a calculated output of the FMU")
+        problems.append(f"{where}: {name!r} {why}; sweepable: {', '.join(sweepable)}")
+    elif name in CONTROLLER_SWEEPABLE:
+        runners = ", ".join(sorted(CLOSED_LOOP_RUNNERS))
+        problems.append(f"{where}: {name!r} is a setting of the controller: it can vary with the "
+                        f"runners {runners}")
+    else:
+        what = "parameter or state of the FMU" + (
+            " or setting of the controller" if CONTROLLER_SWEEPABLE.keys() <= sweepable.keys()
+            else "")
+        problems.append(f"{where}: {_unknown(name, sweepable, what)}")
+    return None
+
+
+def _checked(variable: Variable, value: float, where: str, problems: list[str]) -> None:
+    if (why := variable.check(value)) is not None:
+        problems.append(f"{where}: {why}")
+
+
+def _values(table: Mapping[str, Any], where: str, problems: list[str],
+            sweepable: Mapping[str, Variable]) -> dict[str, float]:
+    values: dict[str, float] = {}
+    for name, value in table.items():
+        variable = _variable(name, where, problems, sweepable)
+        number = _attempt(problems, finite_number, value, f"{where} {name}")
+        if variable is not None and number is not None:
+            _checked(variable, number, where, problems)
+            values[name] = number
+    return values
+
+
+def _grid(table: Mapping[str, Any], problems: list[str],
+          sweepable: Mapping[str, Variable]) -> dict[str, tuple[float, ...]]:
+    grid: dict[str, tuple[float, ...]] = {}
+    for name, spec in table.items():
+        where = f"[grid] {name}"
+        variable = _variable(name, "[grid]", problems, sweepable)
+        values: tuple[float, ...] | None
+        if isinstance(spec, list):
+            numbers = [_attempt(problems, finite_number, v, where) for v in spec]
+            values = None if None in numbers else tuple(n for n in numbers if n is not None)
+        elif isinstance(spec, dict):
+            values = _spaced(spec, where, problems)
+        else:
+            problems.append(f"{where} must be a list of values or {{ start, stop, num }}, not "
+                            f"{spec!r}")
+            values = None
+        if values is None:
+            continue
+        if not values:
+            problems.append(f"{where}: no values")
+        if len(set(values)) != len(values):
+            problems.append(f"{where}: repeated values {list(values)}")
+        if variable is not None:
+            for value in values:
+                _checked(variable, value, "[grid]", problems)
+            grid[name] = values
+    return grid
+
+
+def _spaced(spec: Mapping[str, object], where: str,
+            problems: list[str]) -> tuple[float, ...] | None:
+    before = len(problems)
+    _attempt(problems, check_keys, spec, ("start", "stop", "num", "spacing"), where)
+    missing = [k for k in ("start", "stop", "num") if k not in spec]
+    if missing:
+        problems.append(f"{where}: missing {', '.join(missing)}")
+    start = _attempt(problems, finite_number, spec["start"], f"{where} start") \
+        if "start" in spec else None
+    stop = _attempt(problems, finite_number, spec["stop"], f"{where} stop") \
+        if "stop" in spec else None
+    num = spec.get("num")
+    if "num" in spec and (isinstance(num, bool) or not isinstance(num, int)
+                          or not 1 <= num <= MAX_RUNS):
+        # Bounded before numpy allocates the values.
+        problems.append(f"{where}: num must be an integer from 1 to {MAX_RUNS:,}, not {num!r}")
+    spacing = spec.get("spacing", "linear")
+    if spacing not in ("linear", "log"):
+        problems.append(f"{where}: spacing must be 'linear' or 'log', not {spacing!r}")
+    elif spacing == "log" and start is not None and stop is not None and (start <= 0 or stop <= 0):
+        problems.append(f"{where}: a log spacing needs start and stop > 0, not {start!r} and "
+                        f"{stop!r}")
+    if len(problems) > before or start is None or stop is None or not isinstance(num, int):
+        return None
+    space = np.geomspace if spacing == "log" else np.linspace
+    return tuple(float(v) for v in space(start, stop, num))
+
+
+def _random(table: Mapping[str, Any], problems: list[str],
+            sweepable: Mapping[str, Variable]) -> dict[str, Distribution]:
+    random: dict[str, Distribution] = {}
+    for name, spec in table.items():
+        where = f"[random] {name}"
+        variable = _variable(name, "[random]", problems, sweepable)
+        if not isinstance(spec, dict) or spec.get("distribution") not in DISTRIBUTIONS:
+            problems.append(f"{where} must be {{ distribution = ..., ... }} with a distribution "
+                            f"of {', '.join(DISTRIBUTIONS)}, not {spec!r}")
+            continue
+        before = len(problems)
+        cls = DISTRIBUTIONS[spec["distribution"]]
+        arguments = tuple(f.name for f in fields(cls))
+        _attempt(problems, check_keys, spec, ("distribution", *arguments),
+                 f"{where} ({spec['distribution']})")
+        missing = [a for a in arguments if a not in spec]
+        if missing:
+            problems.append(f"{where} ({spec['distribution']}): missing {', '.join(missing)}")
+        numbers = {a: _attempt(problems, finite_number, spec[a], f"{where} {a}")
+                   for a in arguments if a in spec}
+        if len(problems) > before:
+            continue
+        dist = cls(**{a: float(v) for a, v in numbers.items() if v is not None})
+        if isinstance(dist, Normal) and not dist.std > 0:
+            problems.append(f"{where}: std must be > 0, not {dist.std!r}")
+        if isinstance(dist, Uniform) and not dist.low < dist.high:
+            problems.append(f"{where}: low must be < high, not {dist.low!r} and {dist.high!r}")
+        if isinstance(dist, LogNormal) and not (dist.sigma > 0 and dist.median > 0):
+            problems.append(f"{where}: median and sigma must be > 0, not {dist.median!r} and "
+                            f"{dist.sigma!r}")
+        if variable is not None:
+            for value in dist.checked():
+                _checked(variable, value, "[random]", problems)
+            random[name] = dist
+    return random
+
+
+
+
