@@ -13,7 +13,7 @@ TEST_STAMP := $(VENV)/.installed-test
 SOURCES := $(shell find twip_fmu -name '*.py' -o -name '*.c' -o -name '*.h') docs/importing.md
 FMUS := dist/TWIP.fmu dist/TWIP_LQR.fmu dist/TWIP.ssp dist/TWIP_closed_loop.ssp
 
-.PHONY: run test fmu native system-packages bench soak sweep bench-sweep lint clean
+.PHONY: run test test-fast fmu native system-packages bench soak sweep bench-sweep lint clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -58,9 +58,14 @@ run: fmu
 
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/lint-imports
 
 test: $(TEST_STAMP) system-packages lint
 	$(BIN)/python -m pytest
+
+# The inner loop: everything but the slow, Dask, valgrind and Wine tests (under a minute).
+test-fast: $(TEST_STAMP) lint
+	$(BIN)/python -m pytest -m 'not slow and not dask and not valgrind and not wine' -q
 
 bench: fmu native $(TEST_STAMP)
 	$(BIN)/python benchmarks/bench_fmpy.py --callgrind

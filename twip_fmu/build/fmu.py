@@ -59,7 +59,7 @@ def runtime_package_name(extra: bytes = b"") -> str:
     return f"twip_runtime_{digest.hexdigest()[:12]}"
 
 
-def _validated(starts: Mapping[str, float], variables: Sequence[Variable]) -> dict[str, float]:
+def validated_starts(starts: Mapping[str, float], variables: Sequence[Variable]) -> dict[str, float]:
     by_name = {v.name: v for v in variables}
     problems = []
     for name, value in starts.items():
@@ -74,7 +74,7 @@ def _validated(starts: Mapping[str, float], variables: Sequence[Variable]) -> di
 
 
 def _write_documentation(folder: Path, page: str | None) -> None:
-    from twip_fmu.docs import documentation_html
+    from twip_fmu.build.documentation import documentation_html
 
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "index.html").write_text(page or documentation_html(), encoding="utf-8")
@@ -100,7 +100,7 @@ def build_fmu(
     """
     from pythonfmu import FmuBuilder
 
-    starts = _validated(starts or {}, variables)
+    starts = validated_starts(starts or {}, variables)
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
     package = runtime_package_name(slave_class.encode())

@@ -18,12 +18,12 @@ import hashlib
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
 from twip_fmu.model.physics import STATE_NAMES
-from twip_fmu.simulate.cosim import Port
+from twip_fmu.simulate.cosim import Port, instantiate
 
 Backend = Literal["native", "python"]
 BACKENDS: tuple[Backend, ...] = ("native", "python")
@@ -82,35 +82,6 @@ def default_fmu(backend: Backend = "native", folder: Path | None = None) -> Path
     return target
 
 
-def _instantiate(unzipped: str, md: Any, log: Callable[[int, str], None]) -> Any:
-    """A co-simulation instance with its own logger, and the memory callbacks that the native
-    FMU requires (``twip_fmu.simulate.cosim.instantiate`` leaves them unset, which only pythonfmu
-    accepts). One logger per instance, for the reason ``cosim.instantiate`` gives; the
-    project's FMUs log no printf arguments and escape ``%`` as ``%%``."""
-    from fmpy.fmi2 import (
-        FMU2Slave,
-        defaultCallbacks,
-        fmi2CallbackFunctions,
-        fmi2CallbackLoggerTYPE,
-    )
-
-    def logger(_env: object, _name: bytes, status: int, _cat: bytes, message: bytes) -> None:
-        log(int(status), message.decode(errors="replace").replace("%%", "%"))
-
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(logger)  # the structure keeps it alive
-    callbacks.allocateMemory = defaultCallbacks.allocateMemory
-    callbacks.freeMemory = defaultCallbacks.freeMemory
-    fmu = FMU2Slave(
-        guid=md.guid,
-        unzipDirectory=unzipped,
-        modelIdentifier=md.coSimulation.modelIdentifier,
-        instanceName="plant",
-    )
-    fmu.instantiate(callbacks=callbacks, loggingOn=True)  # fmpy keeps the callbacks
-    return fmu
-
-
 class FmuPlant:
     """One instance of a plant FMU (``TWIP.fmu`` or ``TWIP_native.fmu``), for many episodes."""
 
@@ -130,7 +101,7 @@ class FmuPlant:
         try:
             self._unzipped = extract(str(path), self._tmp)
             self.md = read_model_description(self._unzipped)
-            self._fmu = _instantiate(self._unzipped, self.md, self._logged)
+            self._fmu = instantiate(self._unzipped, self.md, "plant", self._logged)
         except BaseException:
             shutil.rmtree(self._tmp, ignore_errors=True)
             raise

@@ -135,13 +135,22 @@ def instantiate(unzipped: str, md: Any, name: str, log: Callable[[int, str], Non
     format string; this project's slaves log no arguments and escape ``%`` as ``%%``, which
     is undone here as printf would.
     """
-    from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+    from fmpy.fmi2 import (
+        FMU2Slave,
+        defaultCallbacks,
+        fmi2CallbackFunctions,
+        fmi2CallbackLoggerTYPE,
+    )
 
     def logger(_env: object, _name: bytes, status: int, _cat: bytes, message: bytes) -> None:
         log(int(status), message.decode(errors="replace").replace("%%", "%"))
 
     callbacks = fmi2CallbackFunctions()
     callbacks.logger = fmi2CallbackLoggerTYPE(logger)  # the structure keeps it alive
+    # The native FMU requires the memory callbacks (FMI 2.0 makes them mandatory; pythonfmu
+    # ignores them).
+    callbacks.allocateMemory = defaultCallbacks.allocateMemory
+    callbacks.freeMemory = defaultCallbacks.freeMemory
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
                     modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
     fmu.instantiate(callbacks=callbacks, loggingOn=True)  # fmpy keeps the callbacks

@@ -30,7 +30,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from twip_fmu.build.fmu import _validated
+from twip_fmu.build.fmu import validated_starts
 from twip_fmu.build.model_description import to_bytes
 from twip_fmu.fmu.plant import DEFAULT_TOLERANCE
 from twip_fmu.model.variables import VARIABLES
@@ -155,7 +155,7 @@ def build_native_fmu(
     ``do_nothing`` builds the benchmarks' floor (model identifier ``TWIP_native_floor``).
     ``win64``: cross-compile the Windows DLL (``None``: if the MinGW compiler is installed).
     """
-    starts = _validated(starts or {}, VARIABLES)
+    starts = validated_starts(starts or {}, VARIABLES)
     identifier = FLOOR_IDENTIFIER if do_nothing else MODEL_IDENTIFIER
     guid, files = generate_sources(identifier, starts, do_nothing=do_nothing)
     if win64 is None:
