@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from twip_fmu import animate as anim
-from twip_fmu.physics import TABLE1, wheel_angles
-from twip_fmu.scenario import SCENARIO_DIR, load_scenario, run_scenario
+from twip_fmu.model.physics import TABLE1, wheel_angles
+from twip_fmu.report import animate as anim
+from twip_fmu.simulate.scenario import SCENARIO_DIR, load_scenario, run_scenario
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +125,7 @@ def test_cli_errors_exit_2_and_name_the_problem(
 
 def test_module_entry_point_exits_2_without_traceback(tmp_path: Path) -> None:
     done = subprocess.run(
-        [sys.executable, "-m", "twip_fmu.animate", str(tmp_path / "missing.csv")],
+        [sys.executable, "-m", "twip_fmu.report.animate", str(tmp_path / "missing.csv")],
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert done.returncode == 2

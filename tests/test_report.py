@@ -15,10 +15,10 @@ from typing import Any
 import pytest
 from PIL import Image
 
-from twip_fmu import report
-from twip_fmu.animate import animate
-from twip_fmu.cosim import CLOSED_LOOP_DIR, load_closed_loop, run_closed_loop
-from twip_fmu.scenario import SCENARIO_DIR, load_scenario, run_scenario
+from twip_fmu.report import page as report
+from twip_fmu.report.animate import animate
+from twip_fmu.simulate.closed_loop import CLOSED_LOOP_DIR, load_closed_loop, run_closed_loop
+from twip_fmu.simulate.scenario import SCENARIO_DIR, load_scenario, run_scenario
 
 #: Debian's browser; another Chromium build may be named by this variable.
 CHROMIUM = os.environ.get("TWIP_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
@@ -44,7 +44,7 @@ def run(fmu_path: Path, controller_fmu: Path, tmp_path_factory: pytest.TempPathF
                                stop_time=2.0)  # fmt: skip
     loop = run_closed_loop(push, plant=fmu_path, controller=controller_fmu,
                            out_dir=out / "closed_loop")  # fmt: skip
-    # A sweep's table as twip_fmu.sweep.write_csv lays it out; one run failed (empty cells).
+    # A sweep's table as twip_fmu.sweep.core.write_csv lays it out; one run failed (empty cells).
     rows = [
         (0, 5.0, 2.1, 1.0, "ok", ""),
         (1, 10.0, "", 0.0, "ok", ""),

@@ -5,13 +5,14 @@
 ``<folder>/index.html``. A CSV is recognised by its header, not by its folder:
 
 * a **scenario result** (fmpy's columns: ``time``, the states, ``fallen``...),
-* a **closed-loop result** (``twip_fmu.cosim.COLUMNS``: with ``x_ref`` and ``d_tau_L``),
+* a **closed-loop result** (``twip_fmu.simulate.cosim.COLUMNS``: with ``x_ref`` and ``d_tau_L``),
 * a **sweep table** (one row per run: ``run`` ... ``status``, ``error``).
 
 For each result the page shows a summary computed from the CSV (fall, peaks, final values,
 settling for a closed loop), the text summary the run printed if ``<name>.summary.txt`` is beside
 the CSV, its figure (``<name>.png``), its animation (``<name>.gif``, or a still drawn by
-``twip_fmu.animate`` when there is none), interactive charts (drag across a time chart to zoom,
+``twip_fmu.report.animate`` when there is none), interactive charts (drag across a time chart to
+zoom,
 double-click to zoom out, hover for values; the charts of one result zoom together), the
 parameters of the scenario file of the same name, the paper's reported values where the scenario
 names them, and links to the files. A sweep shows its run counts, yes/no metrics as counts
@@ -38,8 +39,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from twip_fmu.animate import AnimationError, read_columns
-from twip_fmu.physics import TABLE1
+from twip_fmu.model.physics import TABLE1
+from twip_fmu.report.animate import AnimationError, read_columns
 
 DEFAULT_NAME = "index.html"
 #: Points per chart series: enough for a smooth curve, small enough for a light page.
@@ -85,7 +86,7 @@ def _header(path: Path) -> list[str]:
 
 def find_results(folder: Path) -> list[Entry]:
     """The CSVs of ``folder``, then those of its immediate subfolders."""
-    from twip_fmu.scenario import SHIPPED
+    from twip_fmu.simulate.scenario import SHIPPED
 
     def order(path: Path) -> tuple[int, str, int, str]:
         # The shipped scenarios in the order the docs present them, then the rest by name.
@@ -136,7 +137,7 @@ def _settled_after(t: np.ndarray, phi: np.ndarray, start: float, band: float) ->
 
 def describe_time_series(entry: Entry, scenarios: Mapping[str, Any]) -> None:
     """Fill ``entry`` from its CSV and, where there is one, the scenario file of its name."""
-    from twip_fmu.control import PHI_SETTLED
+    from twip_fmu.control.lqr import PHI_SETTLED
 
     cols = read_columns(entry.csv)
     t = cols["time"]
@@ -247,7 +248,7 @@ def describe_time_series(entry: Entry, scenarios: Mapping[str, Any]) -> None:
 
 
 def _parameters(scenario: Any) -> list[tuple[str, str, str]]:
-    from twip_fmu.variables import PARAMETERS
+    from twip_fmu.model.variables import PARAMETERS
 
     given = {**scenario.parameters, **scenario.start}
     source = scenario.parameter_file.name if scenario.parameter_file is not None else "-"
@@ -283,7 +284,7 @@ def _about(reported: float) -> float:
 
 
 def _paper(scenario: Any, entry: Entry, cols: Mapping[str, np.ndarray]) -> list[Any]:
-    from twip_fmu.paper import REPORTED
+    from twip_fmu.paper.claims import REPORTED
 
     tilt = scenario.start.get("phi")
     rows = []
@@ -319,7 +320,7 @@ def _paper(scenario: Any, entry: Entry, cols: Mapping[str, np.ndarray]) -> list[
 
 def describe_sweep(entry: Entry) -> None:
     """Run counts and a line per metric; yes/no metrics as counts of yes."""
-    from twip_fmu.sweep import METRICS
+    from twip_fmu.sweep.metrics import METRICS
 
     with entry.csv.open(newline="", encoding="utf-8") as file:
         rows = list(csv.DictReader(file))
@@ -364,7 +365,7 @@ def _data_uri(path: Path, mime: str) -> str:
 
 def _still(entry: Entry, scratch: Path) -> Path | None:
     """A still of the result's last row, drawn for a result that has no animation."""
-    from twip_fmu.animate import animate
+    from twip_fmu.report.animate import animate
 
     target = scratch / f"{entry.kind}-{entry.name}.png"
     try:
@@ -464,8 +465,9 @@ def _relative(path: Path, index: Path) -> str:
 
 
 def _scenarios(scenario_dir: Path, closed_loop_dir: Path) -> dict[tuple[str, str], Any]:
-    from twip_fmu.cosim import ClosedLoopScenarioError, load_closed_loop
-    from twip_fmu.scenario import ScenarioError, load_scenario
+    from twip_fmu.io.files import ScenarioError
+    from twip_fmu.simulate.closed_loop import ClosedLoopScenarioError, load_closed_loop
+    from twip_fmu.simulate.scenario import load_scenario
 
     found: dict[tuple[str, str], Any] = {}
     # A file that does not load is left out: the page then shows the CSV without parameters.
@@ -506,8 +508,8 @@ def build_report(
     import tempfile
 
     from twip_fmu import __version__
-    from twip_fmu.cosim import CLOSED_LOOP_DIR
-    from twip_fmu.scenario import SCENARIO_DIR
+    from twip_fmu.simulate.closed_loop import CLOSED_LOOP_DIR
+    from twip_fmu.simulate.scenario import SCENARIO_DIR
 
     folder = Path(folder)
     if not folder.is_dir():

@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from twip_fmu.physics import TABLE1, Parameters
+from twip_fmu.model.physics import TABLE1, Parameters
 
 FORMATS = (".gif", ".mp4", ".png")
 DEFAULT_FPS = 25
@@ -510,7 +510,7 @@ def parameters_for(path: str | Path | None) -> Parameters:
     """Table 1, or Table 1 changed by the SSP parameter set at ``path``."""
     if path is None:
         return TABLE1
-    from twip_fmu.ssv import SsvError, parameters_from_values, read_ssv
+    from twip_fmu.io.ssv import SsvError, parameters_from_values, read_ssv
 
     try:
         return parameters_from_values(read_ssv(path))
