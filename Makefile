@@ -13,7 +13,7 @@ TEST_STAMP := $(VENV)/.installed-test
 SOURCES := $(shell find twip_fmu -name '*.py' -o -name '*.c' -o -name '*.h') docs/importing.md
 FMUS := dist/TWIP.fmu dist/TWIP_LQR.fmu dist/TWIP.ssp dist/TWIP_closed_loop.ssp
 
-.PHONY: run test test-fast fmu native system-packages bench soak sweep bench-sweep lint clean
+.PHONY: run test test-fast fmu native system-packages bench soak sweep bench-sweep bench-gym train-sb3 lint clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -80,6 +80,13 @@ sweep: fmu
 
 bench-sweep: fmu
 	$(BIN)/python benchmarks/bench_sweep.py
+
+bench-gym: $(TEST_STAMP)
+	$(BIN)/python benchmarks/bench_gym.py
+
+# Trains a small policy with stable-baselines3 and scores it beside the LQR baseline.
+train-sb3: $(TEST_STAMP)
+	$(BIN)/python examples/train_sb3.py
 
 soak: fmu
 	$(BIN)/python -m twip_fmu.simulate.soak --steps 1000000 --cycles 1000

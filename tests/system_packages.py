@@ -45,6 +45,7 @@ NEEDS = (
          _program("wine64", "/usr/lib/wine/wine64")),
     Need("valgrind", "memcheck runs over the native FMU and the exit-time tests",
          _program("valgrind")),
+    Need("chromium", "the HTML report is loaded in a real browser", _program("chromium")),
 )
 
 

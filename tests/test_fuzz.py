@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+from fmpy.fmi1 import FMICallException
 from harness import FMI2_ERROR, FMI2_OK, VR, Harness
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -130,8 +131,16 @@ def apply(h: Harness, model: Model, op: tuple, native: bool = False) -> None:  #
         assert h.status(h.fmu.reset) == FMI2_OK
         model.__init__()  # type: ignore[misc]
     elif kind == "get":
-        got = h.fmu.getReal([VR[n] for n in REAL_NAMES])
+        try:
+            got = h.fmu.getReal([VR[n] for n in REAL_NAMES])
+        except FMICallException:
+            # The native FMU refuses a read whose value would not be finite (an accepted but
+            # extreme start value: E of x_dot = 1e300), with a message; never a silent inf.
+            assert native and len(h.errors()) > errors_before
+            assert "not finite" in h.errors()[-1], h.errors()[-1]
+            return
         assert len(got) == len(REAL_NAMES)
+        assert all(math.isfinite(v) for v in got), got
 
 
 @pytest.fixture(params=["pythonfmu", "native"])
