@@ -20,6 +20,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import pytest
+
+pytestmark = pytest.mark.slow
+
 OK, DISCARD, ERROR, FATAL = 0, 2, 3, 4
 VR_M_B, VR_TAU_L, VR_PHI = 0, 9, 13
 H = 1e-3

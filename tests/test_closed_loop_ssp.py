@@ -58,6 +58,8 @@ from twip_fmu.simulate.importers import (
     run_libcosim_closed_loop,
 )
 
+pytestmark = pytest.mark.slow
+
 PARAMS = Path(__file__).resolve().parents[1] / "scenarios" / "params"
 SCENARIO = load_closed_loop(CLOSED_LOOP_DIR / "balance_recovery.toml")
 #: Same FMUs, same sequence of calls' inputs: only the hosts' time arithmetic differs.

@@ -22,6 +22,8 @@ import pytest
 PLAIN_SLAVE = '''
 from pythonfmu import Fmi2Causality, Fmi2Slave, Real
 
+pytestmark = pytest.mark.slow
+
 
 class Plain(Fmi2Slave):
     def __init__(self, **kwargs):
@@ -64,6 +66,7 @@ def _errors_in(memcheck: str, function: str) -> list[str]:
             and function in b]
 
 
+@pytest.mark.valgrind
 def test_plain_pythonfmu_fmu_touches_freed_memory_at_exit(tmp_path: Path) -> None:
     from pythonfmu import FmuBuilder
 
@@ -81,6 +84,7 @@ def test_plain_pythonfmu_fmu_touches_freed_memory_at_exit(tmp_path: Path) -> Non
     assert any("free'd" in e and "__run_exit_handlers" in e for e in errors), errors[0]
 
 
+@pytest.mark.valgrind
 def test_project_fmus_exit_without_touching_freed_memory(fmu_path: Path, controller_fmu: Path,
                                                           tmp_path: Path) -> None:
     status, stderr, memcheck = _run(f"""

@@ -26,6 +26,8 @@ from twip_fmu.gym.envs import TwipBalanceEnv, TwipDriveEnv
 from twip_fmu.gym.policies import LqrPolicy, ZeroPolicy, run_episode
 from twip_fmu.gym.randomize import Randomization, RandomizationError
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parent.parent
 H = 0.01
 

@@ -39,6 +39,8 @@ from twip_fmu.simulate.importers import (
     run_libcosim,
 )
 
+pytestmark = pytest.mark.slow
+
 PARAMS = Path(__file__).resolve().parents[1] / "scenarios" / "params"
 PHI0 = 1e-4
 TILT = Run(2.5, 1e-3, starts={"phi": PHI0})

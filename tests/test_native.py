@@ -261,6 +261,7 @@ def test_win64_dll_is_cross_compiled(native_fmu: Path, tmp_path: Path) -> None:
     assert imported <= {"kernel32.dll", "msvcrt.dll"}
 
 
+@pytest.mark.wine
 def test_win64_dll_runs_under_wine(native_fmu: Path, tmp_path: Path) -> None:
     """benchmarks/host_loop.c cross-compiled too, run by Wine: the DLL computes the fall of the
     tilt test as the Linux binary does (the same x; E through Windows' own cos)."""
@@ -604,6 +605,7 @@ OVERFLOWING_STARTS = {
 
 @pytest.mark.parametrize("starts", [None, *OVERFLOWING_STARTS.values()],
                          ids=["through the fall", *OVERFLOWING_STARTS])
+@pytest.mark.valgrind
 def test_valgrind_host_loop(native_unzipped: Path, tmp_path: Path, starts: str | None) -> None:
     """memcheck on the whole life of an instance, through the fall or a step that fails on an
     overflow: no invalid access, no use of an undefined value, nothing leaked."""
@@ -898,6 +900,7 @@ def _sanitizer_runtime(name: str) -> str:
 
 
 @pytest.mark.skipif(bool(SANITIZED), reason="already the sanitized run")
+@pytest.mark.slow
 def test_sanitizers(native_fmu: Path, tmp_path: Path) -> None:
     """The API tests of this module, in a child pytest, on an ASan + UBSan build of sources/."""
     from twip_fmu.build.native.build import compile_binary

@@ -32,6 +32,8 @@ from twip_fmu.model.integrator import MIN_TOLERANCE
 from twip_fmu.model.physics import STATE_NAMES
 from twip_fmu.model.variables import BY_NAME, VALUE_REFERENCE, VARIABLES
 
+pytestmark = pytest.mark.slow
+
 VR = VALUE_REFERENCE
 T = TypeVar("T")
 #: Per call: the worst doStep (the budget of step attempts) takes about 1 s natively, a few under

@@ -27,6 +27,8 @@ from twip_fmu.model.integrator import MIN_TOLERANCE
 from twip_fmu.model.variables import VALUE_REFERENCE as VR
 from twip_fmu.model.variables import VARIABLES
 
+pytestmark = pytest.mark.slow
+
 OK, DISCARD, ERROR, FATAL = 0, 2, 3, 4
 #: Far more than any call here needs (the slowest takes well under a second), far less than a hang.
 CALL_LIMIT = 20.0

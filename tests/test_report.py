@@ -20,6 +20,8 @@ from twip_fmu.report.animate import animate
 from twip_fmu.simulate.closed_loop import CLOSED_LOOP_DIR, load_closed_loop, run_closed_loop
 from twip_fmu.simulate.scenario import SCENARIO_DIR, load_scenario, run_scenario
 
+pytestmark = pytest.mark.slow
+
 #: Debian's browser; another Chromium build may be named by this variable.
 CHROMIUM = os.environ.get("TWIP_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 

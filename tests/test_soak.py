@@ -6,9 +6,12 @@ import multiprocessing
 import threading
 from pathlib import Path
 
+import pytest
 from harness import VR
 
 from twip_fmu.simulate.soak import cycles, exact_yaw, soak
+
+pytestmark = pytest.mark.slow
 
 
 def test_soak_keeps_memory_flat_and_matches_the_closed_form(unzipped: Path) -> None:
