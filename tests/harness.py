@@ -1,4 +1,9 @@
-"""A test harness: one FMU instance through fmpy's low-level API, recording its log messages."""
+"""The tests' harness: one FMU instance through fmpy's low-level API, recording its log messages.
+
+``Logged`` is the one wrapper the test files share (the plant's ``Harness`` here, the native
+FMU's in tests/test_native.py, the controller's in tests/test_cosim.py add their own reads and
+writes); the library's own wrapper for masters is ``twip_fmu.simulate.cosim.instantiate``.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +12,7 @@ from pathlib import Path
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (
+    FMU2Model,
     FMU2Slave,
     defaultCallbacks,
     fmi2CallbackFunctions,
@@ -19,10 +25,12 @@ VR = VALUE_REFERENCE
 FMI2_OK, FMI2_DISCARD, FMI2_ERROR = 0, 2, 3
 
 
-class Harness:
-    """One FMU instance through fmpy's low-level API, recording its log messages."""
+class Logged:
+    """An instance of the FMU unzipped in ``unzipped`` (Co-Simulation, or with ``kind="ME"``
+    Model Exchange), its log messages kept in ``messages``."""
 
-    def __init__(self, unzipped: Path, name: str = "harness") -> None:
+    def __init__(self, unzipped: Path, name: str = "harness", kind: str = "CS",
+                 logging: bool = True) -> None:
         md = read_model_description(str(unzipped))
         self.messages: list[tuple[int, str]] = []
 
@@ -35,12 +43,14 @@ class Harness:
         # FMI 2.0 makes the memory callbacks mandatory (the native FMU uses them).
         self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
         self.callbacks.freeMemory = defaultCallbacks.freeMemory
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzipped),
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
+        interface = md.coSimulation if kind == "CS" else md.modelExchange
+        cls = FMU2Slave if kind == "CS" else FMU2Model
+        self.fmu = cls(guid=md.guid, unzipDirectory=str(unzipped),
+                       modelIdentifier=interface.modelIdentifier, instanceName=name)
+        self.fmu.instantiate(callbacks=self.callbacks, loggingOn=logging)
 
-    def initialize(self) -> None:
-        self.fmu.setupExperiment(startTime=0.0)
+    def initialize(self, tolerance: float | None = None) -> None:
+        self.fmu.setupExperiment(tolerance=tolerance, startTime=0.0)
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
 
@@ -58,6 +68,10 @@ class Harness:
         except FMICallException as error:
             return int(error.status)
         return FMI2_OK
+
+
+class Harness(Logged):
+    """A plant instance, read by variable name."""
 
     def get(self, name: str) -> float:
         return self.fmu.getReal([VR[name]])[0]

@@ -15,9 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
-from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
 from fmpy.validation import validate_fmu
+from harness import Logged
 
 from twip_fmu.build.fmu import bundled_files
 from twip_fmu.control.lqr import design_lqr, settling_time
@@ -110,22 +109,8 @@ def test_bundled_packages_run_on_the_standard_library_only() -> None:
                     f"{path.name} imports {name}"
 
 
-class Harness:
-    """One controller instance through fmpy's low-level API, recording its log messages."""
-
-    def __init__(self, unzipped: Path) -> None:
-        md = read_model_description(str(unzipped))
-        self.messages: list[tuple[int, str]] = []
-
-        def log(_env: object, _name: bytes, status: int, _cat: bytes, message: bytes) -> None:
-            self.messages.append((status, message.decode()))
-
-        self._logger = fmi2CallbackLoggerTYPE(log)  # kept alive: C holds a pointer to it
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = self._logger
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzipped),
-                             modelIdentifier="TWIP_LQR", instanceName="harness")
-        self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
+class Harness(Logged):
+    """One controller instance, read and written by name."""
 
     def initialize(self, **inputs: float) -> None:
         self.fmu.setupExperiment(startTime=0.0)
@@ -139,16 +124,6 @@ class Harness:
 
     def get(self, *names: str) -> list[float]:
         return self.fmu.getReal([VR[n] for n in names])
-
-    def errors(self) -> list[str]:
-        return [m for status, m in self.messages if status == FMI2_ERROR]
-
-    def step_status(self, t: float, h: float) -> int:
-        try:
-            self.fmu.doStep(t, h)
-        except FMICallException as error:
-            return int(error.status)
-        return 0
 
 
 @pytest.fixture

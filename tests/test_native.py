@@ -34,15 +34,8 @@ import pytest
 from conftest import SANITIZED
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (
-    FMU2Model,
-    FMU2Slave,
-    defaultCallbacks,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-)
 from fmpy.validation import validate_fmu
-from harness import Harness
+from harness import Harness, Logged
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -312,35 +305,12 @@ def test_compiles_from_sources_with_fmpy(native_fmu: Path, tmp_path: Path) -> No
 # -- the equations -------------------------------------------------------------------------
 
 
-class Native:
-    """One native instance through fmpy's low-level API, recording its log messages."""
+class Native(Logged):
+    """One native instance (Co-Simulation or Model Exchange), read and written by name."""
 
     def __init__(self, unzipped: Path, kind: str = "CS", logging: bool = True,
                  name: str = "native") -> None:
-        md = read_model_description(str(unzipped))
-        self.messages: list[tuple[int, str]] = []
-
-        def log(_env: object, _name: bytes, status: int, _cat: bytes, message: bytes) -> None:
-            self.messages.append((status, message.decode()))
-
-        self._logger = fmi2CallbackLoggerTYPE(log)  # kept alive: C holds a pointer to it
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = self._logger
-        # A native FMU allocates through the host (pythonfmu's does not): fmpy's calloc/free.
-        self.callbacks.allocateMemory = defaultCallbacks.allocateMemory
-        self.callbacks.freeMemory = defaultCallbacks.freeMemory
-        cls = FMU2Slave if kind == "CS" else FMU2Model
-        self.fmu = cls(guid=md.guid, unzipDirectory=str(unzipped),
-                       modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(callbacks=self.callbacks, loggingOn=logging)
-
-    def initialize(self, tolerance: float | None = None) -> None:
-        self.fmu.setupExperiment(tolerance=tolerance, startTime=0.0)
-        self.fmu.enterInitializationMode()
-        self.fmu.exitInitializationMode()
-
-    def errors(self) -> list[str]:
-        return [m for status, m in self.messages if status == FMI2_ERROR]
+        super().__init__(unzipped, name, kind, logging)
 
     def get(self, name: str) -> float:
         return float(self.fmu.getReal([VR[name]])[0])
