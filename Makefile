@@ -40,21 +40,37 @@ dist/TWIP_LQR.fmu: $(RUN_STAMP) $(SOURCES)
 	$(BIN)/twip-fmu build-controller -o $@
 
 dist/TWIP.ssp: dist/TWIP.fmu
-	$(BIN)/python -m twip_fmu.build.ssp --fmu dist/TWIP.fmu -o $@
+	$(BIN)/twip-fmu ssp --fmu dist/TWIP.fmu -o $@
 
 dist/TWIP_closed_loop.ssp: dist/TWIP.fmu dist/TWIP_LQR.fmu
-	$(BIN)/python -m twip_fmu.build.ssp --fmu dist/TWIP.fmu --controller dist/TWIP_LQR.fmu -o $@
+	$(BIN)/twip-fmu ssp --fmu dist/TWIP.fmu --controller dist/TWIP_LQR.fmu -o $@
 
 fmu: $(FMUS)
 
 dist/TWIP_native.fmu: $(RUN_STAMP) $(SOURCES)
 	$(BIN)/python build_fmu.py --native -o $@
 
-native: dist/TWIP_native.fmu
+dist/TWIP_fmi3.fmu: $(RUN_STAMP) $(SOURCES)
+	$(BIN)/python build_fmu.py --native --fmi 3 -o $@
 
+dist/TWIP_LQR_native.fmu: $(RUN_STAMP) $(SOURCES)
+	$(BIN)/python -m twip_fmu.build.native.controller -o $@
+
+# The closed loop from native FMUs only: runs in hosts with no Python at all.
+dist/TWIP_closed_loop_native.ssp: dist/TWIP_native.fmu dist/TWIP_LQR_native.fmu
+	$(BIN)/twip-fmu ssp --fmu dist/TWIP_native.fmu --controller dist/TWIP_LQR_native.fmu -o $@
+
+# The native FMUs need a C compiler (gcc); make run builds only the Python ones.
+native: dist/TWIP_native.fmu dist/TWIP_fmi3.fmu dist/TWIP_LQR_native.fmu dist/TWIP_closed_loop_native.ssp
+
+# The scenarios and closed loops, the animations of the tilt test and the drive-and-turn, and
+# out/index.html, one page over all of it.
 run: fmu
 	$(BIN)/twip-fmu run-all --out out
 	$(BIN)/twip-fmu closed-loop scenarios/closed_loop --out out/closed_loop
+	$(BIN)/twip-fmu animate out/positive_tilt.csv -o out/positive_tilt.gif
+	$(BIN)/twip-fmu animate out/closed_loop/drive_and_turn.csv -o out/closed_loop/drive_and_turn.gif
+	$(BIN)/twip-fmu report out
 
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check .

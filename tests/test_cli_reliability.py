@@ -96,7 +96,7 @@ def test_a_failure_while_writing_leaves_no_file(fmu_path: Path, tmp_path: Path,
 def test_outputs_appear_complete_under_their_names(fmu_path: Path, tmp_path: Path) -> None:
     path = _scenario(tmp_path, "", "short.toml")
     result = scenario.run_scenario(load_scenario(path), fmu=fmu_path, out_dir=tmp_path / "o")
-    assert _files(tmp_path / "o") == ["short.csv", "short.png"]
+    assert _files(tmp_path / "o") == ["short.csv", "short.json", "short.png"]
     assert result.png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

@@ -296,8 +296,8 @@ def test_documentation_is_inside_the_fmu(fmu_path: Path) -> None:
         page = z.read("documentation/index.html").decode()
         md = ET.fromstring(z.read("modelDescription.xml"))
     for var in VARIABLES:
-        assert f"<td>{var.name}</td>" in page
-    assert "Importing this FMU" in page and "LD_PRELOAD" in page
+        assert f">{var.name}<" in page
+    assert "Importing the TWIP FMUs" in page and "TWIP_FMU_LIBPYTHON" in page
     assert md.get("fmiVersion") == "2.0"
 
 

@@ -31,7 +31,6 @@ from twip_fmu.simulate.importers import (
     Result,
     Run,
     ecos_executable,
-    host_python_environment,
     printed_like_ecos,
     run_ecos,
     run_ecos_cli,
@@ -268,21 +267,18 @@ def test_a_rejected_value_stops_libcosim_and_freezes_the_plant_in_ecos(fmu_path:
 # -- the Ecos runner without a Python of its own --------------------------------------------
 
 
-def test_ecos_runner_has_no_python_and_needs_libpython_preloaded(fmu_path: Path,
-                                                                 tmp_path: Path) -> None:
+def test_ecos_runner_has_no_python_and_the_fmu_brings_its_own(fmu_path: Path,
+                                                              tmp_path: Path) -> None:
+    """The runner links no libpython; the FMU's shim (twip_fmu/build/shim.py) loads one, so
+    nothing needs to be preloaded (before the shim, the runner died here)."""
     exe = ecos_executable()
     linked = subprocess.run(["ldd", str(exe)], capture_output=True, text=True, check=True)
     assert "libpython" not in linked.stdout
-    env = host_python_environment()
-    assert Path(env["LD_PRELOAD"].split()[0]).name.startswith("libpython3")
-    assert env["PYTHONHOME"] == sys.base_prefix
-    # Without the preload the pythonfmu binary has no Python C API to call: the runner dies.
-    del env["LD_PRELOAD"]
-    env["TMPDIR"] = str(tmp_path)
+    env = {"PATH": "/usr/bin:/bin", "TMPDIR": str(tmp_path)}
     done = subprocess.run([str(exe), "simulate", "--path", str(fmu_path), "--stepSize", "0.001",
                            "--stopTime", "0.0105", "--noCsv"], cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=60, check=False)
-    assert done.returncode != 0
+    assert done.returncode == 0, done.stdout + done.stderr
 
 
 # -- fmu-manipulation-toolbox ---------------------------------------------------------------

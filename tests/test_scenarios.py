@@ -67,6 +67,9 @@ def test_scenario_writes_csv_and_png(shipped: dict[str, ScenarioResult], name: s
     assert r.png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and r.png.stat().st_size > 10_000
     summary = r.summary()
     assert summary.startswith(f"{name}: ") and str(r.csv) in summary and str(r.png) in summary
+    assert r.json is not None and r.json.name == f"{name}.json" and str(r.json) in summary
+    # The shipped scenarios run the paper's robot, whatever the FMU's build values.
+    assert "  robot: Table 1" in summary.splitlines()
 
 
 @pytest.mark.parametrize("name, phi0", [("positive_tilt", 1e-4), ("negative_tilt", -1e-4)])
@@ -225,7 +228,8 @@ def test_run_all_reports_where_the_files_went(
     assert text.index("positive_tilt:") < text.index("negative_tilt:")  # the paper's order
     assert f"plots and CSV files are in {out.resolve()}/" in text
     assert sorted(p.name for p in out.iterdir()) == [
-        "negative_tilt.csv", "negative_tilt.png", "positive_tilt.csv", "positive_tilt.png"]
+        f"{name}.{suffix}" for name in ("negative_tilt", "positive_tilt")
+        for suffix in ("csv", "json", "png")]
 
 
 def test_cli_ssv_write_and_build_delegate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -295,7 +299,7 @@ def _write(tmp_path: Path, text: str) -> Path:
     ('[inputs]\ntau_L = { shape = "pulse", start = 0.1 }\n', "missing duration, amplitude"),
     ('[inputs]\ntau_L = { shape = "saw" }\n', "shape 'saw' is not one of"),
     ("[inputs]\ntable = [[0.1, 1.0, 1.0]]\n", "times must start at 0"),
-    ('paper = ["Kane"]\n', "reports no Kane result for an initial tilt of None"),
+    ('paper = ["Simulink"]\n', "paper: unknown ['Simulink']; valid: Kane, Lagrange"),
     ('compare = ["simulink"]\n', "unknown ['simulink']"),
 ])
 def test_bad_scenarios_are_rejected_with_the_reason(tmp_path: Path, text: str,

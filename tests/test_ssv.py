@@ -24,6 +24,7 @@ from twip_fmu.io.ssv import (
     SSV_NS,
     SsvError,
     parameters_from_values,
+    read_parameter_file,
     read_ssv,
     write_ssv,
 )
@@ -218,6 +219,43 @@ def test_decimal_prefixes_convert_exactly(tmp_path: Path) -> None:
 def test_value_without_unit_is_in_the_table_unit(tmp_path: Path) -> None:
     path = write(tmp_path, ssv_text(real("phi", "0.1") + real("m_B", "20")))
     assert read_ssv(path) == {"phi": 0.1, "m_B": 20.0}
+
+
+def test_a_value_without_unit_is_warned_about_with_the_assumed_unit(tmp_path: Path) -> None:
+    """m_B = 20000 meant in grams is 20 t read in kg: still read (SSP's rule), but not silently."""
+    path = write(tmp_path, ssv_text(real("m_B", "20000") + real("d", "0.3", "m")))
+    read = read_parameter_file(path)
+    assert read.values == {"m_B": 20000.0, "d": 0.3} == read_ssv(path)
+    (warning,) = read.warnings  # d has its unit: no warning for it
+    assert "'m_B'" in warning and "no unit" in warning and "read as 20000 kg" in warning
+    assert 'unit="kg"' in warning and "g" in warning  # how to say so, and the alternative
+    assert read.warning_lines() == [f"warning: {path}: {warning}"]
+
+
+def test_every_unit_less_value_is_warned_about(tmp_path: Path) -> None:
+    """Every settable variable has a unit, so every value given without one is named."""
+    names = [v.name for v in PARAMETERS]
+    text = ssv_text("".join(real(n, repr(float(BY_NAME[n].start))) for n in names))
+    warnings = read_parameter_file(write(tmp_path, text)).warnings
+    assert [w.split("'")[1] for w in warnings] == names
+    assert all(f"read as {float(BY_NAME[n].start)!r} {BY_NAME[n].unit}" in w
+               for n, w in zip(names, warnings, strict=True))
+
+
+@pytest.mark.parametrize("name", [v.name for v in INPUTS])
+def test_an_input_set_in_a_file_is_warned_about(tmp_path: Path, name: str) -> None:
+    read = read_parameter_file(write(tmp_path, ssv_text(real(name, "1", "N.m"))))
+    assert read.values == {name: 1.0}
+    (warning,) = read.warnings
+    assert f"{name} is an input" in warning and "[inputs]" in warning
+    # A zero start is what the FMU has anyway: nothing to warn about.
+    zero = write(tmp_path, ssv_text(real(name, "0", "N.m")), "zero.ssv")
+    assert read_parameter_file(zero).warnings == ()
+
+
+@pytest.mark.parametrize("file_name", ["table1.ssv", "heavy_payload.ssv", "table1_g_mm.ssv"])
+def test_shipped_files_have_no_warnings(file_name: str) -> None:
+    assert read_parameter_file(PARAMS_DIR / file_name).warnings == ()
 
 
 def test_units_defined_in_the_file_convert(tmp_path: Path) -> None:

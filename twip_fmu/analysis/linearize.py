@@ -276,7 +276,7 @@ def parameters_from(values: Mapping[str, float], base: Parameters = TABLE1) -> P
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``linearize [--params FILE.ssv] [--out FILE.json|FILE.npz]``."""
     parser = subparsers.add_parser(
-        "linearize", help="print (and write) the linear model about the upright equilibrium",
+        "linearize",
         description="Linearise the Kane-derived equations about the upright equilibrium and "
                     "print A, B (C = I, D = 0) of the full, pitch and yaw models.",
     )
@@ -291,7 +291,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    from twip_fmu.io.ssv import SsvError, read_ssv
+    from twip_fmu.io.ssv import SsvError, read_params_option
 
     if args.out is not None and args.out.suffix not in FORMATS:
         print(f"twip-fmu: error: --out {args.out}: use a {' or '.join(FORMATS)} file",
@@ -300,7 +300,7 @@ def run(args: argparse.Namespace) -> int:
     params = TABLE1
     if args.params is not None:
         try:
-            params = parameters_from(read_ssv(args.params))
+            params = parameters_from(read_params_option(args.params))
         except (SsvError, OSError) as error:
             print(f"twip-fmu: error: {error}", file=sys.stderr)
             return 2

@@ -89,6 +89,7 @@ def build_fmu(
     variables: Sequence[Variable] = VARIABLES,
     slave_module: str = "fmu.plant",
     documentation: str | None = None,
+    shim: bool | None = None,
 ) -> Path:
     """Write the FMU to ``output``; ``starts`` replace start values in the XML and in the slave.
 
@@ -97,8 +98,12 @@ def build_fmu(
     variable table, the modules of ``twip_fmu`` it bundles and the module of its slave class;
     its slave must register ``variables`` in order and read ``start_values.json`` the same way;
     ``documentation`` is the HTML of its ``documentation/index.html`` (default: the plant's).
+    ``shim``: put ``twip_fmu.build.shim``'s C shim in front of pythonfmu's Linux binary, so that
+    hosts with no Python load the FMU (``None``: when gcc and a shared libpython are here).
     """
     from pythonfmu import FmuBuilder
+
+    from twip_fmu.build.shim import add_shim, shim_problem
 
     starts = validated_starts(starts or {}, variables)
     output = Path(output)
@@ -135,6 +140,8 @@ def build_fmu(
                 canSerializeFMUstate=True,
             )
         )
+        if shim or (shim is None and shim_problem() is None):
+            add_shim(raw, slave_class)
         _rewrite_model_description(raw, output, starts, experiment, variables)
     return output
 
@@ -198,31 +205,48 @@ def check_output_file(path: Path, what: str = "FMU") -> str | None:
     return None
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="build_fmu.py", description=__doc__)
-    parser.add_argument("-o", "--output", type=Path, default=DEFAULT_OUTPUT,
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``build_fmu.py`` (``twip-fmu build`` declares the same ones)."""
+    parser.add_argument("-o", "--out", type=Path, default=None, metavar="FILE.fmu",
                         help=f"FMU to write (default {DEFAULT_OUTPUT})")
+    parser.add_argument("--output", type=Path, dest="out", help=argparse.SUPPRESS)
     parser.add_argument("--params", type=Path, metavar="FILE.ssv",
                         help="SSP parameter set whose values become the FMU's start values")
-    args = parser.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="build_fmu.py", description=__doc__)
+    add_arguments(parser)
+    status = run(parser.parse_args(argv))
+    if status != 0:
+        # A script's convention, as argparse's own errors: the status leaves as SystemExit.
+        raise SystemExit(status)
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the FMU and its SSP package from parsed options (``out``, ``params``); a user
+    error prints one message and returns 2 before anything is written."""
+    from twip_fmu.io.console import fail
+
     starts: dict[str, float] = {}
     if args.params is not None:
-        from twip_fmu.io.ssv import SsvError, read_ssv
+        from twip_fmu.io.ssv import SsvError, read_params_option
 
         try:
-            starts = read_ssv(args.params)
+            starts = read_params_option(args.params)
         except SsvError as error:
-            parser.exit(2, f"error: {error}\n")
+            return fail(str(error))
         except IsADirectoryError:
-            parser.exit(2, f"error: --params {args.params}: is a folder; give a .ssv file\n")
+            return fail(f"--params {args.params}: is a folder; give a .ssv file")
         except OSError as error:
-            parser.exit(2, f"error: --params {args.params}: cannot read it "
-                           f"({error.strerror}); give an existing .ssv file\n")
-    output = Path(args.output)
+            return fail(f"--params {args.params}: cannot read it ({error.strerror}); give an "
+                        "existing .ssv file")
+    output = Path(args.out) if args.out is not None else DEFAULT_OUTPUT
     ssp_output = output.with_suffix(".ssp")
     for target, what in ((output, "FMU"), (ssp_output, "SSP package")):
         if (why := check_output_file(target, what)) is not None:
-            parser.exit(2, f"error: -o: {why}\n")
+            return fail(f"-o: {why}")
     try:
         path = build_fmu(output, starts)
         print(f"wrote {path}")
@@ -231,6 +255,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         # The SSP package binds the same parameter file (Table 1 when none is given).
         ssp = build_ssp(path, ssp_output, args.params)
     except OSError as error:
-        parser.exit(2, f"error: -o {output}: {error.strerror} ({error.filename})\n")
+        return fail(f"-o {output}: {error.strerror} ({error.filename})")
     print(f"wrote {ssp}")
     return 0

@@ -360,37 +360,50 @@ def build_closed_loop_ssp(
     return out
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
-        prog="python -m twip_fmu.build.ssp",
-        description="Write the plant's SSP 1.0 package, or with --controller the closed loop's.")
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``twip-fmu ssp`` (and of ``python -m twip_fmu.build.ssp``)."""
     parser.add_argument("--fmu", type=Path, default=DEFAULT_FMU,
                         help=f"the plant FMU to package (default {DEFAULT_FMU})")
     parser.add_argument("--controller", type=Path, metavar="FMU",
                         help="package the closed loop with this controller FMU (the one "
                              "`twip-fmu build-controller` writes); its gains are its start "
                              "values")
-    parser.add_argument("-o", "--output", type=Path,
+    parser.add_argument("-o", "--out", type=Path, metavar="FILE.ssp",
                         help=f"SSP file to write (default {DEFAULT_OUTPUT}, with --controller "
                              f"{DEFAULT_CLOSED_LOOP_OUTPUT})")
+    parser.add_argument("--output", type=Path, dest="out", help=argparse.SUPPRESS)
     parser.add_argument("--params", type=Path, metavar="FILE.ssv",
                         help="parameter set to bind to the plant (default: Table 1)")
-    args = parser.parse_args(argv)
-    for fmu, how in ((args.fmu, "python build_fmu.py"),
+    parser.set_defaults(run=run)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m twip_fmu.build.ssp",
+        description="Write the plant's SSP 1.0 package, or with --controller the closed loop's.")
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Write the SSP package from parsed options; a user error prints one message, returns 2."""
+    from twip_fmu.io.console import fail
+
+    for fmu, how in ((args.fmu, "twip-fmu build"),
                      (args.controller, "twip-fmu build-controller")):
         if fmu is not None and not fmu.is_file():
-            parser.exit(2, f"error: {fmu} not found (build it with `{how}`)\n")
+            return fail(f"{fmu}: no such FMU; build it first with `{how} -o {fmu}`")
     try:
         if args.controller is None:
-            path = build_ssp(args.fmu, args.output or DEFAULT_OUTPUT, args.params)
+            path = build_ssp(args.fmu, args.out or DEFAULT_OUTPUT, args.params)
         else:
             path = build_closed_loop_ssp(args.fmu, args.controller,
-                                         args.output or DEFAULT_CLOSED_LOOP_OUTPUT, args.params)
+                                         args.out or DEFAULT_CLOSED_LOOP_OUTPUT, args.params)
     except SsvError as error:
-        parser.exit(2, f"error: {error}\n")
+        return fail(str(error))
     except OSError as error:
-        parser.exit(2, f"error: {error.filename}: {error.strerror}; give readable inputs and a "
-                       "writable output file\n")
+        return fail(f"{error.filename}: {error.strerror}; give readable inputs and a writable "
+                    "output file")
     print(f"wrote {path}")
     return 0
 

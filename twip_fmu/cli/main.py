@@ -1,18 +1,10 @@
-"""``twip-fmu``: build the FMU, run scenarios, write parameter files.
+"""``twip-fmu``: build the FMUs, run scenarios, sweeps and the closed loop, write parameter files.
 
-    twip-fmu build [--params FILE.ssv] [-o dist/TWIP.fmu]
-    twip-fmu simulate SCENARIO.toml [--fmu dist/TWIP.fmu] [--params FILE.ssv] [--out out/]
-    twip-fmu run-all [--fmu dist/TWIP.fmu] [--params FILE.ssv] [--out out/] [--scenarios DIR]
-    twip-fmu ssv-write OUT.ssv
-    twip-fmu linearize [--params FILE.ssv] [--out FILE.json|FILE.npz]
-    twip-fmu build-controller [-o dist/TWIP_LQR.fmu] [--params FILE.ssv] [--mode] [--tau-max]
-    twip-fmu closed-loop [SCENARIO.toml|DIR ...] [--plant] [--controller] [--out] [--show]
-    twip-fmu recovery-limit [...]
-    twip-fmu sweep SPEC.toml [--fmu dist/TWIP.fmu] [--scheduler tcp://HOST:PORT] [--workers N]
-                   [--out out/] [--no-progress]
-
-Every subcommand is a thin layer over a library function (``build.main``,
-``scenario.run_scenario``, ``ssv.write_ssv``). Exit statuses:
+Every command is a thin layer over a library function and takes the same options for the same
+things: ``--fmu`` (the plant FMU to run; ``--plant`` is an old spelling), ``--controller`` (the
+LQR controller FMU), ``--params FILE.ssv`` (an SSP parameter set), ``--out`` (where results go;
+for a build, the file to write, also ``-o``). ``twip-fmu COMMAND --help`` lists a command's
+options. Exit statuses:
 
 * 0: done.
 * 2: a user error (a bad scenario or parameter file, an output that cannot be written, a run the
@@ -21,69 +13,86 @@ Every subcommand is a thin layer over a library function (``build.main``,
   temporary name and renamed when complete, so an error leaves no partial FMU, CSV or PNG.
 * 130: interrupted (Ctrl-C, SIGINT): one line on stderr, no traceback; temporary folders (the
   unzipped FMUs) and partial outputs are removed on the way out.
+
+``twip-fmu --help`` and ``--version`` import no command module: the commands' modules (which
+load numpy, scipy, sympy, fmpy, dask, matplotlib) are imported only for the command that runs,
+so the listing below is the one place each command's one-line summary is written.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 from collections.abc import Sequence
-from pathlib import Path
+from dataclasses import dataclass
 
-from twip_fmu.build.fmu import DEFAULT_OUTPUT
-from twip_fmu.io.console import fail, run_command
-from twip_fmu.io.files import ScenarioError
-from twip_fmu.simulate.scenario import DEFAULT_FMU, DEFAULT_OUT, SCENARIO_DIR
+from twip_fmu import __version__
+from twip_fmu.cli.commands import report_option
+from twip_fmu.io.console import run_command
 
-_TABLE1_COMMENT = (
-    "The paper's Table 1 (Muhammad et al., CIMSim 2011), all parameters in the units of the FMU, "
-    "written by twip-fmu ssv-write from the variable table."
+
+@dataclass(frozen=True)
+class _Command:
+    name: str
+    summary: str
+    #: ``module:function``; the function takes the ``add_subparsers`` object and registers the
+    #: command (and any other command of the same function) with its options and a ``run``.
+    register: str
+
+
+_CLI = "twip_fmu.cli.commands"
+COMMANDS: tuple[_Command, ...] = (
+    _Command("build", "build the plant FMU (Python, or the C FMU with --native) and its SSP "
+             "package", f"{_CLI}:add_build"),
+    _Command("build-controller", "design the LQR controller and build its FMU",
+             "twip_fmu.build.controller:add_parser"),
+    _Command("ssp", "package FMUs as SSP 1.0: the plant with a parameter set, or the closed loop",
+             f"{_CLI}:add_ssp"),
+    _Command("simulate", "run one scenario file on the plant FMU", f"{_CLI}:add_simulate"),
+    _Command("run-all", "run every scenario file of a folder (default: the shipped examples)",
+             f"{_CLI}:add_run_all"),
+    _Command("closed-loop", "co-simulate the plant and controller FMUs on closed-loop scenarios",
+             "twip_fmu.simulate.closed_loop:add_parser"),
+    _Command("recovery-limit", "the largest initial tilt the LQR design recovers from",
+             "twip_fmu.simulate.closed_loop:add_parser"),
+    _Command("sweep", "run a parameter sweep or Monte Carlo spec on Dask",
+             "twip_fmu.sweep.cli:add_parser"),
+    _Command("linearize", "print (and write) the linear model about the upright equilibrium",
+             "twip_fmu.analysis.linearize:add_parser"),
+    _Command("ssv-write", "write an SSP parameter file (.ssv) from Table 1, a file and --set "
+             "values", f"{_CLI}:add_ssv_write"),
+    _Command("examples", "copy the shipped scenarios, sweeps and parameter files to a folder",
+             f"{_CLI}:add_examples"),
+    _Command("animate", "animate a result CSV (GIF, MP4 or a PNG still)", f"{_CLI}:add_animate"),
+    _Command("report", "write one self-contained HTML page over an output folder",
+             f"{_CLI}:add_report"),
 )
 
 
-def _parser() -> argparse.ArgumentParser:
+#: The commands that take ``--report`` (their ``--out`` is a folder of results).
+REPORTING = ("simulate", "closed-loop", "sweep")
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``twip-fmu`` parser; only ``command``'s module is imported and registers its options
+    (with ``None``, or a name that is no command, every command is a bare entry of the list)."""
     parser = argparse.ArgumentParser(
         prog="twip-fmu",
-        description="Build the TWIP FMU, run scenarios on it with fmpy, write SSP parameter sets.",
+        description="Build the TWIP FMUs (Python, native C, LQR controller, SSP packages), run "
+                    "scenarios, closed loops and sweeps on them, write SSP parameter files.",
+        epilog="`twip-fmu COMMAND --help` lists a command's options.",
     )
-    sub = parser.add_subparsers(dest="command", required=True)
-
-    build = sub.add_parser("build", help="build the FMU")
-    build.add_argument("-o", "--output", type=Path, default=DEFAULT_OUTPUT,
-                       help=f"FMU to write (default {DEFAULT_OUTPUT})")
-    build.add_argument("--params", type=Path, metavar="FILE.ssv",
-                       help="SSP parameter set whose values become the FMU's start values")
-
-    def run_options(p: argparse.ArgumentParser) -> None:
-        p.add_argument("--fmu", type=Path, default=DEFAULT_FMU,
-                       help=f"FMU to run (default {DEFAULT_FMU})")
-        p.add_argument("--params", type=Path, metavar="FILE.ssv",
-                       help="SSP parameter set applied as start values, over the scenario's")
-        p.add_argument("--out", type=Path, default=DEFAULT_OUT,
-                       help=f"folder for the CSV and PNG files (default {DEFAULT_OUT}/)")
-
-    simulate = sub.add_parser("simulate", help="run one scenario file")
-    simulate.add_argument("scenario", type=Path, metavar="SCENARIO.toml")
-    run_options(simulate)
-    simulate.add_argument("--show", action="store_true", help="also open the plot in a window")
-
-    run_all = sub.add_parser("run-all", help="run every shipped scenario")
-    run_options(run_all)
-    run_all.add_argument("--scenarios", type=Path, default=SCENARIO_DIR, metavar="DIR",
-                         help=f"folder of scenario files (default {SCENARIO_DIR})")
-
-    ssv_write = sub.add_parser("ssv-write", help="write the paper's Table 1 as an SSP .ssv file")
-    ssv_write.add_argument("output", type=Path, metavar="OUT.ssv")
-
-    # Subcommands that live with their library code: each registers itself with a `run`.
-    from twip_fmu.analysis import linearize
-    from twip_fmu.build import controller
-    from twip_fmu.simulate import closed_loop
-    from twip_fmu.sweep import cli as sweep
-
-    linearize.add_parser(sub)
-    controller.add_parser(sub)
-    closed_loop.add_parser(sub)
-    sweep.add_parser(sub)
+    parser.add_argument("--version", action="version", version=f"twip-fmu {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    selected = next((c.register for c in COMMANDS if c.name == command), None)
+    if selected is not None:
+        module, function = selected.split(":")
+        getattr(importlib.import_module(module), function)(sub)
+    for c in COMMANDS:
+        if c.register != selected:
+            sub.add_parser(c.name, help=c.summary)
+        elif c.name in REPORTING:
+            report_option(sub.choices[c.name])
     return parser
 
 
@@ -93,81 +102,19 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    args = _parser().parse_args(argv)
-    if hasattr(args, "run"):
-        return int(args.run(args))
-    if args.command == "build":
-        from twip_fmu.build.fmu import main as build_main
+    import sys
 
-        forwarded = ["-o", str(args.output)]
-        if args.params is not None:
-            forwarded += ["--params", str(args.params)]
-        return build_main(forwarded)
-    if args.command == "ssv-write":
-        from twip_fmu.io.ssv import write_ssv
-        from twip_fmu.model.variables import PARAMETERS
+    arguments = list(sys.argv[1:] if argv is None else argv)
+    # The command is the first word; before it only --help and --version, which need no module.
+    command = arguments[0] if arguments and not arguments[0].startswith("-") else None
+    args = build_parser(command).parse_args(arguments)
+    status = int(args.run(args))
+    if status == 0 and getattr(args, "report", False):
+        # Here, not in the commands: the report layer sits above simulate and sweep.
+        from twip_fmu.cli.commands import write_report
 
-        try:
-            write_ssv(args.output, {v.name: float(v.start) for v in PARAMETERS},
-                      name="table1", comment=_TABLE1_COMMENT)
-        except OSError as error:
-            return _fail(f"{args.output}: cannot write it ({error.strerror}); give a file path "
-                         "in a folder you can write to")
-        print(f"wrote {args.output}")
-        return 0
-    return _run(args)
-
-
-def _run(args: argparse.Namespace) -> int:
-    from twip_fmu.io.files import ScenarioRunError, check_outputs
-    from twip_fmu.io.ssv import SsvError, read_ssv
-    from twip_fmu.simulate.scenario import load_scenario, run_scenario, scenario_files
-
-    if args.command == "simulate":
-        files = [args.scenario]
-    else:
-        if not args.scenarios.is_dir():
-            return _fail(f"--scenarios {args.scenarios}: not a folder; give a folder of "
-                         "scenario files (*.toml)")
-        files = scenario_files(args.scenarios)
-        if not files:
-            return _fail(f"no scenario files (*.toml) in {args.scenarios}")
-    # Everything is read and checked before the first run, so a bad file leaves no output.
-    try:
-        params = read_ssv(args.params) if args.params is not None else None
-        scenarios = [load_scenario(f) for f in files]
-        check_outputs(args.out, [s.name for s in scenarios])
-    except (ScenarioError, SsvError) as error:
-        return _fail(str(error))
-    except OSError as error:
-        return _fail(_os_error(error))
-    if not args.fmu.is_file():
-        return _fail(f"{args.fmu}: no such FMU; build it first with `twip-fmu build -o {args.fmu}`")
-    results = []
-    for scenario in scenarios:
-        try:
-            result = run_scenario(scenario, fmu=args.fmu, out_dir=args.out, params=params,
-                                  show=getattr(args, "show", False))
-        except (ScenarioError, ScenarioRunError) as error:
-            return _fail(f"{scenario.source}: {error}")
-        except OSError as error:
-            return _fail(f"{scenario.source}: {_os_error(error)}")
-        print(result.summary(), flush=True)
-        results.append(result)
-    if len(results) > 1:
-        print(f"\n{len(results)} scenarios: plots and CSV files are in {args.out.resolve()}/")
-    return 0
-
-
-def _fail(message: str) -> int:
-    return fail(message)
-
-
-def _os_error(error: OSError) -> str:
-    """``file: reason`` of an OSError, for a file the user named."""
-    what = {IsADirectoryError: "a folder, not a file", FileNotFoundError: "no such file"}
-    reason = what.get(type(error), error.strerror or str(error))
-    return f"{error.filename}: {reason}" if error.filename else reason
+        return write_report(args.out)
+    return status
 
 
 if __name__ == "__main__":

@@ -53,3 +53,22 @@ def fail(message: str) -> int:
     return 2
 
 
+def display_problem() -> str | None:
+    """Why a plot window cannot open here (no display, or a matplotlib backend that draws only
+    to files), or ``None``; asked before a ``--show`` run, which would otherwise end with no
+    window and no word."""
+    import os
+
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                 or os.environ.get("WAYLAND_DISPLAY")):
+        return ("no display (neither DISPLAY nor WAYLAND_DISPLAY is set); drop --show and open "
+                "the PNG the run writes")
+    import matplotlib
+    from matplotlib.backends import BackendFilter, backend_registry
+
+    backend = matplotlib.get_backend()
+    interactive = backend_registry.list_builtin(BackendFilter.INTERACTIVE)
+    if backend.lower() not in {b.lower() for b in interactive}:
+        return (f"matplotlib's backend {backend!r} draws only to files; set MPLBACKEND to an "
+                "interactive one (TkAgg, QtAgg) or drop --show and open the PNG the run writes")
+    return None

@@ -5,9 +5,11 @@ atomically."""
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import os
 import re
+import string
 import tempfile
 import tomllib
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -101,7 +103,7 @@ def check_outputs(out_dir: Path | str, names: Iterable[str]) -> None:
         raise OutputError(f"output folder {out}: cannot write in {existing} ({exc.strerror}); "
                           "give --out a folder you can write to") from None
     for name in names:
-        for target in (out / f"{name}.csv", out / f"{name}.png"):
+        for target in (out / f"{name}.csv", out / f"{name}.png", out / f"{name}.json"):
             if target.is_dir():
                 raise OutputError(f"output file {target} is a folder; remove it or choose "
                                   "another --out")
@@ -140,6 +142,124 @@ def extreme_values(values: Mapping[str, float], limit: int = 3) -> list[str]:
     return [f"{name} = {value!r}" for name, value in ranked[:limit] if ratio((name, value)) > 0]
 
 
+
+
+def relative_file(source: Path, value: object, key: str, what: str) -> Path:
+    """The file ``value`` (key ``key`` of the file ``source``) names, resolved against the folder
+    of ``source`` when relative, so that a copied file finds what sits beside it; a ValueError
+    naming the key, its value and the resolved path if it is not a string or no such file."""
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"{key} must be the path of {what}, relative to this file, not {value!r}")
+    resolved = (source.parent / value).resolve()
+    if not resolved.is_file():
+        why = "is a folder" if resolved.is_dir() else "does not exist"
+        raise ValueError(
+            f"{key} = {value!r}: {resolved} {why}; a relative path is read from the folder of "
+            f"this file ({source.parent.resolve()}): copy {Path(value).name} there too, or give "
+            "an absolute path"
+        )
+    return resolved
+
+
+def title_fields(title: str, valid: Iterable[str]) -> tuple[str, ...]:
+    """The ``{name}`` or ``{name:format}`` fields of a title (values of the run, e.g.
+    ``phi0 = {phi:+g} rad``); a ValueError naming a field that is not in ``valid`` or a title
+    that is not a format string (a literal brace is written ``{{``)."""
+    valid = tuple(valid)
+    try:
+        fields = [f for _, f, _, _ in string.Formatter().parse(title) if f is not None]
+    except ValueError as error:
+        raise ValueError(f"title {title!r}: {error} (a literal brace is written {{{{ or }}}})") \
+            from None
+    unknown = [f for f in fields if f not in valid]
+    if unknown:
+        raise ValueError(f"title: unknown field(s) {unknown} in {{...}}; valid: the start values "
+                         f"and parameters {', '.join(valid)}")
+    return tuple(dict.fromkeys(fields))
+
+
+def format_title(title: str, values: Mapping[str, float]) -> str:
+    """``title`` with its fields (checked by :func:`title_fields`) replaced by ``values``."""
+    try:
+        return title.format_map(values)
+    except (KeyError, ValueError, TypeError) as error:
+        raise ValueError(f"title {title!r}: cannot format it ({error}); a field is a name or "
+                         "name:format, e.g. {phi:+g}") from None
+
+
+def changed_values(values: Mapping[str, float], defaults: Mapping[str, float]) -> dict[str, float]:
+    """The entries of ``values`` that differ from ``defaults`` (a missing default counts as 0)."""
+    return {k: v for k, v in values.items()
+            if not math.isclose(v, defaults.get(k, 0.0), rel_tol=1e-12, abs_tol=0.0)}
+
+
+def with_unit(name: str, value: float) -> str:
+    """``name = value unit`` as a summary prints it."""
+    variable = BY_NAME.get(name)
+    unit = f" {variable.unit}" if variable is not None and variable.unit else ""
+    return f"{name} = {value:g}{unit}"
+
+
+def run_title(template: str, applied: Mapping[str, float], own: Mapping[str, float],
+              overrides: Mapping[str, float]) -> str:
+    """A run's title: ``template`` with the run's values (``applied``) in its fields, and the
+    values ``overrides`` (``--params``) changed from the file's ``own`` ones that the title does
+    not show appended, so that a title never claims a value the run did not use."""
+    shown = set(title_fields(template, applied))
+    title = format_title(template, applied) if shown else template
+    changed = [with_unit(k, float(v)) for k, v in overrides.items()
+               if k in own and k not in shown and changed_values({k: float(v)}, own)]
+    return f"{title} (--params: {', '.join(changed)})" if changed else title
+
+
+def applied_lines(applied: Mapping[str, float], fmu_defaults: Mapping[str, float]) -> list[str]:
+    """The summary's ``robot:`` and ``start:`` lines: the parameters that differ from Table 1
+    and the states that differ from the FMU's defaults (the sidecar JSON has every value)."""
+    from twip_fmu.model.physics import TABLE1
+
+    table = {n: float(getattr(TABLE1, n)) for n in applied if BY_NAME[n].causality == "parameter"}
+    differs = changed_values({n: applied[n] for n in table}, table)
+    robot = ", ".join(f"{with_unit(n, v)} (Table 1: {table[n]:g})" for n, v in differs.items())
+    moved = changed_values({n: v for n, v in applied.items() if n not in table}, fmu_defaults)
+    start = ", ".join(with_unit(n, v) for n, v in moved.items())
+    return [f"  robot: {robot or 'Table 1'}", f"  start: {start or 'the FMU defaults'}"]
+
+
+def file_notes(name: str, source: Path | None, parameter_file: Path | None,
+               warnings: Iterable[str]) -> list[str]:
+    """Notes on a scenario file for its summary: a ``name`` that is not the file's stem (a
+    copy that kept it overwrites the original's outputs) and its parameter file's warnings."""
+    notes = []
+    if source is not None and name != source.stem:
+        notes.append(f"name = {name!r} in {source.name}: the outputs are {name}.*, not "
+                     f"{source.stem}.* (remove the name key to use the file's stem)")
+    if parameter_file is not None:
+        notes += [f"warning: {parameter_file}: {w}" for w in warnings]
+    return notes
+
+
+def write_json(path: Path, record: Mapping[str, Any]) -> None:
+    """``record`` as indented UTF-8 JSON (no NaN: a reader in another language rejects it)."""
+    path.write_text(json.dumps(record, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+
+
+def fmu_identity(fmu: Path, md: Any) -> dict[str, Any]:
+    """What identifies the FMU a run used: its path, SHA-256 and the model description's
+    version fields (``md`` is fmpy's ``ModelDescription``)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with Path(fmu).open("rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return {
+        "path": str(Path(fmu).resolve()),
+        "sha256": digest.hexdigest(),
+        **{key: getattr(md, attribute, None) for key, attribute in (
+            ("model_name", "modelName"), ("fmi_version", "fmiVersion"), ("guid", "guid"),
+            ("version", "version"), ("generation_tool", "generationTool"),
+            ("generation_date", "generationDateAndTime"))},
+    }
 
 
 def problem_report(path: Path, what: str, problems: Sequence[str]) -> str:

@@ -24,7 +24,14 @@ Contract of :func:`read_ssv`:
   then to :data:`BUILTIN_UNITS`, a small set of common names, so hand-written files may omit the
   definitions. A file-defined unit that contradicts the built-in meaning of its name (``mm``
   without ``factor="0.001"``) is an error rather than a silent factor of 1000. A value without a
-  ``unit`` attribute is in the table's unit.
+  ``unit`` attribute is in the table's unit, as SSP says, and is read so; where the variable has
+  a unit, :func:`read_parameter_file` warns, naming the unit assumed (``m_B = 20000`` without a
+  unit is 20000 kg, not 20 kg).
+* An input (``tau_L``, ``tau_R``) may be set, as SSP allows, but only its start value is: an
+  importer that drives the input overrides it from the first step on (``twip-fmu simulate``
+  takes the torques from the scenario's ``[inputs]``), so a value other than 0 is warned about.
+* Warnings never change what is read; they are returned with the values
+  (:class:`ParameterFile`) for the commands to print. :func:`read_ssv` returns the values only.
 * The file is parsed with defusedxml and any DTD is rejected, so entity expansion ("billion
   laughs") and external entities (XXE) never happen: the attack is refused at ``<!DOCTYPE``.
 * All problems of a file are collected and raised together as one :class:`SsvError`; either every
@@ -169,12 +176,32 @@ class SsvError(ValueError):
         super().__init__(f"{self.path}: {count} in SSP parameter file:\n{lines}")
 
 
+@dataclass(frozen=True)
+class ParameterFile:
+    """A read ``.ssv`` file: its values (table units, file order) and what it is warned about
+    (one sentence each, naming the parameter; the path is not repeated in them)."""
+
+    path: Path
+    values: Mapping[str, float]
+    warnings: tuple[str, ...] = ()
+
+    def warning_lines(self) -> list[str]:
+        """``warning: <path>: <warning>`` for each warning, as the commands print them."""
+        return [f"warning: {self.path}: {w}" for w in self.warnings]
+
+
 def read_ssv(path: str | Path) -> dict[str, float]:
     """Read a ``.ssv`` file: ``{variable name: value in the table's unit}``, in file order.
 
     Raises :class:`SsvError` listing every problem if anything in the file is invalid (see the
-    module docstring); ``OSError`` if the file cannot be read.
+    module docstring); ``OSError`` if the file cannot be read. The file's warnings are dropped:
+    a command that reads a file a user gave uses :func:`read_parameter_file` and prints them.
     """
+    return dict(read_parameter_file(path).values)
+
+
+def read_parameter_file(path: str | Path) -> ParameterFile:
+    """:func:`read_ssv` with the file's warnings (a unit-less value, an input set)."""
     with Path(path).open("rb") as file:
         data = file.read(MAX_SSV_BYTES + 1)
     if len(data) > MAX_SSV_BYTES:
@@ -201,7 +228,7 @@ def read_ssv(path: str | Path) -> dict[str, float]:
     values = reader.parameter_set(root)
     if reader.problems:
         raise SsvError(path, reader.problems)
-    return values
+    return ParameterFile(Path(path), values, tuple(reader.warnings))
 
 
 class _Reader:
@@ -209,6 +236,7 @@ class _Reader:
 
     def __init__(self) -> None:
         self.problems: list[str] = []
+        self.warnings: list[str] = []
         #: Entry index of each parameter name's first occurrence, to report duplicates.
         self.seen: dict[str, int] = {}
 
@@ -355,8 +383,17 @@ class _Reader:
             )
             return
         value = self.real(where, variable, typed[0], units)
-        if value is not None:
-            values[name] = value
+        if value is None:
+            return
+        values[name] = value
+        if variable.causality == "input" and value != 0.0:
+            self.warnings.append(
+                f"{where}: {name} is an input; the file sets only its start value "
+                f"({value:g} {variable.unit or ''}), which a simulation that drives the input "
+                "replaces from the first step on (twip-fmu simulate takes the torques from the "
+                "scenario's [inputs]; a build makes it the input's start). Set torques in the "
+                "scenario instead"
+            )
 
     def real(
         self, where: str, variable: Variable, element: ET.Element, units: Mapping[str, Unit]
@@ -395,6 +432,16 @@ class _Reader:
             return None
         target = Unit.of(BASE_UNITS[variable.unit] if variable.unit else {})
         unit_name = element.get("unit")
+        if unit_name is None and variable.unit is not None:
+            # SSP reads a unit-less value in the variable's unit; a value meant in another one
+            # (20000 for 20 kg given in g) would otherwise pass silently if it is in range.
+            others = sorted(n for n, u in BUILTIN_UNITS.items()
+                            if u.exponents == target.exponents and n != variable.unit)
+            self.warnings.append(
+                f"{where}: value {text} has no unit; read as {text} {variable.unit} "
+                f"({variable.name}'s unit). Add unit=\"{variable.unit}\" to say so, or give the "
+                f"unit it is in ({', '.join(others) or 'one defined in ssv:Units'})"
+            )
         if unit_name is None or unit_name == variable.unit:
             unit = target
         elif unit_name in units:
@@ -586,3 +633,14 @@ def parameters_from_values(values: Mapping[str, float], base: Parameters = TABLE
         for key, value in values.items()
         if BY_NAME[key].causality == "parameter"
     })
+
+
+def read_params_option(path: str | Path) -> dict[str, float]:
+    """The values of a command's ``--params FILE.ssv``, its warnings printed to stderr: the one
+    reading of that option for every command that takes it (errors raise :class:`SsvError`)."""
+    import sys
+
+    read = read_parameter_file(path)
+    for line in read.warning_lines():
+        print(line, file=sys.stderr)
+    return dict(read.values)

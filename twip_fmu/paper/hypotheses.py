@@ -93,6 +93,55 @@ def reported_result(model: str, tilt: float | None) -> ReportedResult | None:
     )
 
 
+@dataclass(frozen=True)
+class PaperTest:
+    """Which of a scenario's ``paper`` results a run can be compared with, and why not the rest
+    (``note``, one line; ``None`` when every one is compared)."""
+
+    reported: tuple[ReportedResult, ...] = ()
+    note: str | None = None
+
+
+def robot_differences(p: Parameters) -> list[str]:
+    """``name = value unit (Table 1: value)`` for each parameter of ``p`` that is not Table 1's
+    (to 1e-12 relative: a value read back from a file in other units is the same)."""
+    from twip_fmu.model.physics import TABLE1
+
+    changed = []
+    for variable in PARAMETERS:
+        ours, table = float(getattr(p, variable.name)), float(getattr(TABLE1, variable.name))
+        if not math.isclose(ours, table, rel_tol=1e-12, abs_tol=0.0):
+            unit = f" {variable.unit}" if variable.unit else ""
+            changed.append(f"{variable.name} = {ours:g}{unit} (Table 1: {table:g})")
+    return changed
+
+
+def paper_test(models: Sequence[str], p: Parameters, state: Mapping[str, float],
+               zero_torque: bool) -> PaperTest:
+    """The results of ``models`` the paper reports for this run's test, if the run is that test:
+    the same initial tilt, every other state at rest, zero torque, the Table 1 robot. A run
+    that is not (a copy with another tilt, ``--params`` with another robot) is not an error; it
+    is not compared, and the note says why in one line."""
+    if not models:
+        return PaperTest()
+    tilt = float(state.get("phi", 0.0))
+    matched = tuple(r for m in models if (r := reported_result(m, tilt)) is not None)
+    missing = [m for m in models if all(r.model != m for r in matched)]
+    differs = [f"phi0 = {tilt:+g} rad"] if missing else []
+    differs += [f"{n} = {state[n]:g}" for n in STATE_NAMES if n != "phi" and state.get(n, 0.0)]
+    if not zero_torque:
+        differs.append("torque inputs")
+    if robot := [change.partition(" ")[0] for change in robot_differences(p)]:
+        differs.append(f"a robot other than Table 1 ({', '.join(robot)})")
+    if not differs:
+        return PaperTest(matched)
+    tilts = {m: ", ".join(f"{r.initial_tilt:+g}" for r in REPORTED if r.model == m)
+             for m in models}
+    test = "; ".join(f"{m} at phi0 = {t} rad" for m, t in tilts.items())
+    return PaperTest((), f"not compared: the paper's test ({test}) starts at rest with zero "
+                         f"torque and the Table 1 robot; this run has {', '.join(differs)}")
+
+
 
 
 # ---------------------------------------------------------------------------------------------
@@ -206,7 +255,7 @@ class PaperCheck:
         return self.fall_time_agrees and self.distance_agrees
 
 
-def _half_unit(reported: float) -> float:
+def half_unit(reported: float) -> float:
     """Half a unit of the last digit the paper gives ("about 2.1 s" means 2.05 to 2.15)."""
     exponent = Decimal(repr(reported)).as_tuple().exponent
     assert isinstance(exponent, int)
@@ -216,10 +265,10 @@ def _half_unit(reported: float) -> float:
 def check_paper(reported: ReportedResult, fall_time: float | None,
                  distance: float | None) -> PaperCheck:
     time_ok = fall_time is not None and (
-        abs(fall_time - reported.fall_time) <= _half_unit(reported.fall_time)
+        abs(fall_time - reported.fall_time) <= half_unit(reported.fall_time)
     )
     distance_ok = distance is not None and (
-        abs(abs(distance) - reported.distance) <= _half_unit(reported.distance)
+        abs(abs(distance) - reported.distance) <= half_unit(reported.distance)
         and (reported.direction is None or math.copysign(1.0, distance) == reported.direction)
     )
     return PaperCheck(reported, bool(time_ok), bool(distance_ok))

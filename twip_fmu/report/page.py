@@ -276,15 +276,9 @@ def _parameters(scenario: Any) -> list[tuple[str, str, str]]:
     return rows
 
 
-def _about(reported: float) -> float:
-    """Half a unit of the paper's last printed digit: "about 2.1 s" is 2.05 to 2.15 s."""
-    text = repr(reported)
-    decimals = len(text.split(".")[1]) if "." in text else 0
-    return 0.5 * 10.0**-decimals
-
-
 def _paper(scenario: Any, entry: Entry, cols: Mapping[str, np.ndarray]) -> list[Any]:
     from twip_fmu.paper.claims import REPORTED
+    from twip_fmu.paper.hypotheses import check_paper
 
     tilt = scenario.start.get("phi")
     rows = []
@@ -293,26 +287,26 @@ def _paper(scenario: Any, entry: Entry, cols: Mapping[str, np.ndarray]) -> list[
             if r.model != model or tilt is None or not math.isclose(r.initial_tilt, tilt):
                 continue
             here_t = entry.fall_time
-            t_ok = here_t is not None and abs(here_t - r.fall_time) <= _about(r.fall_time)
+            # The scenario runner's rule (half a unit of the paper's last digit), not a copy.
+            d = (float(np.interp(here_t, cols["time"], cols["x"]))
+                 if here_t is not None and "x" in cols else None)
+            check = check_paper(r, here_t, d)
             rows.append(
                 (
                     f"fall time ({r.model}, {r.source})",
                     f"about {r.fall_time:g} s",
                     "no fall" if here_t is None else f"{here_t:.3f} s",
-                    "agrees" if t_ok else "differs",
+                    "agrees" if check.fall_time_agrees else "differs",
                 )
             )
-            if here_t is not None and "x" in cols:
-                d = float(np.interp(here_t, cols["time"], cols["x"]))
-                sign_ok = r.direction is None or math.copysign(1.0, d) == r.direction
-                d_ok = abs(abs(d) - r.distance) <= _about(r.distance) and sign_ok
+            if d is not None:
                 way = {-1: " negative", 1: " positive", None: ""}[r.direction]
                 rows.append(
                     (
                         f"distance at the fall ({r.model})",
                         f"about {r.distance:g} m{way}",
                         f"{d:+.3f} m",
-                        "agrees" if d_ok else "differs",
+                        "agrees" if check.distance_agrees else "differs",
                     )
                 )
     return rows
@@ -336,8 +330,9 @@ def describe_sweep(entry: Entry) -> None:
         cells = [r[name] for r in rows if r[name] != ""]
         values = np.array([float(c) for c in cells])
         missing = len(rows) - len(cells)
-        none = f"; no value in {missing} (a failed run, or it does not apply)" if missing else ""
-        if len(values) and np.all((values == 0) | (values == 1)):
+        none = (f"; no value in {missing} (a failed run, or {METRICS[name].missing})"
+                if missing else "")
+        if len(values) and METRICS[name].yes_no:
             yes = int(values.sum())
             entry.facts.append(
                 (name, f"{yes}/{len(values)} {name} ({100 * yes / len(values):.0f} %){none}")

@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ from twip_fmu.control.lqr import (
     design_lqr,
     settling_time,
 )
+from twip_fmu.io.ssv import ParameterFile
 from twip_fmu.model.controller_variables import (
     COMMANDS,
     CONTROLLER_BY_NAME,
@@ -42,10 +43,11 @@ from twip_fmu.simulate.cosim import (
     column_unit,
     largest_recoverable_tilt,
 )
+from twip_fmu.simulate.scenario import SCENARIO_DIR
 from twip_fmu.simulate.timegrid import TIME_TOL, grid_steps
 
 DEFAULT_OUT = Path("out") / "closed_loop"
-CLOSED_LOOP_DIR = Path(__file__).resolve().parents[2] / "scenarios" / "closed_loop"
+CLOSED_LOOP_DIR = SCENARIO_DIR / "closed_loop"
 
 
 #: Columns held over each communication step (drawn as steps).
@@ -92,6 +94,10 @@ class ClosedLoopScenario:
     settle_from: float = 0.0
     note: str | None = None
     source: Path | None = None
+    #: The title as written, with its ``{name}`` fields (``title`` has the file's own values).
+    title_template: str | None = None
+    #: What ``ssv.read_parameter_file`` warned about ``parameter_file``.
+    parameter_warnings: tuple[str, ...] = ()
 
     def plant_starts(self) -> dict[str, float]:
         return {**self.parameters, **self.start}
@@ -141,8 +147,17 @@ def _table(data: Mapping[str, Any], key: str) -> dict[str, Any]:
 
 
 def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopScenario:
-    from twip_fmu.io.files import check_keys, check_name, finite_number, list_of
-    from twip_fmu.io.ssv import SETTABLE, read_ssv
+    from twip_fmu.io.files import (
+        check_keys,
+        check_name,
+        finite_number,
+        format_title,
+        list_of,
+        relative_file,
+        title_fields,
+    )
+    from twip_fmu.io.ssv import SETTABLE, read_parameter_file
+    from twip_fmu.model.variables import BY_NAME
     from twip_fmu.simulate.signals import parse_signal
 
     check_keys(data, sorted(_TOP_KEYS), "scenario")
@@ -166,12 +181,16 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
         if (why := var.check(starts[key])) is not None:
             problems.append(f"[start]: {why}")
 
-    parameter_file, parameters = None, {}
+    parameter_file, parameters, warnings = None, {}, ()
     if "parameters" in data:
-        if not isinstance(data["parameters"], str):
-            raise ValueError("parameters must be the path of a .ssv file")
-        parameter_file = (path.parent / data["parameters"]).resolve()
-        parameters = read_ssv(parameter_file)
+        # Relative to this file, so that a copy elsewhere finds the set it names (or says so).
+        parameter_file = relative_file(path, data["parameters"], "parameters", "a .ssv file")
+        read = read_parameter_file(parameter_file)
+        parameters, warnings = dict(read.values), read.warnings
+    fields_ = [n for n, v in SETTABLE.items() if v.causality != "input"]
+    title_fields(data["title"], fields_)
+    title = format_title(data["title"], {**{n: float(BY_NAME[n].start) for n in fields_},
+                                         **parameters, **starts})
 
     controller = _table(data, "controller")
     check_keys(controller, ("mode", "tau_max", "weights"), "[controller]")
@@ -225,7 +244,8 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
     if note is not None and not isinstance(note, str):
         raise ValueError("note must be a string")
     return ClosedLoopScenario(
-        name=name, title=data["title"], stop_time=stop_time, step=step, start=starts,
+        name=name, title=title, title_template=data["title"], parameter_warnings=warnings,
+        stop_time=stop_time, step=step, start=starts,
         parameter_file=parameter_file, parameters=parameters, mode=mode, tau_max=tau_max,
         weights=weights, references=references, disturbance=disturbance,
         plots=tuple(panels) or _DEFAULT_PANELS, settle_from=settle_from,
@@ -242,6 +262,13 @@ class ClosedLoopResult:
     prediction: np.ndarray
     csv: Path
     png: Path
+    #: The sidecar record of what the run used, and the plant values as in ``ScenarioResult``:
+    #: every parameter and state, where each came from, the plant FMU's own values; notes.
+    json: Path | None = None
+    applied: Mapping[str, float] = field(default_factory=dict)
+    sources: Mapping[str, str] = field(default_factory=dict)
+    fmu_defaults: Mapping[str, float] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
 
     @property
     def result(self) -> np.ndarray:
@@ -290,8 +317,12 @@ class ClosedLoopResult:
         t_tilt, tilt = self.peak("phi")
         t_tau, tau = self.peak_torque()
         fall = self.run.fall_time
+        from twip_fmu.io.files import applied_lines
+
         lines = [
             f"{s.name}: {s.title}",
+            *(applied_lines(self.applied, self.fmu_defaults) if self.applied else []),
+            *(f"  {n}" for n in self.notes),
             f"  controller: LQR, {s.mode} tracking, tau_max = {s.tau_max:g} N.m; gains "
             + ", ".join(f"{k} = {v:.4g}" for k, v in d.gains.items()),
             f"  fallen at t = {fall:.3f} s" if fall is not None else "  did not fall",
@@ -306,31 +337,63 @@ class ClosedLoopResult:
         ]
         if s.note:
             lines.append(f"  note: {s.note}")
-        lines.append(f"  wrote {self.csv} and {self.png}")
+        used = "" if self.json is None else f" (what the run used: {self.json})"
+        lines.append(f"  wrote {self.csv} and {self.png}{used}")
         return "\n".join(lines)
 
 
 def run_closed_loop(scenario: ClosedLoopScenario, *, plant: Path | str = DEFAULT_PLANT,
                     controller: Path | str = DEFAULT_CONTROLLER,
-                    out_dir: Path | str = DEFAULT_OUT, show: bool = False) -> ClosedLoopResult:
-    """Design the LQR for the scenario's plant, co-simulate, predict, write CSV and PNG.
+                    out_dir: Path | str = DEFAULT_OUT, show: bool = False,
+                    params: Mapping[str, float] | ParameterFile | None = None,
+                    ) -> ClosedLoopResult:
+    """Design the LQR for the scenario's plant, co-simulate, predict, write CSV, PNG and the
+    JSON record of what the run used (``<name>.json``).
 
-    The output folder is checked before anything runs (``scenario.OutputError``), and the two
-    files are written atomically. A run the FMUs cannot compute, or a design or prediction that
-    fails on extreme values, raises :class:`CosimError` naming the scenario's most extreme
-    values; nothing is written then.
+    ``params`` (values, or a ``ssv.ParameterFile``) override the plant's start values last, as
+    ``--params`` does; the LQR is designed for the robot they give. The output folder is checked
+    before anything runs (``scenario.OutputError``), and the files are written atomically. A run
+    the FMUs cannot compute, or a design or prediction that fails on extreme values, raises
+    :class:`CosimError` naming the scenario's most extreme values; nothing is written then.
     """
     from fmpy.util import write_csv
 
-    from twip_fmu.io.files import atomic_outputs, check_outputs, extreme_values
+    from twip_fmu.io.files import (
+        atomic_outputs,
+        check_outputs,
+        extreme_values,
+        file_notes,
+        run_title,
+        write_json,
+    )
+    from twip_fmu.io.ssv import SETTABLE
 
+    params_file = params if isinstance(params, ParameterFile) else None
+    overrides = {k: float(v) for k, v in
+                 (params_file.values if params_file is not None else params or {}).items()}
+    problems = []
+    for key, value in overrides.items():
+        variable = SETTABLE.get(key)
+        if variable is None or variable.causality == "input":
+            problems.append(f"{key!r} is not a parameter or state of the plant (the controller "
+                            "sets the torques)")
+        elif (why := variable.check(value)) is not None:
+            problems.append(why)
+    if problems:
+        raise ClosedLoopScenarioError("invalid params: " + "; ".join(problems))
     out = Path(out_dir)
     check_outputs(out, [scenario.name])
+    own = scenario
+    scenario = replace(scenario, start={**scenario.start, **overrides})  # --params last
 
     def extremes() -> str:
         return ", ".join(extreme_values(_given_values(scenario)))
 
     with ClosedLoop(plant, controller) as loop:
+        names = [n for n, v in SETTABLE.items() if v.causality != "input"]
+        fmu_defaults = {v.name: float(v.start) for v in loop.plant_md.modelVariables
+                        if v.name in names}
+        identities = _identities(loop)
         try:
             design = design_lqr(loop.plant_parameters(scenario.plant_starts()),
                                 mode=scenario.mode, weights=scenario.weights,
@@ -364,11 +427,75 @@ def run_closed_loop(scenario: ClosedLoopScenario, *, plant: Path | str = DEFAULT
         raise CosimError(f"the linear prediction failed ({error}); the scenario's most "
                          f"extreme values: {extremes()}") from None
     csv, png = out / f"{scenario.name}.csv", out / f"{scenario.name}.png"
-    outcome = ClosedLoopResult(scenario, design, run, prediction, csv, png)
-    with atomic_outputs(csv, png) as (csv_part, png_part):
+    sidecar = out / f"{scenario.name}.json"
+    applied = {**fmu_defaults, **{k: v for k, v in scenario.plant_starts().items()
+                                  if k in fmu_defaults}}
+    sources = {n: "--params" if n in overrides else "[start]" if n in own.start
+               else "parameters" if n in own.parameters else "FMU" for n in applied}
+    notes = file_notes(own.name, own.source, own.parameter_file, own.parameter_warnings)
+    if params_file is not None:
+        notes += params_file.warning_lines()
+    title = run_title(own.title_template or own.title, applied,
+                      {**fmu_defaults, **own.plant_starts()}, overrides)
+    outcome = ClosedLoopResult(replace(scenario, title=title), design, run, prediction, csv, png,
+                               sidecar, applied, sources, fmu_defaults, tuple(notes))
+    record = _record(outcome, identities, params_file)
+    with atomic_outputs(csv, png, sidecar) as (csv_part, png_part, json_part):
         write_csv(csv_part, run.result)
         _plot(outcome, show, png_part)
+        write_json(json_part, record)
     return outcome
+
+
+def _identities(loop: ClosedLoop) -> dict[str, Any]:
+    from twip_fmu.io.files import fmu_identity
+
+    return {"plant": fmu_identity(loop.paths[0], loop.plant_md),
+            "controller": fmu_identity(loop.paths[1], loop.controller_md)}
+
+
+def _signal_record(signal: Any) -> dict[str, Any]:
+    return {"shape": type(signal).__name__.lower(), **asdict(signal)}
+
+
+def _record(r: ClosedLoopResult, fmus: Mapping[str, Any],
+            params_file: ParameterFile | None) -> dict[str, Any]:
+    """What a closed-loop run used, as ``<name>.json`` records it beside the CSV: the plant's
+    parameters and start values (unit, source, the FMU's own value), the controller's design and
+    start values, the reference and disturbance signals, the parameter files, both FMUs."""
+    from twip_fmu import __version__
+    from twip_fmu.model.variables import BY_NAME
+
+    s = r.scenario
+    return {
+        "scenario": s.name,
+        "title": s.title,
+        "source": None if s.source is None else str(s.source.resolve()),
+        "twip_fmu_version": __version__,
+        "fmus": dict(fmus),
+        "stop_time": s.stop_time,
+        "step": s.step,
+        "parameter_files": {
+            "parameters": None if s.parameter_file is None else str(s.parameter_file),
+            "--params": None if params_file is None else str(params_file.path.resolve()),
+        },
+        "values": {
+            n: {"value": v, "unit": BY_NAME[n].unit, "source": r.sources.get(n, "FMU"),
+                "fmu_default": r.fmu_defaults.get(n)}
+            for n, v in r.applied.items()
+        },
+        "controller": {
+            "mode": s.mode, "tau_max": s.tau_max, "weights": asdict(s.weights),
+            "gains": {k: float(v) for k, v in r.design.gains.items()},
+            "start_values": {k: v if isinstance(v, bool) else float(v)
+                             for k, v in r.design.fmu_start_values().items()},
+        },
+        "references": {n: _signal_record(x) for n, x in s.references.items()},
+        "disturbance": {n: _signal_record(x) for n, x in s.disturbance.items()},
+        "notes": list(r.notes),
+        "csv": r.csv.name,
+        "png": r.png.name,
+    }
 
 
 def _given_values(scenario: ClosedLoopScenario) -> dict[str, float]:
@@ -387,21 +514,37 @@ def _given_values(scenario: ClosedLoopScenario) -> dict[str, float]:
 
 
 def _plot(r: ClosedLoopResult, show: bool, target: Path) -> None:
-    """Draw the result's figure into the PNG file ``target`` (``r.png`` once complete)."""
+    """Draw the result's figure into the PNG file ``target`` (``r.png`` once complete).
+
+    The panels over time share their time axis; the path on the ground is drawn from above
+    (equal scales, with the heading) wherever the robot leaves the origin: a panel of ``X`` and
+    ``Y`` is that view, and a figure without one gets it as its last panel."""
     from matplotlib.figure import Figure
 
+    from twip_fmu.simulate.path_plot import plot_path
+
     s = r.scenario
-    size = (8.0, 1.0 + 2.2 * len(s.plots))
+    moved = bool(np.any(r.result["X"] != 0.0) or np.any(r.result["Y"] != 0.0))
+    timed = [p for p in s.plots if not set(p.variables) <= {"X", "Y"}]
+    path_title = next((p.title for p in s.plots if set(p.variables) <= {"X", "Y"}), "")
+    path = moved or len(timed) < len(s.plots)
+    heights = [2.2] * len(timed) + ([3.8] if path else [])
+    size = (8.0, 1.0 + sum(heights))
     if show:
         import matplotlib.pyplot as plt
 
         fig = plt.figure(figsize=size, layout="constrained")
     else:
         fig = Figure(figsize=size, layout="constrained")  # no pyplot: no window, no registry
-    axes = fig.subplots(len(s.plots), 1, sharex=True, squeeze=False)[:, 0]
+    grid = fig.add_gridspec(len(heights), 1, height_ratios=heights)
+    axes: list[Any] = []
+    for i in range(len(timed)):
+        axes.append(fig.add_subplot(grid[i], sharex=axes[0] if axes else None))
+        if i + 1 < len(timed):
+            axes[-1].tick_params(labelbottom=False)
     t, tp = r.result["time"], r.prediction["time"]
     t_s = r.settling_time()
-    for ax, panel in zip(axes, s.plots, strict=True):
+    for ax, panel in zip(axes, timed, strict=True):
         for name in panel.variables:
             # References and disturbances are the master's own signals, not FMU outputs.
             own = name in (*REFERENCES, "d_tau_L", "d_tau_R")
@@ -413,22 +556,34 @@ def _plot(r: ClosedLoopResult, show: bool, target: Path) -> None:
                         label=f"{name} (linear prediction)")
         if "phi" in panel.variables:
             for sign in (-1, 1):
-                ax.axhline(sign * PHI_SETTLED, color="grey", linewidth=0.6, linestyle=":")
+                ax.axhline(sign * PHI_SETTLED, color="grey", linewidth=0.6, linestyle=":",
+                           label=f"|phi| = {PHI_SETTLED:g} rad (settled)" if sign > 0 else None)
             if t_s is not None:
+                # The settling time counts from settle_from: the label gives both.
+                since = f" ({t_s:.3f} s after t = {s.settle_from:g} s)" if s.settle_from else ""
                 ax.axvline(s.settle_from + t_s, color="grey", linestyle="--", linewidth=0.8,
-                           label=f"settled, {t_s:.3f} s")
+                           label=f"settled at t = {s.settle_from + t_s:.3f} s{since}")
         if any(n in ("tau_L", "tau_R") for n in panel.variables):
             for sign in (-1, 1):
-                ax.axhline(sign * s.tau_max, color="tab:red", linewidth=0.6, linestyle=":")
+                ax.axhline(sign * s.tau_max, color="tab:red", linewidth=0.6, linestyle=":",
+                           label=f"torque limit, +-{s.tau_max:g} N.m" if sign > 0 else None)
         u = column_unit(panel.variables[0])
         ax.set_ylabel(", ".join(panel.variables) + (f" [{u}]" if u else ""))
         if panel.title:
             ax.set_title(panel.title, fontsize="medium")
         if r.run.fall_time is not None:
-            ax.axvline(r.run.fall_time, color="black", linestyle=":", linewidth=1)
+            ax.axvline(r.run.fall_time, color="black", linestyle=":", linewidth=1,
+                       label=f"fall, t = {r.run.fall_time:.3f} s")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize="x-small", loc="best")
-    axes[-1].set_xlabel("time [s]")
+    if axes:
+        axes[-1].set_xlabel("time [s]")
+    if path:
+        ground = fig.add_subplot(grid[len(timed)])
+        plot_path(ground, t, r.result["X"], r.result["Y"], r.result["psi"],
+                  fall_time=r.run.fall_time)
+        if path_title:
+            ground.set_title(f"{path_title}, from above", fontsize="medium")
     fig.suptitle(s.title, fontsize="medium")
     fig.savefig(target, dpi=110, format="png")
     if show:
@@ -442,15 +597,20 @@ def _plot(r: ClosedLoopResult, show: bool, target: Path) -> None:
 
 
 def add_parser(subparsers: Any) -> None:
-    """Register ``closed-loop SCENARIO... [--plant] [--controller] [--out] [--show]`` and
-    ``recovery-limit [--plant] [--controller] [--tau-max] [--step] [--horizon]``."""
+    """Register ``closed-loop SCENARIO... [--fmu] [--controller] [--params] [--out] [--show]``
+    and ``recovery-limit [--fmu] [--controller] [--params] [--tau-max] [--step]
+    [--horizon]``; the one-line summaries are the command line's (``twip_fmu.cli.main``)."""
+    from twip_fmu.io.shipped import examples_dir
+
     closed = subparsers.add_parser(
-        "closed-loop", help="co-simulate plant and LQR controller FMUs on scenarios",
-        description="Run closed-loop scenario files (or every *.toml of a folder) with the plant "
-                    "and controller FMUs; write CSV and PNG, print a summary.",
+        "closed-loop",
+        description="Run closed-loop scenario files (or every *.toml of a folder; default the "
+                    "shipped examples' closed_loop/) with the plant and controller FMUs; write "
+                    "CSV and PNG, print a summary.",
     )
     closed.add_argument("scenarios", type=Path, nargs="*", metavar="SCENARIO",
-                        help=f"scenario files or folders (default {CLOSED_LOOP_DIR})")
+                        help="scenario files or folders (default "
+                             f"{examples_dir() / 'closed_loop'})")
     _fmu_options(closed)
     closed.add_argument("--out", type=Path, default=DEFAULT_OUT,
                         help=f"folder for the CSV and PNG files (default {DEFAULT_OUT}/)")
@@ -458,7 +618,7 @@ def add_parser(subparsers: Any) -> None:
     closed.set_defaults(run=run)
 
     limit = subparsers.add_parser(
-        "recovery-limit", help="largest initial tilt the LQR design recovers from",
+        "recovery-limit",
         description="Bisect, with the co-simulation, the largest initial tilt (at rest) from "
                     "which the default LQR design and its torque limit bring the robot upright.",
     )
@@ -472,10 +632,29 @@ def add_parser(subparsers: Any) -> None:
 
 
 def _fmu_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--plant", type=Path, default=DEFAULT_PLANT,
+    parser.add_argument("--fmu", type=Path, default=DEFAULT_PLANT,
                         help=f"plant FMU (default {DEFAULT_PLANT})")
+    # The option's first name, kept for scripts written before --fmu was every command's.
+    parser.add_argument("--plant", type=Path, dest="fmu", help=argparse.SUPPRESS)
     parser.add_argument("--controller", type=Path, default=DEFAULT_CONTROLLER,
                         help=f"controller FMU (default {DEFAULT_CONTROLLER})")
+    parser.add_argument("--params", type=Path, metavar="FILE.ssv",
+                        help="SSP parameter set applied to the plant, over the scenario's "
+                             "parameters and start values; the controller is designed for it")
+
+
+def _read_params(args: argparse.Namespace) -> dict[str, float] | str:
+    """``--params``' values, or the message of why they cannot be read."""
+    from twip_fmu.io.ssv import SsvError, read_params_option
+
+    if args.params is None:
+        return {}
+    try:
+        return read_params_option(args.params)
+    except SsvError as error:
+        return str(error)
+    except OSError as error:
+        return f"--params {args.params}: cannot read it ({error.strerror}); give a .ssv file"
 
 
 def _fail(message: str) -> int:
@@ -485,26 +664,40 @@ def _fail(message: str) -> int:
 
 
 def _missing_fmu(args: argparse.Namespace) -> str | None:
-    for path, command in ((args.plant, "build"), (args.controller, "build-controller")):
+    for path, command in ((args.fmu, "build"), (args.controller, "build-controller")):
         if not path.is_file():
             return f"{path}: no such FMU; build it first with `twip-fmu {command} -o {path}`"
     return None
 
 
 def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from twip_fmu.io.console import display_problem
+    from twip_fmu.io.shipped import examples_dir
     from twip_fmu.io.ssv import SsvError
 
+    if args.show and (why := display_problem()) is not None:
+        return _fail(f"--show: {why}")
     files: list[Path] = []
-    for item in args.scenarios or [CLOSED_LOOP_DIR]:
+    for item in args.scenarios or [examples_dir() / "closed_loop"]:
         files += closed_loop_files(item) if item.is_dir() else [item]
     if not files:
         return _fail("no closed-loop scenario files (*.toml)")
+    params = _read_params(args)
+    if isinstance(params, str):
+        return _fail(params)
     try:
         scenarios = [load_closed_loop(f) for f in files]  # all checked before the first run
     except (ClosedLoopScenarioError, SsvError) as error:
         return _fail(str(error))
     except OSError as error:
         return _fail(f"{error.filename}: {error.strerror}")
+    if params:
+        # --params comes last, as in `twip-fmu simulate`: over the file's parameters and start.
+        scenarios = [dataclasses.replace(
+            s, parameter_file=args.params, parameters={**s.parameters, **params},
+            start={k: v for k, v in s.start.items() if k not in params}) for s in scenarios]
     if (why := _missing_fmu(args)) is not None:
         return _fail(why)
     from twip_fmu.io.files import OutputError, check_outputs
@@ -515,7 +708,7 @@ def run(args: argparse.Namespace) -> int:
         return _fail(str(error))
     for scenario in scenarios:
         try:
-            result = run_closed_loop(scenario, plant=args.plant, controller=args.controller,
+            result = run_closed_loop(scenario, plant=args.fmu, controller=args.controller,
                                      out_dir=args.out, show=args.show)
         except (CosimError, OutputError) as error:
             return _fail(f"{scenario.source}: {error}")
@@ -528,13 +721,25 @@ def run(args: argparse.Namespace) -> int:
 def run_recovery_limit(args: argparse.Namespace) -> int:
     if (why := _missing_fmu(args)) is not None:
         return _fail(why)
+    params = _read_params(args)
+    if isinstance(params, str):
+        return _fail(params)
+
+    class WithParameters(ClosedLoop):
+        """The loop with --params under every run's plant start values (the bisection sets
+        only phi)."""
+
+        def run(self, **options: Any) -> CosimResult:
+            options["plant_starts"] = {**params, **(options.get("plant_starts") or {})}
+            return super().run(**options)
+
     try:
         grid_steps(args.horizon, args.step)
     except ValueError as error:
         return _fail(f"--horizon and --step: {error}")
-    with ClosedLoop(args.plant, args.controller) as loop:
+    with WithParameters(args.fmu, args.controller) as loop:
         try:
-            design = design_lqr(loop.plant_parameters(), tau_max=args.tau_max)
+            design = design_lqr(loop.plant_parameters(params), tau_max=args.tau_max)
         except ValueError as error:
             return _fail(f"--tau-max: {error}")
         try:

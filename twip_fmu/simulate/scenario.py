@@ -2,13 +2,15 @@
 
 A scenario is a small TOML file (see ``scenarios/*.toml``)::
 
-    name = "positive_tilt"              # output files <out>/<name>.csv and <out>/<name>.png
-    title = "Tilt test: phi0 = +1e-4 rad, zero torque"
+    name = "positive_tilt"              # optional, default the file's stem: the output files
+                                        # <out>/<name>.csv, <name>.png and <name>.json
+    title = "Tilt test: phi0 = {phi:+g} rad, zero torque"  # {name} fields: the run's values
     stop_time = 2.5                     # [s], an integer multiple of step
     step = 0.001                        # [s], the communication step
     parameters = "params/table1.ssv"    # optional SSP parameter set, relative to this file
     outputs = ["x", "phi", "fallen"]    # optional; default: every output of the FMU
-    paper = ["Kane"]                    # optional: mark paper.REPORTED for this initial tilt
+    paper = ["Kane"]                    # optional: compare with paper.REPORTED when the run
+                                        # is the paper's test (else a one-line note)
     compare = ["lagrange"]              # optional: models integrated on the same test and
                                         # overlaid: lagrange, paper_printed, paper_autonomous
     note = "..."                        # optional text printed under the summary
@@ -22,9 +24,11 @@ A scenario is a small TOML file (see ``scenarios/*.toml``)::
     # or, instead of per-input entries, rows (time, tau_L, tau_R), each held until the next:
     # table = [[0.0, 0.5, 0.5], [0.2, 0.0, 0.0]]
 
-    [[plot]]                            # one panel each, variables of one unit
+    [[plot]]                            # one panel each
     title = "Tilt"
-    variables = ["phi"]
+    variables = ["phi"]                 # the left y axis: variables of one unit
+    right = ["x"]                       # optional: a second y axis, variables of one other unit
+    x = "time"                          # optional: the x axis, "time" (default) or a variable
 
     [summary]
     peaks = ["x_dot"]                   # largest |value| and when
@@ -64,6 +68,16 @@ columns of the CSV are these applied values: held from that row's time until the
 Precedence of start values: the FMU's own start values, then the scenario's parameter file, then
 its ``[start]``, then the ``params`` given to :func:`run_scenario` (the command line's
 ``--params``). The reference model, the compared models and the hypotheses use the same values.
+
+What a run used is on record: ``<name>.json`` beside the CSV holds every parameter and start
+value with where it came from, the inputs, the parameter files and their warnings, and the FMU
+(path, SHA-256, GUID, generation tool and date); the summary prints the values that differ from
+Table 1 (parameters) and from the FMU's defaults (states). The title's ``{name}`` fields are
+filled from the run's values, and values ``params`` changed that the title does not show are
+appended to it. ``paper`` results are compared only when the run is the paper's test (its
+initial tilt, at rest, zero torque, the Table 1 robot, ``paper.hypotheses.paper_test``);
+otherwise the summary says in one line why not. A relative ``parameters`` path is read from the
+scenario's own folder; a missing file is an error naming the key and the resolved path.
 """
 
 from __future__ import annotations
@@ -73,7 +87,7 @@ import re
 import tempfile
 import textwrap
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -87,41 +101,52 @@ from twip_fmu.analysis.reference import (
 from twip_fmu.io.files import (
     ScenarioError,
     ScenarioRunError,
+    applied_lines,
     atomic_outputs,
     check_keys,
     check_name,
     check_outputs,
     extreme_values,
+    file_notes,
     finite_number,
+    fmu_identity,
+    format_title,
     list_of,
     names_of,
     problem_report,
     read_toml,
+    relative_file,
+    run_title,
     table_of,
+    title_fields,
+    write_json,
 )
-from twip_fmu.io.ssv import SETTABLE, SsvError, read_ssv
+from twip_fmu.io.shipped import examples_dir
+from twip_fmu.io.ssv import SETTABLE, ParameterFile, SsvError, read_parameter_file
 from twip_fmu.model.physics import STATE_NAMES, Parameters
 from twip_fmu.model.variables import BY_NAME, INPUT_NAMES, OUTPUT_NAMES, PARAMETERS
-from twip_fmu.paper.claims import REPORTED
+from twip_fmu.paper.claims import REPORTED, ReportedResult
 from twip_fmu.paper.hypotheses import (
     COMPARE_MODELS,
     HYPOTHESIS_HORIZON,
     Hypothesis,
     ModelRun,
     PaperCheck,
+    PaperTest,
     check_paper,
     compare_model,
     hypothesis_model,
+    paper_test,
     paper_text,
     parse_hypothesis,
-    reported_result,
+    robot_differences,
     run_hypothesis,
 )
 from twip_fmu.simulate.signals import Constant, InputSignal, parse_signal, parse_table
 from twip_fmu.simulate.timegrid import TIME_TOL, grid_steps
 
 #: The shipped scenarios (a source checkout's ``scenarios/``), the paper's tests first.
-SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
+SCENARIO_DIR = examples_dir()
 SHIPPED = ("positive_tilt", "negative_tilt", "drive_forward", "turn_on_spot", "kane_vs_lagrange")
 DEFAULT_FMU = Path("dist") / "TWIP.fmu"
 DEFAULT_OUT = Path("out")
@@ -135,12 +160,26 @@ FALL_LOG = re.compile(r"reached the ground at t = ([-+0-9.eE]+) s")
 
 @dataclass(frozen=True)
 class Panel:
+    """A panel of the figure: ``variables`` on the left y axis, ``right`` (of another unit) on
+    a second one, against ``x``: ``"time"`` or a variable (a phase plot, ``x`` against ``phi``)."""
+
     variables: tuple[str, ...]
     title: str = ""
+    x: str = "time"
+    right: tuple[str, ...] = ()
 
     @property
     def unit(self) -> str | None:
         return BY_NAME[self.variables[0]].unit
+
+    @property
+    def right_unit(self) -> str | None:
+        return BY_NAME[self.right[0]].unit if self.right else None
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Every variable the panel reads: both y axes and a variable x axis."""
+        return (*self.variables, *self.right, *(() if self.x == "time" else (self.x,)))
 
 
 @dataclass(frozen=True)
@@ -163,6 +202,10 @@ class Scenario:
     hypotheses: tuple[Hypothesis, ...] = ()
     note: str | None = None
     source: Path | None = None
+    #: The title as written, with its ``{name}`` fields (``title`` has the file's own values).
+    title_template: str | None = None
+    #: What ``ssv.read_parameter_file`` warned about ``parameter_file``.
+    parameter_warnings: tuple[str, ...] = ()
 
     def signal(self, name: str) -> InputSignal:
         return self.inputs.get(name, Constant(0.0))
@@ -171,7 +214,7 @@ class Scenario:
         """The FMU outputs to record: the declared ones and every one the plots and summary use,
         in table order."""
         wanted = {*self.outputs, *self.peaks, *self.final, "fallen", "x", "phi"}
-        wanted.update(v for panel in self.plots for v in panel.variables)
+        wanted.update(v for panel in self.plots for v in panel.names)
         return tuple(n for n in OUTPUT_NAMES if n in wanted)
 
 
@@ -179,6 +222,8 @@ _TOP_KEYS = {
     "name", "title", "stop_time", "step", "parameters", "outputs", "paper", "compare", "note",
     "start", "inputs", "plot", "summary", "hypothesis",
 }
+#: The values a title's ``{name}`` fields may show: parameters and states (not the inputs).
+TITLE_FIELDS = tuple(n for n, v in SETTABLE.items() if v.causality != "input")
 
 
 def scenario_files(folder: Path = SCENARIO_DIR) -> list[Path]:
@@ -235,11 +280,11 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Scenario:
 
     parameter_file: Path | None = None
     parameters: dict[str, float] = {}
+    warnings: tuple[str, ...] = ()
     if "parameters" in data:
-        if not isinstance(data["parameters"], str):
-            raise ValueError("parameters must be the path of a .ssv file")
-        parameter_file = (path.parent / data["parameters"]).resolve()
-        parameters = read_ssv(parameter_file)  # SsvError propagates: the file's own message
+        parameter_file = relative_file(path, data["parameters"], "parameters", "a .ssv file")
+        read = read_parameter_file(parameter_file)  # SsvError propagates: the file's own report
+        parameters, warnings = dict(read.values), read.warnings
 
     inputs = _parse_inputs(data.get("inputs", {}), stop_time)
     outputs = names_of(data.get("outputs", list(OUTPUT_NAMES)), "outputs", OUTPUT_NAMES)
@@ -250,14 +295,9 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Scenario:
     peaks = names_of(summary.get("peaks", []), "[summary] peaks", plottable)
     final = names_of(summary.get("final", []), "[summary] final", plottable)
 
+    # Whether a run is the paper's test is decided when it runs (its values may come from the
+    # FMU or --params): here only the names are checked.
     paper_models = names_of(data.get("paper", []), "paper", sorted({r.model for r in REPORTED}))
-    tilt = starts.get("phi", parameters.get("phi"))
-    for model in paper_models:
-        if reported_result(model, tilt) is None:
-            problems.append(
-                f"paper: the paper reports no {model} result for an initial tilt of {tilt!r}; "
-                f"it reports {[(r.model, r.initial_tilt) for r in REPORTED]}"
-            )
     compare = names_of(data.get("compare", []), "compare", COMPARE_MODELS)
     hypotheses = tuple(
         parse_hypothesis(h, i) for i, h in enumerate(list_of(data, "hypothesis"), start=1)
@@ -267,9 +307,13 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Scenario:
         raise ValueError("note must be a string")
     if not isinstance(data["title"], str):
         raise ValueError("title must be a string")
+    title_fields(data["title"], TITLE_FIELDS)
+    own = {**{n: float(BY_NAME[n].start) for n in TITLE_FIELDS}, **parameters, **starts}
     return Scenario(
         name=name,
-        title=data["title"],
+        title=format_title(data["title"], own),
+        title_template=data["title"],
+        parameter_warnings=warnings,
         stop_time=stop_time,
         step=step,
         start=starts,
@@ -304,19 +348,40 @@ def _parse_panel(spec: object, index: int) -> Panel:
     where = f"[[plot]] {index}"
     if not isinstance(spec, dict):
         raise ValueError(f"{where} must be a table")
-    check_keys(spec, ("variables", "title"), where)
-    variables = names_of(spec.get("variables"), f"{where} variables", (*INPUT_NAMES, *OUTPUT_NAMES))
+    check_keys(spec, ("variables", "title", "x", "right"), where)
+    plottable = (*INPUT_NAMES, *OUTPUT_NAMES)
+    variables = names_of(spec.get("variables"), f"{where} variables", plottable)
     if not variables:
         raise ValueError(f"{where}: no variables")
-    units = {BY_NAME[v].unit for v in variables}
-    if len(units) > 1:
+    right = names_of(spec.get("right", []), f"{where} right", plottable)
+    for side, names in (("variables", variables), ("right", right)):
+        if not names:
+            continue
+        unit = _unit_name(names[0])
+        odd = [f"{v} [{_unit_name(v)}]" for v in names if _unit_name(v) != unit]
+        if odd:
+            other = "" if side == "right" else \
+                "; a second unit goes on the right axis: right = [...]"
+            raise ValueError(
+                f"{where} {side}: one panel, one unit on each axis; {names[0]} is in [{unit}] but "
+                f"{', '.join(odd)}{other}"
+            )
+    both = sorted(set(variables) & set(right))
+    if both:
+        raise ValueError(f"{where}: {', '.join(both)} on both axes; name each once")
+    x = spec.get("x", "time")
+    if x != "time" and x not in plottable:
         raise ValueError(
-            f"{where}: one panel, one unit; {variables} have units {sorted(map(str, units))}"
+            f"{where} x = {x!r}: not a variable; valid: \"time\" or one of {', '.join(plottable)}"
         )
     title = spec.get("title", "")
     if not isinstance(title, str):
         raise ValueError(f"{where}: title must be a string")
-    return Panel(variables, title)
+    return Panel(variables, title, x, right)
+
+
+def _unit_name(name: str) -> str:
+    return BY_NAME[name].unit or "1"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -412,6 +477,16 @@ class ScenarioResult:
     paper: tuple[PaperCheck, ...]
     comparisons: tuple[ModelRun, ...]
     hypotheses: tuple[ModelRun, ...]
+    #: The sidecar record of what the run used (see :func:`run_record`).
+    json: Path | None = None
+    #: Every parameter and state the run used (``TITLE_FIELDS``), where each came from
+    #: ("FMU", "parameters", "[start]", "--params") and the FMU's own start values.
+    applied: Mapping[str, float] = field(default_factory=dict)
+    sources: Mapping[str, str] = field(default_factory=dict)
+    fmu_defaults: Mapping[str, float] = field(default_factory=dict)
+    #: One line each: a paper comparison or compared model skipped and why, a name that is not
+    #: the file's stem, the parameter files' warnings.
+    notes: tuple[str, ...] = ()
 
     def summary(self) -> str:
         return "\n".join(_summary_lines(self))
@@ -421,18 +496,20 @@ def run_scenario(
     scenario: Scenario,
     fmu: Path = DEFAULT_FMU,
     out_dir: Path = DEFAULT_OUT,
-    params: Mapping[str, float] | None = None,
+    params: Mapping[str, float] | ParameterFile | None = None,
     show: bool = False,
 ) -> ScenarioResult:
-    """Run ``scenario`` on ``fmu`` with fmpy; write ``<out_dir>/<name>.csv`` and ``.png``.
+    """Run ``scenario`` on ``fmu`` with fmpy; write ``<out_dir>/<name>.csv``, ``.png`` and
+    ``.json`` (what the run used, :func:`run_record`).
 
-    ``params`` (e.g. from ``ssv.read_ssv``) override start values last. Invalid values raise
-    :class:`ScenarioError` before anything runs; a failure inside the FMU raises ``RuntimeError``
-    with its log.
+    ``params`` (values, or a ``ssv.ParameterFile`` whose path and warnings are then recorded)
+    override start values last. Invalid values raise :class:`ScenarioError` before anything
+    runs; a failure inside the FMU raises ``RuntimeError`` with its log.
     """
     from fmpy import read_model_description, simulate_fmu
 
-    overrides = dict(params or {})
+    params_file = params if isinstance(params, ParameterFile) else None
+    overrides = dict(params_file.values if params_file is not None else params or {})
     problems = []
     for key, value in overrides.items():
         variable = SETTABLE.get(key)
@@ -463,13 +540,23 @@ def run_scenario(
         extract(str(fmu), unzipped)
         md = read_model_description(unzipped)
         p, y0 = _initial(md, starts)
-        if "paper_autonomous" in scenario.compare and any(
-            np.any(v != 0.0) for v in schedule.values.values()
-        ):
+        fmu_defaults = {n: _start(md, n) for n in TITLE_FIELDS}
+        applied = {**fmu_defaults, **{k: float(v) for k, v in starts.items() if k in fmu_defaults}}
+        zero_torque = not any(np.any(v != 0.0) for v in schedule.values.values())
+        if "paper_autonomous" in scenario.compare and not zero_torque:
             raise ScenarioError("compare: paper_autonomous is the zero-torque model (31)-(33); "
                                 "this scenario has torque inputs")
+        test = paper_test(scenario.paper, p, applied, zero_torque)
+        notes = _notes(scenario, params_file, test)
+        compare_names = list(scenario.compare)
+        if "paper_autonomous" in compare_names and (robot := robot_differences(p)):
+            # (31)-(33) carry Table 1's numbers: for another robot there is nothing to compare.
+            compare_names.remove("paper_autonomous")
+            names = ", ".join(change.partition(" ")[0] for change in robot)
+            notes.append("compare: paper_autonomous not run: (31)-(33) print Table 1's numbers, "
+                         f"and this robot differs ({names})")
         # Every model is built before the FMU runs: a bad hypothesis must not leave half a result.
-        compared = [(name, COMPARE_MODELS[name][1](p)) for name in scenario.compare]
+        compared = [(name, COMPARE_MODELS[name][1](p)) for name in compare_names]
         changed = [
             (h, hypothesis_model(h, p.replace(**h.params)) if h.changes else None)
             for h in scenario.hypotheses
@@ -506,8 +593,8 @@ def run_scenario(
     if not all(np.all(np.isfinite(result[n])) for n in result.dtype.names):
         raise _run_error(fmu, "non-finite outputs without an error status", messages, given)
     try:
-        outcome = _evaluate(scenario, result, schedule, md, starts, p, y0, compared, changed,
-                            messages, out_dir)
+        outcome = _evaluate(scenario, result, schedule, test.reported, starts, p, y0, compared,
+                            changed, messages, out_dir)
     except ScenarioError:
         raise
     except (ArithmeticError, ValueError) as error:
@@ -517,14 +604,76 @@ def run_scenario(
             f"the reference model could not follow the FMU's run ({error}); the scenario's most "
             f"extreme values: {', '.join(extreme_values(given))}"
         ) from None
-    with atomic_outputs(outcome.csv, outcome.png) as (csv, png):
+    sources = {n: "--params" if n in overrides else "[start]" if n in scenario.start
+               else "parameters" if n in scenario.parameters else "FMU" for n in applied}
+    outcome = replace(
+        outcome, scenario=replace(scenario, title=run_title(
+            scenario.title_template or scenario.title, applied,
+            {**fmu_defaults, **scenario.parameters, **scenario.start}, overrides)),
+        json=out_dir / f"{scenario.name}.json", applied=applied, sources=sources,
+        fmu_defaults=fmu_defaults, notes=tuple(notes),
+    )
+    record = run_record(outcome, fmu, md, params_file)
+    assert outcome.json is not None
+    with atomic_outputs(outcome.csv, outcome.png, outcome.json) as (csv, png, sidecar):
         from fmpy.util import write_csv
 
         write_csv(csv, result)
         from twip_fmu.simulate.plots import plot_result
 
         plot_result(outcome, show, png)
+        write_json(sidecar, record)
     return outcome
+
+
+def _notes(scenario: Scenario, params_file: ParameterFile | None, test: PaperTest) -> list[str]:
+    """The one-line notes a run's summary starts with."""
+    notes = file_notes(scenario.name, scenario.source, scenario.parameter_file,
+                       scenario.parameter_warnings)
+    if params_file is not None:
+        notes += params_file.warning_lines()
+    if test.note is not None:
+        notes.append(f"paper: {test.note}")
+    return notes
+
+
+def _signal_record(signal: InputSignal) -> dict[str, Any]:
+    return {"shape": type(signal).__name__.lower(), **asdict(signal)}
+
+
+def run_record(r: ScenarioResult, fmu: Path, md: Any,
+               params_file: ParameterFile | None) -> dict[str, Any]:
+    """What a run used, as ``<name>.json`` records it beside the CSV (``fmpy.util.read_csv``
+    reads no header comment): every parameter and state with its unit, where it came from and
+    the FMU's own value; the start values given to the FMU; the inputs; the parameter files and
+    their warnings; the FMU's identity; the paper comparison made or why not."""
+    from twip_fmu import __version__
+
+    s = r.scenario
+    return {
+        "scenario": s.name,
+        "title": s.title,
+        "source": None if s.source is None else str(s.source.resolve()),
+        "twip_fmu_version": __version__,
+        "fmu": fmu_identity(fmu, md),
+        "stop_time": s.stop_time,
+        "step": s.step,
+        "parameter_files": {
+            "parameters": None if s.parameter_file is None else str(s.parameter_file),
+            "--params": None if params_file is None else str(params_file.path.resolve()),
+        },
+        "values": {
+            n: {"value": v, "unit": BY_NAME[n].unit, "source": r.sources.get(n, "FMU"),
+                "fmu_default": r.fmu_defaults.get(n)}
+            for n, v in r.applied.items()
+        },
+        "start_values": {k: float(v) for k, v in r.starts.items()},
+        "inputs": {n: _signal_record(s.signal(n)) for n in INPUT_NAMES},
+        "paper": [c.reported.model for c in r.paper],
+        "notes": list(r.notes),
+        "csv": r.csv.name,
+        "png": r.png.name,
+    }
 
 
 def _run_error(fmu: Path, what: str, messages: Sequence[tuple[int, str]],
@@ -538,7 +687,8 @@ def _run_error(fmu: Path, what: str, messages: Sequence[tuple[int, str]],
     )
 
 
-def _evaluate(scenario: Scenario, result: np.ndarray, schedule: InputSchedule, md: Any,
+def _evaluate(scenario: Scenario, result: np.ndarray, schedule: InputSchedule,
+              reported: tuple[ReportedResult, ...],
               starts: Mapping[str, float], p: Parameters, y0: tuple[float, ...],
               compared: Sequence[tuple[str, Accelerations]],
               changed: Sequence[tuple[Hypothesis, Accelerations | None]],
@@ -548,8 +698,6 @@ def _evaluate(scenario: Scenario, result: np.ndarray, schedule: InputSchedule, m
     reference = simulate_reference(y0, scenario.stop_time, p, torques=torques)
     fall = _fall(result, messages, reference.t_fall)
     fall_time = fall.time if fall and fall.time is not None else reference.t_fall
-    tilt = starts.get("phi", _start(md, "phi"))
-    reported = tuple(r for m in scenario.paper if (r := reported_result(m, tilt)) is not None)
     x_fall = fall.state["x"] if fall else None
     comparisons = tuple(
         compare_model(name, acc, p, y0, scenario.stop_time, torques, result, reported)
@@ -631,7 +779,8 @@ def unit_of(name: str) -> str:
 
 def _summary_lines(r: ScenarioResult) -> list[str]:
     s = r.scenario
-    lines = [f"{s.name}: {s.title}"]
+    lines = [f"{s.name}: {s.title}", *(applied_lines(r.applied, r.fmu_defaults) if r.applied
+                                       else []), *(f"  {n}" for n in r.notes)]
     if r.fall is None:
         ref = "" if r.reference_fall_time is None else \
             f" (but the reference falls at {r.reference_fall_time:.6f} s)"
@@ -677,11 +826,17 @@ def _summary_lines(r: ScenarioResult) -> list[str]:
         hits = [c.reported.model for c in h.paper if c.reproduces]
         verdict = f"REPRODUCES the paper's {' and '.join(hits)}" if hits else \
             "reproduces no reported result"
-        lines.append(f"    {i:2d}. {h.label}: {t}{d}; {verdict}")
+        # Without the paper's test there is nothing to reproduce: no verdict.
+        lines.append(f"    {i:2d}. {h.label}: {t}{d}" + (f"; {verdict}" if r.paper else ""))
     if s.note:
         lines += textwrap.wrap(" ".join(s.note.split()), width=98, initial_indent="  note: ",
                                subsequent_indent="    ")
-    lines.append(f"  wrote {r.csv} and {r.png}")
+    if r.json is None:
+        lines.append(f"  wrote {r.csv} and {r.png}")
+    else:
+        lines.append(f"  wrote {r.csv} and {r.png} (what the run used: {r.json})")
     return lines
+
+
 
 

@@ -25,10 +25,11 @@ from twip_fmu.sweep.spec import load_sweep
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register ``sweep SPEC [--fmu FMU] [--scheduler tcp://HOST:PORT] [--workers N] [--out DIR]
-    [--no-progress]`` (``subparsers`` of ``add_subparsers``); it runs :func:`run`."""
+    """Register ``sweep SPEC [--fmu FMU] [--controller FMU] [--params FILE.ssv] [--scheduler
+    tcp://HOST:PORT] [--workers N] [--out DIR] [--no-progress]`` (``subparsers`` of
+    ``add_subparsers``); it runs :func:`run`. The one-line summary is the command line's."""
     parser: argparse.ArgumentParser = subparsers.add_parser(
-        "sweep", help="run a parameter sweep or Monte Carlo spec on Dask",
+        "sweep",
         description="Run every case of a sweep spec (TOML) on Dask: a local cluster of one "
                     "worker process per core, or an existing cluster. Writes <out>/<name>.csv, "
                     ".parquet (with pyarrow) and .png.",
@@ -39,6 +40,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     parser.add_argument("--controller", type=Path, default=DEFAULT_CONTROLLER,
                         help="controller FMU of a closed-loop sweep (default "
                              f"{DEFAULT_CONTROLLER})")
+    parser.add_argument("--params", type=Path, metavar="FILE.ssv",
+                        help="SSP parameter set under every run: over the scenario's values, "
+                             "under the spec's [start] and the swept values")
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                         help="run on this Dask cluster instead of a local one")
     parser.add_argument("--workers", type=int, metavar="N",
@@ -59,6 +63,19 @@ def run(args: argparse.Namespace) -> int:
         sweep = load_sweep(args.spec)
     except SweepError as error:
         return _fail(str(error))
+    if args.params is not None:
+        import dataclasses
+
+        from twip_fmu.io.ssv import SsvError, read_params_option
+
+        try:
+            params = read_params_option(args.params)
+        except SsvError as error:
+            return _fail(str(error))
+        except OSError as error:
+            return _fail(f"--params {args.params}: cannot read it ({error.strerror}); give a "
+                         ".ssv file")
+        sweep = dataclasses.replace(sweep, start={**params, **sweep.start})
     if not args.fmu.is_file():
         return _fail(f"{args.fmu}: no such FMU; build it first with `twip-fmu build -o {args.fmu}`")
     if sweep.closed_loop and not args.controller.is_file():

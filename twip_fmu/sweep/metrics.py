@@ -46,6 +46,14 @@ class Metric:
     function: Callable[[RunOutput], float]
     #: The FMU outputs the function reads; they are recorded in each run.
     needs: tuple[str, ...] = ()
+    #: A yes/no metric (1.0 or 0.0): summarised as a count and a rate, not a spread.
+    yes_no: bool = False
+    #: What an ok run without a value (NaN) means for this metric, as a reader says it.
+    missing: str = "no value"
+
+    def verdict(self, yes: bool) -> str:
+        """How a yes or a no of a yes/no metric reads: "recovered", "not recovered"."""
+        return self.name if yes else f"not {self.name}"
 
 
 def _first_fallen(run: RunOutput) -> int | None:
@@ -105,19 +113,19 @@ def _saturation_time(run: RunOutput) -> float:
 def _registry() -> dict[str, Metric]:
     metrics = [
         Metric("fall_time", "s", "when the body reached the ground (the FMU's located instant); "
-               "NaN: no fall before the stop time", _fall_time, ("fallen",)),
+               "NaN: no fall before the stop time", _fall_time, ("fallen",), missing="no fall"),
         Metric("distance_to_fall", "m", "x at the fall; NaN: no fall", _distance_to_fall,
-               ("fallen", "x")),
+               ("fallen", "x"), missing="no fall"),
         Metric("fallen", "", "1 if the body lies on the ground at the stop time, else 0",
-               _fallen, ("fallen",)),
+               _fallen, ("fallen",), yes_no=True),
         Metric("peak_torque", "N.m", "largest |tau_L| or |tau_R| applied", _peak_torque),
         Metric("settling_time", "s", "time (from the scenario's settle_from) after which "
                f"|phi| < {PHI_SETTLED:g} rad at every later point; NaN: not settled by the "
                "stop time",
-               _settling_time, ("phi",)),
+               _settling_time, ("phi",), missing="did not settle"),
         Metric("recovered", "", "1 if the body never fell and is settled upright (|phi| < "
                f"{PHI_SETTLED:g} rad, staying so) at the stop time, else 0", _recovered,
-               ("fallen", "phi")),
+               ("fallen", "phi"), yes_no=True),
         Metric("saturation_time", "s", "time the controller's command spent at its torque "
                "limit (closed loop)", _saturation_time, ("saturated",)),
     ]
@@ -135,7 +143,3 @@ def _registry() -> dict[str, Metric]:
 
 #: The metrics a spec can name.
 METRICS: dict[str, Metric] = _registry()
-
-
-
-

@@ -175,8 +175,10 @@ def _label(name: str) -> str:
 
 
 def plot_sweep(result: SweepResult, path: Path, metric: str | None = None) -> None:
-    """A line over one grid variable, a heat map over two, else the metric against each swept
-    variable (one panel each) and its histogram. Failed runs are marked."""
+    """A line over one grid variable, a heat map over two, else (Monte Carlo, or more grid
+    variables) the metric against each swept variable (one panel each) and its histogram, and
+    the rate of the sweep's first yes/no metric against each swept variable. Failed runs are
+    marked; a yes/no metric is drawn as yes and no, and counted."""
     from matplotlib.figure import Figure
 
     sweep = result.sweep
@@ -187,27 +189,56 @@ def plot_sweep(result: SweepResult, path: Path, metric: str | None = None) -> No
         fig = Figure(figsize=(7.0, 4.2), layout="constrained")
         _line(fig.subplots(), result, metric, values, ok)
     elif len(sweep.grid) == 2 and not sweep.random:
-        fig = Figure(figsize=(8.0, 5.6), layout="constrained")
+        fig = Figure(figsize=(8.0, 5.8), layout="constrained")
         _heat_map(fig, result, metric, values, ok)
     else:
-        names = sweep.swept
-        panels = len(names) + 1
-        columns = 2 if panels == 4 else min(panels, 3)
-        rows = math.ceil(panels / columns)
-        fig = Figure(figsize=(4.2 * columns, 3.4 * rows), layout="constrained")
-        axes = fig.subplots(rows, columns, squeeze=False).ravel()
-        for ax, name in zip(axes, names):
-            _scatter(ax, result, name, metric, values, ok)
-        _histogram(axes[len(names)], metric, values, ok)
-        for ax in axes[len(names) + 1:]:
-            ax.set_visible(False)
+        _many(fig := Figure(layout="constrained"), result, metric, values, ok)
     errors = int(np.count_nonzero(~ok))
     note = f", {errors} failed" if errors else ""
     if not result.complete:
         note += f" (interrupted: {len(result.rows)} of {len(sweep.cases())} runs finished)"
-    fig.suptitle(f"{sweep.title}\n{len(result.rows)} runs{note}", fontsize="medium")
+    counts = "; ".join(_count(result, m) for m in sweep.metrics if METRICS[m].yes_no)
+    fig.suptitle(f"{sweep.title}\n{len(result.rows)} runs{note}" + (f": {counts}" if counts
+                                                                    else ""),
+                 fontsize="medium")
     # The format is given: the file may be a temporary name without the .png suffix.
     fig.savefig(path, dpi=110, format="png")
+
+
+def _count(result: SweepResult, metric: str) -> str:
+    """ "34/56 recovered (61 %)": the yes of a yes/no metric among the runs with a value."""
+    values = result.column(metric)
+    ok = np.array([r.status == "ok" for r in result.rows]) & np.isfinite(values)
+    yes, n = int(np.count_nonzero(values[ok] == 1.0)), int(np.count_nonzero(ok))
+    share = f" ({100 * yes / n:.0f} %)" if n else ""
+    return f"{yes}/{n} {metric}{share}"
+
+
+def _many(fig: Any, result: SweepResult, metric: str, values: np.ndarray,
+          ok: np.ndarray) -> None:
+    """The metric against each swept variable and its histogram (a yes/no metric: neither, its
+    rate says it), then the rate of the first yes/no metric against each swept variable."""
+    sweep = result.sweep
+    names = sweep.swept
+    rated = next((m for m in (metric, *sweep.metrics) if METRICS[m].yes_no), None)
+    spread = [] if METRICS[metric].yes_no else [*names, None]
+    rates = list(names) if rated is not None else []
+    columns = 2 if len(spread) == 4 or (not spread and len(rates) == 4) else \
+        min(max(len(spread), len(rates)), 3)
+    rows_spread, rows_rate = math.ceil(len(spread) / columns), math.ceil(len(rates) / columns)
+    fig.set_size_inches(4.2 * columns, 3.4 * (rows_spread + rows_rate))
+    axes = fig.subplots(rows_spread + rows_rate, columns, squeeze=False)
+    top, bottom = axes[:rows_spread].ravel(), axes[rows_spread:].ravel()
+    for ax, name in zip(top, spread):
+        if name is None:
+            _histogram(ax, metric, values, ok)
+        else:
+            _scatter(ax, result, name, metric, values, ok)
+    for ax, name in zip(bottom, rates):
+        assert rated is not None
+        _rate(ax, result, name, rated, ok)
+    for ax in (*top[len(spread):], *bottom[len(rates):]):
+        ax.set_visible(False)
 
 
 def _line(ax: Any, result: SweepResult, metric: str, values: np.ndarray, ok: np.ndarray) -> None:
@@ -215,39 +246,41 @@ def _line(ax: Any, result: SweepResult, metric: str, values: np.ndarray, ok: np.
     x = result.column(name)
     order = np.argsort(x)
     ax.plot(x[order], values[order], "o-", label=metric)
-    _mark_failed(ax, x, values, ok)
+    _mark_failed(ax, x, values, ok, METRICS[metric].missing)
+    if METRICS[metric].yes_no:
+        ax.set_yticks([0.0, 1.0], [METRICS[metric].verdict(False), METRICS[metric].verdict(True)])
+        ax.set_ylim(-0.15, 1.15)
     ax.set_xlabel(_label(name))
     ax.set_ylabel(_label(metric))
     ax.grid(True, alpha=0.3)
 
 
-def _mark_failed(ax: Any, x: np.ndarray, values: np.ndarray, ok: np.ndarray) -> None:
+def _mark_failed(ax: Any, x: np.ndarray, values: np.ndarray, ok: np.ndarray,
+                 missing: str) -> None:
     """Runs without a point: failed ones as red crosses on the bottom edge, ok ones whose metric
-    does not apply (no fall) as grey ticks on the top edge."""
+    does not apply (``missing``: "no fall") as grey ticks on the top edge."""
     edge = ax.get_xaxis_transform()  # x in data, y in axes units
-    failed, missing = x[~ok], x[ok & np.isnan(values)]
+    failed, none = x[~ok], x[ok & np.isnan(values)]
     if len(failed):
         ax.plot(failed, np.zeros_like(failed), "x", color="tab:red", transform=edge,
                 clip_on=False, label=f"failed run ({len(failed)})")
-    if len(missing):
-        ax.plot(missing, np.ones_like(missing), "|", color="grey", markersize=10,
-                transform=edge, clip_on=False, label=f"no value ({len(missing)})")
-    if len(failed) or len(missing):
+    if len(none):
+        ax.plot(none, np.ones_like(none), "|", color="grey", markersize=10,
+                transform=edge, clip_on=False, label=f"{missing} ({len(none)} runs)")
+    if len(failed) or len(none):
         ax.legend(fontsize="x-small")
-
-
-def _edges(centres: np.ndarray) -> np.ndarray:
-    # Cell edges halfway between grid values, so an uneven grid still tiles the plane.
-    if len(centres) == 1:
-        return np.array([centres[0] - 0.5, centres[0] + 0.5])
-    middle = (centres[1:] + centres[:-1]) / 2
-    return np.concatenate(([2 * centres[0] - middle[0]], middle, [2 * centres[-1] - middle[-1]]))
 
 
 def _heat_map(fig: Any, result: SweepResult, metric: str, values: np.ndarray,
               ok: np.ndarray) -> None:
+    """Cells of even width, whatever the grid's spacing (the ticks name the values); grey: an
+    ok run without a value (what that means for the metric is in the legend); hatched: a failed
+    run. A yes/no metric has two colours, one per answer."""
     import matplotlib as mpl
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
 
+    described = METRICS[metric]
     x_name, y_name = result.sweep.grid
     xs = np.array(sorted(result.sweep.grid[x_name]))
     ys = np.array(sorted(result.sweep.grid[y_name]))
@@ -260,31 +293,59 @@ def _heat_map(fig: Any, result: SweepResult, metric: str, values: np.ndarray,
         grid[i, j] = value
         failed[i, j] = not good
     ax = fig.subplots()
-    cmap = mpl.colormaps["viridis"].with_extremes(bad="lightgrey")
-    mesh = ax.pcolormesh(_edges(xs), _edges(ys), np.ma.masked_invalid(grid), cmap=cmap)
-    fig.colorbar(mesh, ax=ax, label=_label(metric))
+    handles = []
+    if described.yes_no:
+        colours = ("tab:red", "tab:green") if metric != "fallen" else ("tab:green", "tab:red")
+        cmap = ListedColormap(colours).with_extremes(bad="lightgrey")
+        mesh = ax.pcolormesh(np.ma.masked_invalid(grid), cmap=cmap, vmin=0.0, vmax=1.0)
+        handles += [Patch(color=colours[1], label=described.verdict(True)),
+                    Patch(color=colours[0], label=described.verdict(False))]
+    else:
+        cmap = mpl.colormaps["viridis"].with_extremes(bad="lightgrey")
+        mesh = ax.pcolormesh(np.ma.masked_invalid(grid), cmap=cmap)
+        fig.colorbar(mesh, ax=ax, label=_label(metric))
+    none = ~failed & np.isnan(grid)
+    if np.any(none):
+        handles.append(Patch(facecolor="lightgrey", label=f"grey: {described.missing} "
+                             f"({int(none.sum())} cells)"))
+    if np.any(failed):
+        # Hatched over the grey: a failed run is not a metric that does not apply.
+        ax.pcolor(np.ma.masked_where(~failed, np.ones_like(grid)), hatch="xxx",
+                  facecolor="none", edgecolor="tab:red", linewidth=0.0)
+        handles.append(Patch(facecolor="lightgrey", edgecolor="tab:red", hatch="xxx",
+                             label=f"failed run ({int(failed.sum())})"))
     if grid.size <= 150:
-        # Few cells: the numbers themselves, and why a cell has none.
+        # Few cells: the values themselves, and why a cell has none.
         finite = grid[np.isfinite(grid)]
         middle = (finite.min() + finite.max()) / 2 if len(finite) else 0.0
         for i, j in itertools.product(range(len(ys)), range(len(xs))):
             v = grid[i, j]
-            text = "failed" if failed[i, j] else ("-" if math.isnan(v) else f"{v:.3g}")
-            dark = not math.isnan(v) and v < middle
-            ax.text(xs[j], ys[i], text, ha="center", va="center", fontsize="x-small",
+            if failed[i, j]:
+                text = "failed"
+            elif math.isnan(v):
+                text = described.missing
+            elif described.yes_no:
+                text = "yes" if v == 1.0 else "no"
+            else:
+                text = f"{v:.3g}"
+            dark = not described.yes_no and not math.isnan(v) and v < middle
+            ax.text(j + 0.5, i + 0.5, text, ha="center", va="center", fontsize="x-small",
                     color="white" if dark else "black")
-    ax.set_xlabel(_label(x_name))
+    ax.set_xticks(np.arange(len(xs)) + 0.5, [f"{v:g}" for v in xs])
+    ax.set_yticks(np.arange(len(ys)) + 0.5, [f"{v:g}" for v in ys])
+    ax.set_xlabel(_label(x_name) + " (cells evenly spaced; ticks: the values)")
     ax.set_ylabel(_label(y_name))
-    if np.any(np.isnan(grid)):
-        ax.set_title("grey: no value (failed, or - : not applicable, e.g. no fall)",
-                     fontsize="small")
+    ax.set_title(_label(metric), fontsize="small")
+    if handles:
+        ax.legend(handles=handles, fontsize="x-small", loc="upper center",
+                  bbox_to_anchor=(0.5, -0.12), ncol=len(handles), frameon=False)
 
 
 def _scatter(ax: Any, result: SweepResult, name: str, metric: str, values: np.ndarray,
              ok: np.ndarray) -> None:
     x = result.column(name)
     ax.plot(x[ok], values[ok], ".", alpha=0.6, markersize=4)
-    _mark_failed(ax, x, values, ok)
+    _mark_failed(ax, x, values, ok, METRICS[metric].missing)
     ax.set_xlabel(_label(name))
     ax.set_ylabel(_label(metric))
     ax.grid(True, alpha=0.3)
@@ -294,12 +355,86 @@ def _histogram(ax: Any, metric: str, values: np.ndarray, ok: np.ndarray) -> None
     finite = values[ok & np.isfinite(values)]
     if len(finite):
         ax.hist(finite, bins=min(40, max(5, len(finite) // 10)))
-    missing = int(np.count_nonzero(ok & ~np.isfinite(values)))
+    none = int(np.count_nonzero(ok & ~np.isfinite(values)))
     ax.set_xlabel(_label(metric))
     ax.set_ylabel("runs")
-    if missing:
-        ax.set_title(f"{missing} ok runs without a value", fontsize="small")
+    if none:
+        ax.set_title(f"not drawn: {none} ok runs ({METRICS[metric].missing})", fontsize="small")
     ax.grid(True, alpha=0.3)
+
+
+@dataclass(frozen=True)
+class Bin:
+    """The runs whose swept value lies in ``[low, high]``, and how many of them said yes."""
+
+    low: float
+    high: float
+    centre: float  # the median swept value of the bin's runs
+    yes: int
+    n: int
+
+    @property
+    def rate(self) -> float:
+        return self.yes / self.n
+
+    def interval(self, z: float = 1.96) -> tuple[float, float]:
+        """Wilson's score interval of the rate (95 % for ``z = 1.96``): it stays inside [0, 1]
+        and is not empty at 0/n or n/n, where the normal approximation collapses."""
+        n, p = self.n, self.rate
+        centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+        half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+        return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def rate_bins(x: np.ndarray, yes: np.ndarray, bins: int) -> list[Bin]:
+    """``yes`` (booleans) per quantile bin of ``x``: about as many runs in each of ``bins``
+    bins; equal values stay in one bin, so a discrete ``x`` may give fewer."""
+    if len(x) == 0:
+        return []
+    distinct = np.unique(x)
+    if len(distinct) <= bins:
+        # A grid variable: one bin per value.
+        index = np.searchsorted(distinct, x)
+        count = len(distinct)
+    else:
+        edges = np.unique(np.quantile(x, np.linspace(0.0, 1.0, bins + 1)))
+        # Bin k holds edges[k] <= x < edges[k+1]; the largest value belongs to the last bin.
+        index = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+        count = len(edges) - 1
+    out = []
+    for k in range(count):
+        members = index == k
+        if not np.any(members):
+            continue
+        out.append(Bin(float(x[members].min()), float(x[members].max()),
+                       float(np.median(x[members])), int(np.count_nonzero(yes[members])),
+                       int(np.count_nonzero(members))))
+    return out
+
+
+def _rate(ax: Any, result: SweepResult, name: str, metric: str, ok: np.ndarray) -> None:
+    """The share of yes of ``metric`` per quantile bin of ``name``, with its 95 % interval and
+    the runs per bin; failed runs and runs without a value are left out (and counted)."""
+    x, values = result.column(name), result.column(metric)
+    counted = ok & np.isfinite(values)
+    bins = rate_bins(x[counted], values[counted] == 1.0, min(10, max(2, int(counted.sum()) // 20)))
+    for b in bins:
+        low, high = b.interval()
+        ax.plot([b.low, b.high], [b.rate, b.rate], color="tab:blue", linewidth=2.0)
+        ax.plot([b.centre, b.centre], [low, high], color="tab:blue", linewidth=0.9)
+        ax.text(b.centre, high + 0.02, f"n={b.n}", ha="center", va="bottom", fontsize="xx-small")
+    ax.plot([], [], color="tab:blue", linewidth=2.0, label=f"share {metric} in the bin")
+    ax.plot([], [], color="tab:blue", linewidth=0.9, label="95 % interval (Wilson)")
+    left_out = int(np.count_nonzero(~counted))
+    if left_out:
+        runs = "runs" if left_out > 1 else "run"
+        ax.plot([], [], " ", label=f"not counted: {left_out} {runs} (failed or no value)")
+    ax.set_ylim(-0.02, 1.12)
+    ax.set_xlabel(_label(name) + ", quantile bins")
+    ax.set_ylabel(f"share {metric}")
+    ax.yaxis.set_major_formatter(lambda v, _pos: f"{100 * v:.0f} %")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="xx-small", loc="lower left")
 
 
 def _format(name: str, value: float) -> str:
@@ -332,26 +467,27 @@ def _summary_lines(result: SweepResult) -> list[str]:
     for metric in sweep.metrics:
         values = result.column(metric)
         good = ok & np.isfinite(values)
+        described = METRICS[metric]
+        none = int(np.count_nonzero(ok & ~np.isfinite(values)))
+        also = f"; {described.missing} in {none} ok runs" if none else ""
         if not np.any(good):
-            lines.append(f"  {metric}: no value in any of the {np.count_nonzero(ok)} ok runs")
+            lines.append(f"  {metric}: no value in any of the {np.count_nonzero(ok)} ok runs"
+                         + (f" ({described.missing})" if none else ""))
+            continue
+        if described.yes_no:
+            lines.append(f"  {metric}: {_count(result, metric)}{also}")
             continue
         masked = np.where(good, values, np.nan)
         low, high = int(np.nanargmin(masked)), int(np.nanargmax(masked))
-        none = int(np.count_nonzero(ok & ~np.isfinite(values)))
-        # The mean too: of a 0/1 metric (recovered, fallen) it is the share of the runs.
         spread = (f"min {_format(metric, values[low])} ({at(result.rows[low])}), median "
                   f"{_format(metric, float(np.median(values[good])))}, mean "
                   f"{_format(metric, float(np.mean(values[good])))}, max "
                   f"{_format(metric, values[high])} ({at(result.rows[high])})")
         if values[low] == values[high]:
             spread = f"{_format(metric, values[low])} in every run with a value"
-        lines.append(f"  {metric}: {spread}" + (f"; no value in {none} ok runs" if none else ""))
+        lines.append(f"  {metric}: {spread}{also}")
     for r in failed[:5]:
         lines.append(f"  failed: {at(r)}: {r.error}")
     if len(failed) > 5:
         lines.append(f"  ... and {len(failed) - 5} more failed runs (status = error in the table)")
     return lines
-
-
-
-

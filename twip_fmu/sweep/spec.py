@@ -111,6 +111,7 @@ from twip_fmu.io.files import (
     check_name,
     finite_number,
     read_toml,
+    relative_file,
 )
 from twip_fmu.io.ssv import SsvError
 from twip_fmu.model.variables import BY_NAME, Variable
@@ -386,12 +387,19 @@ def _scenario(data: Mapping[str, Any], path: Path, runner: str | None,
     if runner is None:  # which kind of scenario to read depends on the runner
         return None
     try:
-        return (load_closed_loop if closed else load_scenario)(path.parent / data["scenario"])
+        # Relative to this spec, so that a copy finds the scenario beside it or names the path.
+        scenario = relative_file(path, data["scenario"], "scenario", f"a {kind} file (.toml)")
+    except ValueError as error:
+        problems.append(str(error))
+        return None
+    try:
+        return (load_closed_loop if closed else load_scenario)(scenario)
     except (ScenarioError, ClosedLoopScenarioError, SsvError) as error:
         problems.append(f"scenario {data['scenario']} (the {runner} runner takes a {kind}): "
                         f"{error}")
     except OSError as error:
-        problems.append(f"scenario {data['scenario']}: {error.strerror or error}")
+        problems.append(f"scenario = {data['scenario']!r}: {scenario}: "
+                        f"{error.strerror or error}")
     return None
 
 

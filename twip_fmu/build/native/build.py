@@ -18,6 +18,8 @@ GUID, any change gives another.
 
 from __future__ import annotations
 
+from twip_fmu.build.documentation import native_documentation_html
+
 import argparse
 import hashlib
 import html
@@ -54,6 +56,8 @@ WARNINGS = ("-Wall", "-Wextra", "-Wpedantic", "-Werror")
 #: for operation, on any processor.
 CFLAGS = ("-std=c99", "-O2", *WARNINGS, "-ffp-contract=off")
 _GUID_PLACEHOLDER = "@TWIP_GUID@"
+#: The FMI versions build_native_fmu writes: 2 (TWIP_native.fmu), 3 (TWIP_fmi3.fmu).
+FMI_VERSIONS = (2, 3)
 
 
 @dataclass(frozen=True)
@@ -75,12 +79,17 @@ def generate_sources(
     starts: Mapping[str, float] | None = None,
     *,
     do_nothing: bool = False,
+    static_files: Sequence[str] = STATIC_FILES,
+    generated: Mapping[str, str] | None = None,
 ) -> tuple[str, dict[str, bytes]]:
-    """``(guid, {file name: content})`` of everything that goes into ``sources/``."""
+    """``(guid, {file name: content})`` of everything that goes into ``sources/``: the
+    generated model and solver, ``generated`` (more generated files, e.g. the FMI 3.0 FMU's
+    configuration header) and ``static_files`` from ``c/``; all of them make the GUID."""
     identity = codegen.Identity(model_identifier, _GUID_PLACEHOLDER, do_nothing)
-    texts = {**codegen.model_sources(identity, starts), **codegen.dop853_sources()}
+    texts = {**codegen.model_sources(identity, starts), **codegen.dop853_sources(),
+             **(generated or {})}
     files = {name: text.encode("ascii") for name, text in texts.items()}
-    for name in STATIC_FILES:
+    for name in static_files:
         files[name] = (C_DIR / name).read_bytes()
     digest = hashlib.sha256()
     for name in sorted(files):
@@ -96,70 +105,22 @@ def compile_binary(
     output: Path,
     target: Target = LINUX64,
     extra_flags: Sequence[str] = (),
+    files: Sequence[str] = C_FILES,
 ) -> Path:
-    """Compile ``sources/`` into the shared library ``output``; warnings are errors."""
+    """Compile the translation units ``files`` of ``sources/`` (the plant's by default) into
+    the shared library ``output``; warnings are errors."""
     output.parent.mkdir(parents=True, exist_ok=True)
     command = [target.compiler, *CFLAGS, *target.flags, *extra_flags, "-I", str(sources),
-               "-o", str(output), *(str(sources / name) for name in C_FILES), *target.libraries]
+               "-o", str(output), *(str(sources / name) for name in files), *target.libraries]
     done = subprocess.run(command, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise RuntimeError(f"{' '.join(command)} failed:\n{done.stdout}{done.stderr}")
     return output
 
 
-def _documentation(model_identifier: str) -> str:
-    rows = "\n".join(
-        f"<tr><td>{vr}</td><td>{html.escape(name)}</td><td>{html.escape(causality)}</td>"
-        f"<td>{html.escape(unit)}</td><td>{html.escape(text)}</td></tr>"
-        for vr, name, causality, unit, text in (
-            *((vr, v.name, v.causality, v.unit or "", v.description)
-              for vr, v in enumerate(VARIABLES)),
-            *((DERIVATIVE_VR[d.name], d.name, "local", d.unit, d.description)
-              for d in DERIVATIVES),
-        )
-    )
-    return f"""<!DOCTYPE html>
-<html lang="en"><head><meta charset="utf-8"><title>{model_identifier}</title></head>
-<body>
-<h1>TWIP: two-wheeled inverted pendulum robot, native</h1>
-<p>FMI 2.0 Co-Simulation and Model Exchange FMU of a two-wheeled inverted pendulum robot
-(Muhammad et al., CIMSim 2011). The C code is generated from the project's derivation with
-Kane's method; it needs no Python. Variables, value references, units and sign conventions are
-those of the pythonfmu FMU TWIP.fmu; the state derivatives (Model Exchange) come after them.</p>
-<p>Co-Simulation integrates with DOP853 (order 8, dense output, PI step control) at the
-tolerance given to fmi2SetupExperiment, else the DefaultExperiment's. When |phi| reaches pi/2
-the body lies on the ground: phi = +-pi/2, every speed 0, <code>fallen</code> true, the states
-frozen until fmi2Reset. In Model Exchange the event indicator pi/2 - |phi| marks that instant.</p>
-<p>A value out of range is not applied: fmi2SetReal returns fmi2Error and logs the variable and
-its valid range, and every later fmi2DoStep fails until fmi2Reset.</p>
-<p>sources/ holds the C code (compile every .c file listed in SourceFiles, link the C math
-library) and the FMI 2.0 headers of the Modelica Association (BSD 2-clause, see
-sources/LICENSE-fmi-standard.txt).</p>
-<table border="1" cellspacing="0" cellpadding="3">
-<tr><th>vr</th><th>name</th><th>causality</th><th>unit</th><th>description</th></tr>
-{rows}
-</table>
-</body></html>
-"""
-
-
-def build_native_fmu(
-    output: Path | str = DEFAULT_OUTPUT,
-    starts: Mapping[str, float] | None = None,
-    *,
-    do_nothing: bool = False,
-    win64: bool | None = None,
-) -> Path:
-    """Write the native FMU to ``output``; ``starts`` replace start values (XML and C).
-
-    ``do_nothing`` builds the benchmarks' floor (model identifier ``TWIP_native_floor``).
-    ``win64``: cross-compile the Windows DLL (``None``: if the MinGW compiler is installed).
-    """
-    starts = validated_starts(starts or {}, VARIABLES)
-    identifier = FLOOR_IDENTIFIER if do_nothing else MODEL_IDENTIFIER
-    guid, files = generate_sources(identifier, starts, do_nothing=do_nothing)
-    if win64 is None:
-        win64 = shutil.which(WIN64.compiler) is not None
+def structure_dependencies() -> tuple[dict[str, list[str]], dict[str, list[str]]]:
+    """The states and inputs each output and each state derivative depends on, by name, read
+    off the generated expressions (``native_model_description``'s ``ModelStructure``)."""
     plant = codegen.plant_expressions()
     state_vr = {s.name for s in plant.states}
     outputs = {}
@@ -175,6 +136,39 @@ def build_native_fmu(
     derivative_of = dict(zip((s.name for s in plant.states), plant.derivatives, strict=True))
     derivatives = {d.name: codegen.dependencies(derivative_of[d.state], plant)
                    for d in DERIVATIVES}
+    return outputs, derivatives
+
+
+def build_native_fmu(
+    output: Path | str = DEFAULT_OUTPUT,
+    starts: Mapping[str, float] | None = None,
+    *,
+    do_nothing: bool = False,
+    win64: bool | None = None,
+    fmi_version: int = 2,
+) -> Path:
+    """Write the native FMU to ``output``; ``starts`` replace start values (XML and C).
+
+    ``do_nothing`` builds the benchmarks' floor (model identifier ``TWIP_native_floor``).
+    ``win64``: cross-compile the Windows DLL (``None``: if the MinGW compiler is installed).
+    ``fmi_version=3``: the FMI 3.0 FMU instead (``twip_fmu.build.native.fmi3``, model identifier
+    ``TWIP_fmi3``; no floor).
+    """
+    if fmi_version not in FMI_VERSIONS:
+        raise ValueError(f"fmi_version = {fmi_version!r}; valid: "
+                         f"{', '.join(map(str, FMI_VERSIONS))}")
+    if fmi_version == 3:
+        if do_nothing:
+            raise ValueError("the benchmarks' floor is built for FMI 2.0 only (fmi_version=2)")
+        from twip_fmu.build.native.fmi3 import build_fmi3_fmu
+
+        return build_fmi3_fmu(output, starts, win64=win64)
+    starts = validated_starts(starts or {}, VARIABLES)
+    identifier = FLOOR_IDENTIFIER if do_nothing else MODEL_IDENTIFIER
+    guid, files = generate_sources(identifier, starts, do_nothing=do_nothing)
+    if win64 is None:
+        win64 = shutil.which(WIN64.compiler) is not None
+    outputs, derivatives = structure_dependencies()
     root = native_model_description(
         model_identifier=identifier,
         guid=guid,
@@ -204,7 +198,7 @@ def build_native_fmu(
                 fmu.write(binary, binary.relative_to(stage).as_posix())
             for name in sorted(files):
                 fmu.writestr(f"sources/{name}", files[name])
-            fmu.writestr("documentation/index.html", _documentation(identifier))
+            fmu.writestr("documentation/index.html", native_documentation_html(identifier))
         part.replace(output)
     return output
 
@@ -212,25 +206,49 @@ def build_native_fmu(
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="build_fmu.py --native", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("-o", "--output", type=Path, default=DEFAULT_OUTPUT,
+    parser.add_argument("-o", "--out", type=Path, default=None, metavar="FILE.fmu",
                         help=f"FMU to write (default {DEFAULT_OUTPUT})")
+    parser.add_argument("--output", type=Path, dest="out", help=argparse.SUPPRESS)
     parser.add_argument("--params", type=Path, metavar="FILE.ssv",
                         help="SSP parameter set whose values become the FMU's start values")
     parser.add_argument("--no-win64", action="store_true",
                         help="do not cross-compile the Windows DLL even if MinGW is installed")
     parser.add_argument("--floor", action="store_true",
                         help="build the do-nothing floor of the benchmarks instead")
-    args = parser.parse_args(argv)
+    parser.add_argument("--fmi", type=int, choices=FMI_VERSIONS, default=2,
+                        help="FMI version: 2 (default, dist/TWIP_native.fmu) or 3 "
+                             "(dist/TWIP_fmi3.fmu)")
+    return run(parser.parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the native FMU from parsed options (``out``, ``params``, ``no_win64``, ``floor``;
+    ``twip-fmu build --native`` declares the same ones); a user error returns 2."""
+    from twip_fmu.build.fmu import check_output_file
+    from twip_fmu.io.console import fail
+
     starts: dict[str, float] = {}
     if args.params is not None:
-        from twip_fmu.io.ssv import SsvError, read_ssv
+        from twip_fmu.io.ssv import SsvError, read_params_option
 
         try:
-            starts = read_ssv(args.params)
+            starts = read_params_option(args.params)
         except SsvError as error:
-            parser.exit(2, f"error: {error}\n")
-    path = build_native_fmu(args.output, starts, do_nothing=args.floor,
-                            win64=False if args.no_win64 else None)
+            return fail(str(error))
+        except OSError as error:
+            return fail(f"--params {args.params}: cannot read it ({error.strerror}); give an "
+                        "existing .ssv file")
+    fmi_version = getattr(args, "fmi", 2)  # absent where a caller declares no --fmi
+    if fmi_version == 3 and args.floor:
+        return fail("--floor is built for FMI 2.0 only; drop --fmi 3 or --floor")
+    default = DEFAULT_OUTPUT
+    if fmi_version == 3:
+        from twip_fmu.build.native.fmi3 import DEFAULT_OUTPUT as default
+    output = Path(args.out) if args.out is not None else default
+    if (why := check_output_file(output)) is not None:
+        return fail(f"-o: {why}")
+    path = build_native_fmu(output, starts, do_nothing=args.floor,
+                            win64=False if args.no_win64 else None, fmi_version=fmi_version)
     print(f"wrote {path}")
     return 0
 

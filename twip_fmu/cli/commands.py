@@ -1,0 +1,316 @@
+"""The commands whose options the ``twip-fmu`` command line itself declares: ``build``, ``ssp``,
+``simulate``, ``run-all``, ``ssv-write``, ``examples``, ``animate`` and ``report``. Each
+``add_*`` registers one command on the ``add_subparsers`` object with a description and a
+``run``; the library modules they call are imported when the command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+from pathlib import Path
+from typing import Any
+
+from twip_fmu.io.console import display_problem, fail
+from twip_fmu.io.shipped import examples_dir
+
+
+def _parser(subparsers: Any, name: str, description: str) -> argparse.ArgumentParser:
+    parser: argparse.ArgumentParser = subparsers.add_parser(name, description=description)
+    return parser
+
+
+def _params_option(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument("--params", type=Path, metavar="FILE.ssv", help=what)
+
+
+def report_option(parser: argparse.ArgumentParser) -> None:
+    """``--report``: after the run, the HTML page over the output folder."""
+    parser.add_argument("--report", action="store_true",
+                        help="after the run, write OUT/index.html over the output folder "
+                             "(as `twip-fmu report OUT`)")
+
+
+def write_report(out_dir: Path) -> int:
+    """``twip-fmu report out_dir`` after a run: 0, or 2 with the reason."""
+    from twip_fmu.report.page import ReportError, build_report
+
+    try:
+        report = build_report(out_dir)
+    except ReportError as error:
+        return fail(f"--report: {error}")
+    print(f"wrote {report.path} ({report.results} results)")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# build, ssp
+
+
+def add_build(subparsers: Any) -> None:
+    parser = _parser(
+        subparsers, "build",
+        "Build the plant FMU. By default the Python (pythonfmu) FMU dist/TWIP.fmu and beside it "
+        "the SSP package dist/TWIP.ssp; with --native the C FMU dist/TWIP_native.fmu "
+        "(Co-Simulation and Model Exchange, linux64 and, with MinGW, win64 binaries, C sources), "
+        "which needs no Python in the host.")
+    parser.add_argument("-o", "--out", type=Path, default=None, metavar="FILE.fmu",
+                        help="FMU to write (default dist/TWIP.fmu, with --native "
+                             "dist/TWIP_native.fmu)")
+    parser.add_argument("--output", type=Path, dest="out", help=argparse.SUPPRESS)
+    _params_option(parser, "SSP parameter set whose values become the FMU's start values")
+    native = parser.add_argument_group("the native FMU")
+    native.add_argument("--native", action="store_true", help="build the C FMU instead")
+    native.add_argument("--no-win64", action="store_true",
+                        help="do not cross-compile the Windows DLL even if MinGW is installed")
+    native.add_argument("--floor", action="store_true",
+                        help="build the do-nothing floor of the benchmarks instead")
+    native.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                        help="FMI version of the C FMU (3: dist/TWIP_fmi3.fmu; default 2)")
+    parser.set_defaults(run=_run_build)
+
+
+def _run_build(args: argparse.Namespace) -> int:
+    forwarded = [] if args.out is None else ["-o", str(args.out)]
+    if args.params is not None:
+        forwarded += ["--params", str(args.params)]
+    if not args.native:
+        for flag, given in (("--no-win64", args.no_win64), ("--floor", args.floor),
+                            ("--fmi", args.fmi != 2)):
+            if given:
+                return fail(f"{flag} is an option of the native FMU; add --native")
+        from twip_fmu.build import fmu
+
+        return fmu.main(forwarded)
+    from twip_fmu.build.native import build
+
+    return build.main(forwarded + ["--no-win64"] * args.no_win64 + ["--floor"] * args.floor
+                      + ["--fmi", str(args.fmi)])
+
+
+def add_ssp(subparsers: Any) -> None:
+    from twip_fmu.build.ssp import add_arguments
+
+    add_arguments(_parser(
+        subparsers, "ssp",
+        "Write the plant's SSP 1.0 package (the FMU with a parameter set bound), or with "
+        "--controller the closed loop's (plant and LQR controller wired)."))
+
+
+# ---------------------------------------------------------------------------------------------
+# simulate, run-all
+
+
+def _run_options(parser: argparse.ArgumentParser) -> None:
+    from twip_fmu.simulate.scenario import DEFAULT_FMU, DEFAULT_OUT
+
+    parser.add_argument("--fmu", type=Path, default=DEFAULT_FMU,
+                        help=f"FMU to run (default {DEFAULT_FMU})")
+    _params_option(parser, "SSP parameter set applied as start values, over the scenario's")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help=f"folder for the CSV and PNG files (default {DEFAULT_OUT}/)")
+
+
+def add_simulate(subparsers: Any) -> None:
+    parser = _parser(
+        subparsers, "simulate",
+        "Run one scenario file (TOML: start values, input signals, stop time, plots) on the "
+        "plant FMU with fmpy; write <out>/<name>.csv and .png and print a summary.")
+    parser.add_argument("scenario", type=Path, metavar="SCENARIO.toml")
+    _run_options(parser)
+    parser.add_argument("--show", action="store_true", help="also open the plot in a window")
+    parser.set_defaults(run=_run_scenarios)
+
+
+def add_run_all(subparsers: Any) -> None:
+    parser = _parser(
+        subparsers, "run-all",
+        "Run every scenario file (*.toml) of a folder, by default the examples shipped with "
+        "the package (`twip-fmu examples DIR` copies them out for editing).")
+    _run_options(parser)
+    parser.add_argument("--scenarios", type=Path, default=None, metavar="DIR",
+                        help="folder of scenario files (default: the shipped examples)")
+    parser.set_defaults(run=_run_scenarios)
+
+
+def _run_scenarios(args: argparse.Namespace) -> int:
+    from twip_fmu.io.files import ScenarioError, ScenarioRunError, check_outputs
+    from twip_fmu.io.ssv import SsvError, read_parameter_file
+    from twip_fmu.simulate.scenario import load_scenario, run_scenario, scenario_files
+
+    show = getattr(args, "show", False)
+    if show and (why := display_problem()) is not None:
+        return fail(f"--show: {why}")
+    if args.command == "simulate":
+        files = [args.scenario]
+    else:
+        folder = args.scenarios if args.scenarios is not None else examples_dir()
+        if not folder.is_dir():
+            return fail(f"--scenarios {folder}: not a folder; give a folder of scenario files "
+                        "(*.toml)")
+        files = scenario_files(folder)
+        if not files:
+            return fail(f"no scenario files (*.toml) in {folder}")
+    # Everything is read and checked before the first run, so a bad file leaves no output.
+    try:
+        params = read_parameter_file(args.params) if args.params is not None else None
+        scenarios = [load_scenario(f) for f in files]
+        check_outputs(args.out, [s.name for s in scenarios])
+    except (ScenarioError, SsvError) as error:
+        return fail(str(error))
+    except OSError as error:
+        return fail(os_error(error))
+    if not args.fmu.is_file():
+        return fail(f"{args.fmu}: no such FMU; build it first with `twip-fmu build -o {args.fmu}`")
+    results = []
+    for scenario in scenarios:
+        try:
+            result = run_scenario(scenario, fmu=args.fmu, out_dir=args.out, params=params,
+                                  show=show)
+        except (ScenarioError, ScenarioRunError) as error:
+            return fail(f"{scenario.source}: {error}")
+        except OSError as error:
+            return fail(f"{scenario.source}: {os_error(error)}")
+        print(result.summary(), flush=True)
+        results.append(result)
+    if len(results) > 1:
+        print(f"\n{len(results)} scenarios: plots and CSV files are in {args.out.resolve()}/")
+    return 0
+
+
+def os_error(error: OSError) -> str:
+    """``file: reason`` of an OSError, for a file the user named."""
+    what = {IsADirectoryError: "a folder, not a file", FileNotFoundError: "no such file"}
+    reason = what.get(type(error), error.strerror or str(error))
+    return f"{error.filename}: {reason}" if error.filename else reason
+
+
+# ---------------------------------------------------------------------------------------------
+# ssv-write
+
+
+_TABLE1_COMMENT = (
+    "The paper's Table 1 (Muhammad et al., CIMSim 2011), all parameters in the units of the FMU, "
+    "written by twip-fmu ssv-write from the variable table."
+)
+
+
+def add_ssv_write(subparsers: Any) -> None:
+    parser = _parser(
+        subparsers, "ssv-write",
+        "Write an SSP 1.0 parameter file (.ssv) in the FMU's units: the paper's Table 1, "
+        "overridden by the values of --params BASE.ssv, then by each --set NAME=VALUE. Every "
+        "value is checked against the FMU's variable table before anything is written.")
+    parser.add_argument("output", type=Path, metavar="OUT.ssv")
+    _params_option(parser, "start from this parameter file's values instead of Table 1's")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="a parameter or initial state in the FMU's unit (repeat it), e.g. "
+                             "--set m_B=20 --set phi=0.05")
+    parser.add_argument("--name", help="name of the parameter set (default: the file's stem)")
+    parser.set_defaults(run=_run_ssv_write)
+
+
+def _run_ssv_write(args: argparse.Namespace) -> int:
+    from twip_fmu.io.ssv import SETTABLE, SsvError, read_params_option, write_ssv
+    from twip_fmu.model.variables import PARAMETERS
+
+    values = {v.name: float(v.start) for v in PARAMETERS}
+    if args.params is not None:
+        try:
+            values |= read_params_option(args.params)
+        except SsvError as error:
+            return fail(str(error))
+        except OSError as error:
+            return fail(f"--params {os_error(error)}")
+    problems = []
+    for item in args.set:
+        name, equals, text = item.partition("=")
+        name = name.strip()
+        variable = SETTABLE.get(name)
+        if not equals or variable is None or variable.causality == "input":
+            choices = ", ".join(n for n, v in SETTABLE.items() if v.causality != "input")
+            problems.append(f"--set {item!r}: give NAME=VALUE with NAME one of {choices}")
+            continue
+        try:
+            value = float(text)
+        except ValueError:
+            problems.append(f"--set {item!r}: {text.strip()!r} is not a number "
+                            f"(in {variable.unit or 'no unit'})")
+            continue
+        if (why := variable.check(value)) is not None:
+            problems.append(f"--set {item!r}: {why}")
+        values[name] = value
+    if problems:
+        return fail("; ".join(problems))
+    comment = _TABLE1_COMMENT if not args.set and args.params is None else (
+        "Written by twip-fmu ssv-write: Table 1 (Muhammad et al., CIMSim 2011)"
+        + (f", then {args.params.name}" if args.params is not None else "")
+        + (", then " + ", ".join(args.set) if args.set else "") + "; values in the FMU's units.")
+    name = args.name if args.name is not None else (
+        "table1" if comment is _TABLE1_COMMENT else None)
+    try:
+        write_ssv(args.output, values, name=name, comment=comment)
+    except SsvError as error:
+        return fail(str(error))
+    except OSError as error:
+        return fail(f"{args.output}: cannot write it ({error.strerror}); give a file path in a "
+                    "folder you can write to")
+    print(f"wrote {args.output}")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# examples
+
+
+def add_examples(subparsers: Any) -> None:
+    parser = _parser(
+        subparsers, "examples",
+        "Copy the scenarios shipped with the package (open-loop *.toml, closed_loop/, sweeps/, "
+        "params/) into a folder, to edit and run them: `twip-fmu simulate DIR/positive_tilt.toml`"
+        ", `twip-fmu sweep DIR/sweeps/fall_time_grid.toml`. Their relative paths stay valid.")
+    parser.add_argument("folder", type=Path, metavar="DIR",
+                        help="folder to create (or an empty one)")
+    parser.set_defaults(run=_run_examples)
+
+
+def _run_examples(args: argparse.Namespace) -> int:
+    target: Path = args.folder
+    if target.exists() and (not target.is_dir() or any(target.iterdir())):
+        return fail(f"{target}: exists and is not an empty folder; give a new folder, so that "
+                    "no file of yours is overwritten")
+    source = examples_dir()
+    try:
+        shutil.copytree(source, target, dirs_exist_ok=True,
+                        ignore=shutil.ignore_patterns("__pycache__", "__init__.py"))
+    except OSError as error:
+        return fail(f"{target}: cannot write it ({error.strerror}); give a writable folder")
+    count = sum(1 for f in target.rglob("*") if f.is_file())
+    print(f"copied {count} files to {target}")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# animate, report
+
+
+def add_animate(subparsers: Any) -> None:
+    from twip_fmu.report import animate
+
+    parser = _parser(
+        subparsers, "animate",
+        "Animate a result CSV (a scenario's or a closed loop's): the robot from the side and "
+        "its path from above, as a GIF, an MP4 (needs ffmpeg) or one PNG frame.")
+    animate.add_arguments(parser)
+    parser.set_defaults(run=animate.run)
+
+
+def add_report(subparsers: Any) -> None:
+    from twip_fmu.report import page
+
+    parser = _parser(
+        subparsers, "report",
+        "Write one self-contained HTML page over an output folder (results, figures, "
+        "animations, interactive charts, sweeps), by default OUT/index.html.")
+    page.add_arguments(parser)
+    parser.set_defaults(run=page.run)
