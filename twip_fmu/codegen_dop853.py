@@ -9,12 +9,21 @@ time only; the generated module is plain Python with float literals, so the FMU 
 Why generated, not a loop over the tableau: in CPython a comprehension with the terms written out
 costs less than half as much as a generic sum over coefficient rows, and this is the FMU's hot
 path. ``python -m twip_fmu.codegen_dop853`` rewrites the file; a test checks that it is current.
+
+The module also holds ``step4``: the classical 4th-order Runge-Kutta step with an embedded
+3rd-order estimate from its FSAL stage ``f(y_new)`` (weights ``(1/6, 1/3, 1/3, 0, 1/6)``, so the
+estimate is ``h (k4 - k5) / 6``), unrolled over the plant's ``STATES`` components. It serves a
+communication step whose inputs just changed: there no step may run past the end, so a 1 ms
+interval gets a 1 ms step, and at that size five evaluations meet the tolerance where DOP853's
+thirteen are accurate to far below it. Unrolled over the components (no ``zip``, no list per
+stage) it costs about a sixth of a DOP853 step in CPython.
 """
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import Any
 
 TARGET = Path(__file__).with_name("_dop853.py")
 
@@ -33,8 +42,97 @@ def _scaled(terms: list[tuple[float, int]], scale: str) -> list[str]:
     return [f"    c{j} = {scale} * {value!r}" for value, j in terms]
 
 
+_HORNER = "a + x * (f0 + z * (f1 + x * (f2 + z * (f3 + x * (f4 + z * (f5 + x * f6))))))"
+
+
+def _rk4_stage(out: list[str], dst: str, src: str, scale: str, n: int) -> None:
+    """``dst0, ..., = f((y0 + scale * src0, ...))``: one stage, unrolled."""
+    args = ", ".join(f"y{i} + {scale} * {src}{i}" for i in range(n))
+    out.append(f"    {', '.join(f'{dst}{i}' for i in range(n))} = f(({args}))")
+
+
+def _unrolled_step(tab: Any, n_stages: int, n: int, nonzero: Any) -> list[str]:
+    """The body of ``step`` over ``n`` named components: no list, no ``zip`` per stage."""
+
+    def names(prefix: str) -> str:
+        return ", ".join(f"{prefix}{i}" for i in range(n))
+
+    def combination(terms: list[tuple[float, int]], i: int) -> str:
+        return " + ".join(f"c{j} * k{j}_{i}" for _, j in terms)
+
+    out = [f"    {names('y')} = y", f"    {names('k0_')} = k0"]
+    for s in range(1, n_stages):
+        terms = nonzero(tab.A[s], s)
+        out += _scaled(terms, "h")
+        args = ", ".join(f"y{i} + {combination(terms, i)}" for i in range(n))
+        out.append(f"    k{s} = f(({args}))")
+        out.append(f"    {names(f'k{s}_')} = k{s}")
+    b_terms = nonzero(tab.B, n_stages)
+    out += _scaled(b_terms, "h")
+    for i in range(n):
+        out.append(f"    u{i} = y{i} + {combination(b_terms, i)}")
+    out.append(f"    y_new = ({names('u')})")
+    out.append(f"    k{n_stages} = f(y_new)")
+    for name, row in (("e5_", tab.E5), ("e3_", tab.E3)):
+        terms = nonzero(row, n_stages + 1)
+        out += _scaled(terms, "1.0")
+        for i in range(n):
+            out.append(f"    {name}{i} = {combination(terms, i)}")
+    out.append("    n5 = n3 = 0.0")
+    for i in range(n):
+        out += [
+            f"    a, b = abs(y{i}), abs(u{i})",
+            "    scale = atol + rtol * (a if a > b else b)",
+            f"    n5 += (e5_{i} / scale) ** 2",
+            f"    n3 += (e3_{i} / scale) ** 2",
+        ]
+    out += [
+        "    if n5 == 0.0:",
+        "        norm = 0.0",
+        "    else:",
+        f"        norm = abs(h) * n5 / math.sqrt((n5 + 0.01 * n3) * {n})",
+        "    stages = (" + ", ".join(f"k{j}" for j in range(n_stages + 1)) + ")",
+        "    return y_new, norm, stages",
+    ]
+    return out
+
+
+def _generate_step4(n: int) -> list[str]:
+    out = [
+        "",
+        "",
+        "def step4(f, y, a, h, atol, rtol):  # type: ignore[no-untyped-def]",
+        '    """One classical Runge-Kutta step of size ``h`` from ``y`` (``STATES`` components)',
+        "    with ``a = f(y)``. Returns ``(y_new, error_norm, f(y_new))``; the norm measures the",
+        "    embedded 3rd-order solution's distance, ``h (k4 - f(y_new)) / 6``, in the mixed",
+        '    tolerance ``atol + rtol max(|y|, |y_new|)`` (RMS, as ``step``); <= 1 accepts."""',
+        f"    {', '.join(f'y{i}' for i in range(n))} = y",
+        f"    {', '.join(f'a{i}' for i in range(n))} = a",
+        "    c = 0.5 * h",
+    ]
+    _rk4_stage(out, "b", "a", "c", n)
+    _rk4_stage(out, "c", "b", "c", n)
+    _rk4_stage(out, "d", "c", "h", n)
+    out += [
+        "    p = h / 6.0",
+        "    q = h / 3.0",
+        "    y_new = (" + ", ".join(f"y{i} + p * (a{i} + d{i}) + q * (b{i} + c{i})"
+                                  for i in range(n)) + ")",
+        "    e = f(y_new)",
+        "    n = 0.0",
+        "    for u, v, w, z in zip(y, y_new, (" + ", ".join(f"d{i}" for i in range(n))
+        + "), e):",
+        "        u, v = abs(u), abs(v)",
+        "        n += ((w - z) / (atol + rtol * (u if u > v else v))) ** 2",
+        f"    return y_new, abs(p) * math.sqrt(n / {n}), e",
+    ]
+    return out
+
+
 def generate() -> str:
     from scipy.integrate._ivp import dop853_coefficients as tab
+
+    from .physics import STATE_NAMES
 
     n_stages = tab.N_STAGES  # 12 stages per step; stage 12 is f(y_new), reused by the next step
 
@@ -42,13 +140,17 @@ def generate() -> str:
         return [(float(row[j]), j) for j in range(upto) if row[j] != 0.0]  # type: ignore[index]
 
     out = [
-        '"""DOP853 step and dense output, unrolled. Generated by twip_fmu/codegen_dop853.py:',
-        'do not edit; run ``python -m twip_fmu.codegen_dop853`` instead."""',
+        '"""DOP853 step and dense output, and the RK4(3) landing step, unrolled. Generated by',
+        'twip_fmu/codegen_dop853.py: do not edit; run ``python -m twip_fmu.codegen_dop853``',
+        'instead."""',
         "",
         "# ruff: noqa: E501",
         "from __future__ import annotations",
         "",
         "import math",
+        "",
+        "#: The number of states ``step4`` and the unrolled ``evaluate`` are written for.",
+        f"STATES = {len(STATE_NAMES)}",
         "",
         "",
         "def step(f, y, k0, h, atol, rtol):  # type: ignore[no-untyped-def]",
@@ -56,7 +158,18 @@ def generate() -> str:
         "",
         "    Returns ``(y_new, error_norm, stages)``; ``stages[12]`` is ``f(y_new)`` and all 13",
         "    stages go to ``dense`` if the step is kept. The error norm combines the 5th- and",
-        '    3rd-order estimators as Hairer\'s DOP853 does; <= 1 means the step is accepted."""',
+        '    3rd-order estimators as Hairer\'s DOP853 does; <= 1 means the step is accepted.',
+        "    Unrolled over ``STATES`` components (the same arithmetic as ``_step_any``, in the",
+        '    same order, so the same floats); any other length goes to ``_step_any``."""',
+        "    if len(y) != STATES:",
+        "        return _step_any(f, y, k0, h, atol, rtol)",
+    ]
+    out += _unrolled_step(tab, n_stages, len(STATE_NAMES), nonzero)
+    out += [
+        "",
+        "",
+        "def _step_any(f, y, k0, h, atol, rtol):  # type: ignore[no-untyped-def]",
+        '    """``step`` for any number of states, over lists."""',
     ]
     for s in range(1, n_stages):
         terms = nonzero(tab.A[s], s)
@@ -122,16 +235,35 @@ def generate() -> str:
         "",
         "",
         "def evaluate(rows, x):  # type: ignore[no-untyped-def]",
-        '    """The interpolant at ``x = (t - t0) / h`` in [0, 1]."""',
+        '    """The interpolant at ``x = (t - t0) / h`` in [0, 1], unrolled for ``STATES``."""',
         "    z = 1.0 - x",
-        "    return tuple(",
-        "        [",
-        "            a + x * (f0 + z * (f1 + x * (f2 + z * (f3 + x * (f4 + z * (f5 + x * f6))))))",
-        "            for a, f0, f1, f2, f3, f4, f5, f6 in rows",
-        "        ]",
-        "    )",
-        "",
+        "    if len(rows) != STATES:",
+        "        return tuple(",
+        "            [",
+        f"                {_HORNER}",
+        "                for a, f0, f1, f2, f3, f4, f5, f6 in rows",
+        "            ]",
+        "        )",
     ]
+    n = len(STATE_NAMES)
+    out.append(f"    {', '.join(f'r{i}' for i in range(n))} = rows")
+    for i in range(n):
+        out.append(f"    a, f0, f1, f2, f3, f4, f5, f6 = r{i}")
+        out.append(f"    v{i} = {_HORNER}")
+    out.append(f"    return ({', '.join(f'v{i}' for i in range(n))})")
+    out += [
+        "",
+        "",
+        "def evaluate_some(rows, x, indices):  # type: ignore[no-untyped-def]",
+        '    """Components ``indices`` of ``evaluate(rows, x)``, to the last bit, as a list."""',
+        "    z = 1.0 - x",
+        "    return [",
+        f"        {_HORNER}",
+        "        for a, f0, f1, f2, f3, f4, f5, f6 in [rows[i] for i in indices]",
+        "    ]",
+    ]
+    out += _generate_step4(n)
+    out.append("")
     return "\n".join(out)
 
 

@@ -10,6 +10,12 @@ FMU promises (1e-8 relative), DOP853 takes about 33 steps for the paper's tilt t
 5th-order pair (Dormand-Prince 5(4)) took about 260, and a step costs far more than evaluating the
 dense output between steps.
 
+Under a controller the inputs change at every communication step, so no step may run past its
+end and a 1 ms interval gets a 1 ms step. There one classical RK4 step with an embedded 3rd-order
+estimate (``_dop853.step4``: five evaluations, against DOP853's thirteen) meets the tolerance by
+orders of magnitude; the solver tries it first when the interval fits within the step size
+DOP853 proposes, and hands the interval to DOP853 if its error estimate is above the tolerance.
+
 Bounded work: one ``advance`` call either returns or raises ``IntegrationError`` (naming the cause
 and the time) within ``MAX_STEP_ATTEMPTS`` step attempts. It fails when the derivative, the new
 state or the error estimate is not finite (an overflow: the rejected-step branch checks it, so no
@@ -34,6 +40,8 @@ Event = Callable[[Vector], float]
 # the swings of DOP853's error estimate, and no growth right after a rejected step.
 _SAFETY, _FAC_MIN, _FAC_MAX, _EXPONENT = 0.9, 0.333, 6.0, 1.0 / 8.0
 _ALPHA, _BETA = 0.7 / 8.0, 0.4 / 8.0
+# The RK4(3) landing step's error estimate is of order 4: its step scales as e^(-1/4).
+_EXPONENT_LOW = 1.0 / 4.0
 
 #: The smallest relative or absolute tolerance DOP853 can honour in double precision: below it the
 #: error estimate is rounding noise, every step is rejected and the step size shrinks to nothing.
@@ -43,7 +51,8 @@ MIN_TOLERANCE = 1e-14
 #: longest communication step the FMUs accept) at ``MIN_TOLERANCE`` with the plant's motion at a
 #: few rad/s takes about 4e5; each attempt costs about 70 us in CPython, so a call returns within
 #: about 75 s whatever it is given; every 4096 attempts it also stops early if the current
-#: step size cannot reach the end within the attempts left.
+#: step size cannot reach the end within the attempts left. The RK4(3) landing step adds at most
+#: one cheaper attempt per call.
 MAX_STEP_ATTEMPTS = 1_000_000
 
 
@@ -76,6 +85,8 @@ class Dop853:
     a new right-hand side arrives (the held inputs changed) it restarts from the state at the start
     of the request and lands its steps on the requested end, because inputs that changed once are
     likely to change again (a controller in the loop), and a step past the end would be wasted.
+    A landing interval no longer than the proposed step is first tried with one RK4(3) step
+    (``_land_low_order``); DOP853 takes over if that step is rejected.
     """
 
     def __init__(self, rtol: float, atol: float, h_max: float = 0.25) -> None:
@@ -186,6 +197,16 @@ class Dop853:
         h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
         return min(h0, self.h_max)
 
+    def dense_at(self, f: Rhs, t_end: float) -> tuple[tuple[tuple[float, ...], ...], float] | None:
+        """``(rows, x)`` such that ``_dop853.evaluate(rows, x)`` is what ``advance(f, _, t_end)``
+        would return from the step already taken (its hot path), or ``None`` if that call
+        would integrate. Changes nothing: a caller may evaluate only the components it needs."""
+        segment = self._segment
+        if f is self._key and t_end < self.t and segment is not None:
+            t0, h, rows = segment
+            return rows, (t_end - t0) / h
+        return None
+
     def advance(
         self,
         f: Rhs,
@@ -204,7 +225,9 @@ class Dop853:
         """
         segment = self._segment
         if f is self._key and t_end < self.t and segment is not None:
-            return segment(t_end)  # the hot path: answered by the step already taken
+            # The hot path: answered by the step already taken (Segment.__call__, inlined).
+            t0, h, rows = segment
+            return _evaluate(rows, (t_end - t0) / h)  # type: ignore[no-any-return]
         if self.event_time is not None and t_end >= self.event_time:
             return self.y
         landing = f is not self._key
@@ -215,6 +238,12 @@ class Dop853:
                 self.t, self.y = t_start, segment(t_start)
                 self.event_time = None
             self._key, self._k, self._segment = f, None, None
+            remaining = t_end - self.t
+            if (self.event_time is None and 0.0 < remaining and len(self.y) == _dop853.STATES
+                    and self.h is not None and remaining <= self.h):
+                y_low = self._land_low_order(f, t_end, event)
+                if y_low is not None:
+                    return y_low
         attempts = 0
         while self.t < t_end and self.event_time is None:
             attempts += 1
@@ -273,6 +302,42 @@ class Dop853:
         assert self._segment is not None
         return self._segment(t_end)
 
+    def _land_low_order(self, f: Rhs, t_end: float, event: Event | None) -> Vector | None:
+        """Try to cover ``[t, t_end]`` (the inputs just changed) with one RK4(3) step.
+
+        The interval is no longer than the proposed step, so one step lands on it; at the
+        short intervals a controller in the loop gives (1 ms), its five evaluations meet the
+        tolerance where DOP853 spends thirteen. Returns the state at ``t_end`` if the step is
+        accepted; else (error above tolerance, not finite, or the fall inside the step) the
+        solver is left at ``t`` with ``f(y)`` kept, for DOP853 to take over, and ``None``.
+
+        Only DOP853 sets the scale: the proposed step comes from its steps (the first step of a
+        run is DOP853's), and this step may shrink it but never grows it. The RK4(3) estimate
+        compares two evaluations at the end of the step, so it can be blind where DOP853's
+        thirteen stages are not: a state whose derivative depends only on components the step
+        integrates exactly (the position under a constant yaw rate far beyond 1 / h) would get
+        a zero estimate. Within a step DOP853 accepts, the solution is smooth and it is not.
+        """
+        y, h = self.y, t_end - self.t
+        try:
+            k1 = f(y)
+            y_new, e, k_end = _dop853.step4(f, y, k1, h, self.atol, self.rtol)
+        except (ArithmeticError, ValueError) as error:
+            raise IntegrationError(f"the derivatives overflowed ({error})", self.t, y) from None
+        self._k = k1
+        if not e <= 1.0 or not math.isfinite(sum(y_new)):  # NaN too: DOP853 names the cause
+            if math.isfinite(e):
+                self.rejected += 1
+                self.h = h * max(_FAC_MIN, _SAFETY * e**-_EXPONENT_LOW)
+            return None
+        if event is not None and event(y_new) >= 0.0:
+            return None  # DOP853 locates the fall within the step
+        self.steps += 1
+        self.t, self.y, self._k = t_end, y_new, k_end
+        if e > 0.5:  # close to the tolerance: the next interval may need a shorter step
+            self.h = min(self.h, h * _SAFETY * e**-_EXPONENT_LOW)  # type: ignore[type-var]
+        return y_new
+
     def _reject_step(self, h: float, e: float, k1: Vector, y: Vector) -> None:
         """Shrink the step after a rejection, or raise if no smaller step can succeed."""
         self.rejected += 1
@@ -322,6 +387,7 @@ class Dop853:
 
 
 _NO_KEY = object()
+_evaluate = _dop853.evaluate
 
 _SNAPSHOT_FIELDS = ("rtol", "atol", "h_max", "h", "t", "y", "steps", "rejected", "event_time",
                     "err_prev", "just_rejected", "current_key", "k", "segment")

@@ -32,6 +32,7 @@ The planar position of C obeys ``X_dot = x_dot cos(psi)``, ``Y_dot = x_dot sin(p
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import NamedTuple
 
@@ -99,33 +100,49 @@ class Coefficients(NamedTuple):
         )
 
 
-def derivatives(k: Coefficients, y: State, tau_L: float, tau_R: float) -> State:
-    """Time derivative of the state ``y`` (order ``STATE_NAMES``) with torques held constant.
+def held_derivatives(k: Coefficients, tau_L: float, tau_R: float) -> Callable[[State], State]:
+    """``y -> dy/dt`` (order ``STATE_NAMES``) with the parameters and the torques held fixed.
 
     This is the solver's hot path: the 3x3 system ``M u_dot = f`` is solved in closed form (the
-    psi row decouples; the x/phi block is 2x2) with the coefficients unpacked into locals.
+    psi row decouples; the x/phi block is 2x2). The coefficients and the torque terms are bound
+    once per held input, as closure variables (cheaper to read in CPython than unpacking ``k``
+    at every evaluation); the arithmetic is ``derivatives``' own, to the last bit.
     """
-    _, psi, phi, x_dot, psi_dot, phi_dot, _, _ = y
-    m_t, m_d, J_3, K, J_0, m_gd, inv_R, L_R = k
-    s = math.sin(phi)
-    c = math.cos(phi)
+    m_t, m_d, J_3, K, J_0, m_gd, _, _ = k
     tau = tau_L + tau_R
-    ks = K * s
-    f_x = tau * inv_R + m_d * s * (phi_dot * phi_dot + psi_dot * psi_dot)
-    f_psi = L_R * (tau_R - tau_L) - (2.0 * ks * c * phi_dot + m_d * s * x_dot) * psi_dot
-    f_phi = m_gd * s - tau + ks * c * psi_dot * psi_dot
-    m_c = m_d * c
-    det = m_t * J_3 - m_c * m_c
-    return (
-        x_dot,
-        psi_dot,
-        phi_dot,
-        (J_3 * f_x - m_c * f_phi) / det,
-        f_psi / (J_0 + ks * s),
-        (m_t * f_phi - m_c * f_x) / det,
-        x_dot * math.cos(psi),
-        x_dot * math.sin(psi),
-    )
+    f_x_tau = tau * k.inv_R
+    f_psi_tau = k.L_R * (tau_R - tau_L)
+    m_tJ_3 = m_t * J_3
+    sin, cos = math.sin, math.cos
+
+    def rhs(y: State) -> State:
+        _, psi, phi, x_dot, psi_dot, phi_dot, _, _ = y
+        s = sin(phi)
+        c = cos(phi)
+        ks = K * s
+        f_x = f_x_tau + m_d * s * (phi_dot * phi_dot + psi_dot * psi_dot)
+        f_psi = f_psi_tau - (2.0 * ks * c * phi_dot + m_d * s * x_dot) * psi_dot
+        f_phi = m_gd * s - tau + ks * c * psi_dot * psi_dot
+        m_c = m_d * c
+        det = m_tJ_3 - m_c * m_c
+        return (
+            x_dot,
+            psi_dot,
+            phi_dot,
+            (J_3 * f_x - m_c * f_phi) / det,
+            f_psi / (J_0 + ks * s),
+            (m_t * f_phi - m_c * f_x) / det,
+            x_dot * cos(psi),
+            x_dot * sin(psi),
+        )
+
+    return rhs
+
+
+def derivatives(k: Coefficients, y: State, tau_L: float, tau_R: float) -> State:
+    """Time derivative of the state ``y`` (order ``STATE_NAMES``) with torques held constant:
+    ``held_derivatives(k, tau_L, tau_R)(y)``."""
+    return held_derivatives(k, tau_L, tau_R)(y)
 
 
 def accelerations(
@@ -145,14 +162,16 @@ def accelerations(
 def energy(k: Coefficients, y: State) -> float:
     """Total mechanical energy [J]: kinetic energy plus gravity, zero potential at axle height."""
     _, _, phi, x_dot, psi_dot, phi_dot, _, _ = y
+    m_t, m_d, J_3, K, J_0, m_gd, _, _ = k  # unpacked: a NamedTuple's attributes cost more
     s = math.sin(phi)
+    c = math.cos(phi)
     kinetic = 0.5 * (
-        k.m_t * x_dot * x_dot
-        + 2.0 * k.m_d * math.cos(phi) * x_dot * phi_dot
-        + k.J_3 * phi_dot * phi_dot
-        + (k.J_0 + k.K * s * s) * psi_dot * psi_dot
+        m_t * x_dot * x_dot
+        + 2.0 * m_d * c * x_dot * phi_dot
+        + J_3 * phi_dot * phi_dot
+        + (J_0 + K * s * s) * psi_dot * psi_dot
     )
-    return kinetic + k.m_gd * math.cos(phi)
+    return kinetic + m_gd * c
 
 
 def wheel_angles(p: Parameters, x: float, psi: float) -> tuple[float, float]:

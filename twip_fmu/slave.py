@@ -7,6 +7,11 @@ Step contract
   its own steps, with the relative and absolute tolerance given to ``setupExperiment`` or, if none
   is given, ``DEFAULT_TOLERANCE``; its step size carries over from one communication step to the
   next.
+* Outputs are published lazily when the solver answers a step from the dense output of a step
+  it already took (held inputs): ``getReal`` of states evaluates only the states asked for, and
+  any other read (a derived output, ``getFMUstate``) evaluates them all first. Before a step
+  publishes lazily, bounds on the interpolant's coefficients show that every output it can give
+  is finite; otherwise the step publishes at once, with the same checks as any other.
 * The start values of the states (``x``, ``psi``, ``phi``, ``x_dot``, ``psi_dot``, ``phi_dot``,
   ``X``, ``Y``; ``initial="exact"``) are the initial condition; they can be set until
   ``exitInitializationMode``. Parameters are ``fixed``: settable until then as well.
@@ -56,6 +61,7 @@ from typing import Any
 
 from pythonfmu.enums import Fmi2Status
 
+from . import _dop853
 from .integrator import MIN_TOLERANCE, Dop853, IntegrationError
 from .physics import (
     STATE_NAMES,
@@ -65,6 +71,7 @@ from .physics import (
     State,
     derivatives,
     energy,
+    held_derivatives,
     wheel_angles,
 )
 from .table_slave import INSTANTIATED, STEPPING, TableSlave
@@ -83,10 +90,12 @@ def _finite_list(value: object, name: str, length: int) -> list[float]:
 DEFAULT_TOLERANCE = 1e-10
 
 _STATE_VR = tuple(VALUE_REFERENCE[n] for n in STATE_NAMES)
+_STATE_SET = frozenset(_STATE_VR)
 _FIRST_STATE, _LAST_STATE = _STATE_VR[0], _STATE_VR[-1]
 # The states are contiguous in the table, so publishing them is one slice assignment.
 assert _STATE_VR == tuple(range(_FIRST_STATE, _LAST_STATE + 1))
 _TAU_L, _TAU_R = VALUE_REFERENCE["tau_L"], VALUE_REFERENCE["tau_R"]
+_INPUTS = frozenset((_TAU_L, _TAU_R))
 _THETA_L, _THETA_R = VALUE_REFERENCE["theta_L"], VALUE_REFERENCE["theta_R"]
 _E, _FALLEN = VALUE_REFERENCE["E"], VALUE_REFERENCE["fallen"]
 _PHI = STATE_NAMES.index("phi")
@@ -103,8 +112,9 @@ def _fall_event(y: Sequence[float]) -> float:
 
 
 def _bind(k: Coefficients, tau_L: float, tau_R: float) -> Callable[[State], State]:
-    """The right-hand side with the parameters and the held torques bound."""
-    return lambda y: derivatives(k, y, tau_L, tau_R)
+    """The right-hand side with the parameters and the held torques bound: a new object per
+    held input, which tells the solver that the inputs changed."""
+    return held_derivatives(k, tau_L, tau_R)
 
 
 def _parameters_of(values: Sequence[float | bool]) -> Parameters:
@@ -166,15 +176,58 @@ class TWIP(TableSlave):
         self._solver = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
         self._rhs_inputs = (math.nan, math.nan)  # never equal: the first step binds the inputs
         self._rhs = _bind(self._k, 0.0, 0.0)
+        # A step answered from the solver's dense output publishes lazily: ``(rows, x)`` until
+        # a read needs the values. ``_vetted`` is the last rows shown to give finite outputs.
+        self._pending: tuple[tuple[tuple[float, ...], ...], float] | None = None
+        self._vetted: object = None
+
+    # -- lazy publication --------------------------------------------------------------------
+
+    def _materialize(self) -> None:
+        """Publish the pending state (every output) if a step left one."""
+        pending = self._pending
+        if pending is not None:
+            self._pending = None
+            if not self._publish(_dop853.evaluate(*pending)):  # excluded by _vet: defensive
+                self._reject(f"the outputs overflow at t = {self._time!r}")
+
+    def _vet(self, rows: tuple[tuple[float, ...], ...]) -> bool:
+        """Whether every state the interpolant ``rows`` gives on its step, and the outputs
+        derived from it, are finite: bounds from the coefficients (|x|, |1 - x| <= 1), with a
+        margin of 1e8 for the rounding of the real computation."""
+        b = [sum([abs(c) for c in row]) for row in rows]
+        p, k = self._params, self._k
+        theta = (b[0] + p.L * b[1]) / p.R
+        e = 0.5 * (k.m_t * b[3] * b[3] + 2.0 * abs(k.m_d) * b[3] * b[5] + k.J_3 * b[5] * b[5]
+                   + (k.J_0 + abs(k.K)) * b[4] * b[4]) + abs(k.m_gd)
+        return theta + e + sum(b) < 1e300
+
+    def get_real(self, vrs: Iterable[int]) -> list[float]:
+        pending = self._pending
+        if pending is not None:
+            try:
+                if _STATE_SET.issuperset(vrs):  # only states: evaluate just those
+                    return _dop853.evaluate_some(pending[0], pending[1],  # type: ignore[no-any-return]
+                                                 [vr - _FIRST_STATE for vr in vrs])
+            except TypeError:
+                pass  # not a list of ints: the table's get_real says why
+            self._materialize()
+        return super().get_real(vrs)
+
+    def _get_fmu_state(self) -> dict[str, Any]:
+        self._materialize()
+        return super()._get_fmu_state()
 
     # -- values ------------------------------------------------------------------------------
 
     def set_real(self, vrs: Iterable[int], values: Iterable[float]) -> None:
         inputs_only = self._phase == STEPPING
+        stored = self._values
         for vr, value in zip(vrs, values, strict=False):
-            # The hot path of a co-simulation: a finite torque set while stepping.
-            if inputs_only and (vr == _TAU_L or vr == _TAU_R) and math.isfinite(value):
-                self._values[vr] = value
+            # The hot path of a co-simulation: a finite torque set while stepping (v - v is 0.0
+            # for a finite float, NaN for inf and NaN: no call to math.isfinite).
+            if inputs_only and vr in _INPUTS and value - value == 0.0:
+                stored[vr] = value
             elif vr in self._real_vrs:
                 self._set(vr, value)
             else:
@@ -210,6 +263,7 @@ class TWIP(TableSlave):
         self._params = _parameters_of(values)
         self._k = Coefficients.of(self._params)
         self._rhs_inputs = (math.nan, math.nan)
+        self._pending = self._vetted = None
         self._solver = Dop853(self._tolerance, self._tolerance)
         y: State = tuple(values[vr] for vr in _STATE_VR)  # type: ignore[assignment]
         if abs(y[_PHI]) >= _HALF_PI:
@@ -224,12 +278,18 @@ class TWIP(TableSlave):
         values = self._values
         t_end = current_time + step_size
         if not values[_FALLEN]:
-            tau_L, tau_R = values[_TAU_L], values[_TAU_R]
-            if tau_L != self._rhs_inputs[0] or tau_R != self._rhs_inputs[1]:
+            inputs = (values[_TAU_L], values[_TAU_R])
+            if inputs != self._rhs_inputs:  # NaN before the first step: never equal
                 # A new right-hand side object tells the solver that the inputs changed.
-                self._rhs_inputs = (tau_L, tau_R)
-                self._rhs = _bind(self._k, tau_L, tau_R)
+                self._rhs_inputs = inputs
+                self._rhs = _bind(self._k, *inputs)
             solver = self._solver
+            dense = solver.dense_at(self._rhs, t_end)
+            if dense is not None and (dense[0] is self._vetted or self._vet(dense[0])):
+                # The hot path: the step already taken covers t_end; publish when read.
+                self._vetted, self._pending = dense[0], dense
+                return True
+            self._materialize()  # a failing step must leave the last step's outputs
             try:
                 y: State = solver.advance(  # type: ignore[assignment]
                     self._rhs, current_time, t_end, _fall_event
@@ -300,6 +360,7 @@ class TWIP(TableSlave):
         def apply() -> None:
             (self._tolerance, self._params, self._k, self._solver, self._rhs_inputs, self._rhs,
              self._y) = restored  # type: ignore[assignment]
+            self._pending = self._vetted = None
 
         return apply
 

@@ -1,0 +1,386 @@
+"""The real workloads of the plant FMU, each as a ratio measured in one run beside its target.
+
+1. driven: fmpy ``simulate_fmu`` at a 1 ms step with the torques changing every step (a sine on
+   each wheel; upright at the start, the body does not fall within the run), ``x`` and ``phi``
+   recorded; the Python plant against a minimal do-nothing
+   pythonfmu FMU with the plant's inputs and the same outputs (built here from ``_FLOOR``), and
+   against the native FMU;
+2. tilt: the paper's tilt test (phi0 = 1e-4 rad, zero torque) through the same path, against the
+   same minimal floor and against ``TWIPFloor`` (the plant's slave with an empty doStep);
+3. closed loop: plant + LQR controller through ``twip_fmu.cosim.drive`` (the project's master),
+   against two do-nothing FMUs with the same interfaces through the same master;
+4. sweep throughput: closed-loop runs per second per worker, ``sweep.run_case`` on the cases of
+   ``scenarios/sweeps/recovery_monte_carlo.toml`` in this process (what one Dask worker does);
+5. start-up: ``twip-fmu --help`` and ``python -c "import twip_fmu"``, wall time of a process;
+6. growth: the cost per step along one long run (an LQR law in the host keeps the robot up and
+   changes the torques every step; windows of steps timed along the run) and with the number
+   of instances stepped side by side in one process.
+
+Per-step figures remove fixed costs (instantiation, initialization): the difference between a
+long and a short run over the steps between them. Every figure is the best of interleaved
+rounds (noise on a shared machine only adds time); the spread says how single rounds varied
+(worst round / best round of the ratio). ``--quick`` runs in under a minute. It prints figures
+and asserts nothing; `make bench` runs it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from fmpy import extract, read_model_description, simulate_fmu
+
+from twip_fmu.build import build_fmu
+from twip_fmu.control import build_controller_fmu, design_lqr
+from twip_fmu.controller_slave import Law, wheel_torques
+from twip_fmu.cosim import Port, drive
+from twip_fmu.native.build import build_native_fmu
+
+STEP = 1e-3
+ROOT = Path(__file__).resolve().parent.parent
+SWEEP = ROOT / "scenarios" / "sweeps" / "recovery_monte_carlo.toml"
+
+# A do-nothing pythonfmu slave with the given variables: the floor of the pythonfmu + fmpy path.
+# Only what pythonfmu itself does per call is left: its getters and setters, an empty doStep.
+_FLOOR = '''
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+
+
+class {name}(Fmi2Slave):
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        for kind, name, causality, variability in {variables!r}:
+            setattr(self, name, False if kind == "Boolean" else 0.0)
+            cls = Boolean if kind == "Boolean" else Real
+            self.register_variable(cls(name, causality=Fmi2Causality[causality],
+                                       variability=Fmi2Variability[variability]))
+
+    def do_step(self, current_time, step_size):
+        return True
+'''
+
+
+def build_floor(folder: Path, name: str, variables: Sequence[tuple[str, str, str, str]]) -> str:
+    """A do-nothing FMU with ``(type, name, causality, variability)`` variables, unzipped."""
+    from pythonfmu import FmuBuilder
+
+    script = folder / f"{name}.py"
+    script.write_text(_FLOOR.format(name=name, variables=list(variables)), encoding="utf-8")
+    fmu = FmuBuilder.build_FMU(script, dest=folder)
+    return extract(str(fmu), str(folder / f"{name}_unzipped"))
+
+
+def interface_of(unzipped: str) -> list[tuple[str, str, str, str]]:
+    """The inputs and outputs of an FMU (what a master connects), as ``build_floor`` takes them;
+    parameters and states with start values become tunable parameters, so that the same start
+    values can be set."""
+    md = read_model_description(unzipped)
+    out = []
+    for v in md.modelVariables:
+        if v.causality in ("input", "output"):
+            variability = "discrete" if v.type == "Boolean" else "continuous"
+            if v.causality == "output" and v.initial == "exact":
+                out.append((v.type, v.name, "parameter", "tunable"))
+            else:
+                out.append((v.type, v.name, v.causality, variability))
+        elif v.causality == "parameter":
+            out.append((v.type, v.name, "parameter", "tunable"))
+    return out
+
+
+# -- measurements -----------------------------------------------------------------------------
+
+RECORDED = ["x", "phi"]
+
+
+def driven_input(stop: float) -> np.ndarray:
+    t = np.arange(round(stop / STEP) + 1) * STEP
+    table = np.zeros(len(t), dtype=[("time", float), ("tau_L", float), ("tau_R", float)])
+    table["time"] = t
+    # Mostly a turn (opposite torques), with a small common part: the body tilts as in the
+    # tilt test and does not fall within the run, so every step integrates.
+    table["tau_L"] = 0.2 * np.sin(7.0 * t) + 0.0005 * np.sin(5.0 * t)
+    table["tau_R"] = -0.2 * np.sin(7.0 * t) + 0.0005 * np.sin(3.0 * t + 1.0)
+    return table
+
+
+def fmpy_run(unzipped: str, stop: float, driven: bool, starts: dict[str, float]) -> float:
+    kwargs: dict[str, Any] = {"input": driven_input(stop)} if driven else {}
+    start = time.perf_counter()
+    simulate_fmu(unzipped, start_values=starts, stop_time=stop, output_interval=STEP,
+                 output=RECORDED, **kwargs)
+    return time.perf_counter() - start
+
+
+def fmpy_per_step(unzipped: str, driven: bool, starts: dict[str, float], long: float,
+                  repeats: int) -> float:
+    """Seconds per communication step: (long run - short run) / steps between them."""
+    short = 0.05
+    t_long = min(fmpy_run(unzipped, long, driven, starts) for _ in range(repeats))
+    t_short = min(fmpy_run(unzipped, short, driven, starts) for _ in range(repeats))
+    return (t_long - t_short) / round((long - short) / STEP)
+
+
+def instance(unzipped: str, md: Any, name: str) -> Any:
+    """An instance with fmpy's default callbacks (the native FMU needs their memory functions,
+    which ``cosim.instantiate`` leaves out), logging off."""
+    from fmpy.fmi2 import FMU2Slave
+
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    fmu.instantiate()
+    return fmu
+
+
+def loop_run(pair: tuple[tuple[str, Any], tuple[str, Any]], stop: float,
+             starts: dict[str, float]) -> float:
+    """One closed loop through ``cosim.drive`` on fresh instances; wall time of the drive."""
+    ports = [Port(instance(u, md, name), md)
+             for (u, md), name in zip(pair, ("plant", "controller"), strict=True)]
+    start = time.perf_counter()
+    drive(ports[0], ports[1], stop_time=stop, step=STEP, plant_starts=starts)
+    elapsed = time.perf_counter() - start
+    for p in ports:
+        p.fmu.terminate()
+        p.fmu.freeInstance()
+    return elapsed
+
+
+def loop_per_step(pair: tuple[tuple[str, Any], tuple[str, Any]], starts: dict[str, float],
+                  long: float, repeats: int) -> float:
+    short = 0.05
+    t_long = min(loop_run(pair, long, starts) for _ in range(repeats))
+    t_short = min(loop_run(pair, short, starts) for _ in range(repeats))
+    return (t_long - t_short) / round((long - short) / STEP)
+
+
+def sweep_rate(plant_fmu: Path, controller_fmu: Path, runs: int) -> float | str:
+    """Closed-loop runs per second of one worker (``sweep.run_case`` in this process), or why
+    the runs failed."""
+    from twip_fmu.sweep import load_sweep, make_plan, run_case
+
+    sweep = load_sweep(SWEEP)
+    plan = make_plan(sweep, plant_fmu, controller=controller_fmu)
+    cases = sweep.cases()[:runs + 1]
+    run_case(plan, cases[0])  # the worker's first run unzips and instantiates the FMUs
+    start = time.perf_counter()
+    for case in cases[1:]:
+        row = run_case(plan, case)
+        if row.error:
+            return f"failed: {row.error:.120}"
+    return runs / (time.perf_counter() - start)
+
+
+def startup(command: list[str], repeats: int) -> float:
+    best = math.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        subprocess.run(command, check=True, capture_output=True)
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def _stepper(unzipped: str, name: str) -> tuple[Any, Callable[[int], None]]:
+    """An instance held up by the LQR law computed in the host, and ``advance(steps)``."""
+    from twip_fmu.variables import VALUE_REFERENCE as VR
+
+    md = read_model_description(unzipped)
+    fmu = instance(unzipped, md, name)
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.setReal([VR["phi"]], [0.1])
+    fmu.exitInitializationMode()
+    design = design_lqr()
+    values = design.fmu_start_values()
+    law = Law(**{**values, "track_speed": bool(values["track_speed"])})  # type: ignore[arg-type]
+    measured = [VR[n] for n in ("x", "psi", "phi", "x_dot", "psi_dot", "phi_dot")]
+    torque = [VR["tau_L"], VR["tau_R"]]
+    state = {"k": 0}
+    refs = (0.0, 0.0, 0.0)
+
+    def advance(steps: int) -> None:
+        first = state["k"]
+        for k in range(first, first + steps):
+            tau_L, tau_R, _ = wheel_torques(law, fmu.getReal(measured), refs)
+            fmu.setReal(torque, [tau_L, tau_R])
+            fmu.doStep(k * STEP, STEP)
+        state["k"] = first + steps
+
+    return fmu, advance
+
+
+def along_a_run(unzipped: str, steps: int, windows: int, window: int) -> list[float]:
+    """Seconds per step in ``windows`` windows of ``window`` steps spread over ``steps``."""
+    fmu, advance = _stepper(unzipped, "long")
+    gap = steps // windows - window
+    costs = []
+    for _ in range(windows):
+        start = time.perf_counter()
+        advance(window)
+        costs.append((time.perf_counter() - start) / window)
+        advance(gap)
+    fmu.terminate()
+    fmu.freeInstance()
+    return costs
+
+
+def with_instances(unzipped: str, count: int, steps: int) -> float:
+    """Seconds per step per instance with ``count`` instances stepped in turn."""
+    pairs = [_stepper(unzipped, f"i{i}") for i in range(count)]
+    for _, advance in pairs:
+        advance(50)
+    start = time.perf_counter()
+    for _ in range(steps // 50):
+        for _, advance in pairs:
+            advance(50)
+    cost = (time.perf_counter() - start) / (count * (steps // 50) * 50)
+    for fmu, _ in pairs:
+        fmu.terminate()
+        fmu.freeInstance()
+    return cost
+
+
+# -- the table --------------------------------------------------------------------------------
+
+
+@dataclass
+class Ratio:
+    """``best``: the ratio of the two best figures; ``rounds``: the ratio in each round."""
+
+    label: str
+    target: str
+    best: float
+    rounds: list[float]
+
+    def line(self) -> str:
+        low, high = min(self.rounds), max(self.rounds)
+        return (f"  {self.label:<52} {self.best:6.2f}x  {self.target:<8} "
+                f"(single rounds {low:.2f}-{high:.2f})")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="fewer, shorter rounds (< 1 min)")
+    args = parser.parse_args(argv)
+    quick = args.quick
+    rounds, repeats, long = (2, 2, 1.05) if quick else (3, 3, 2.05)
+    tilt = {"phi": 1e-4}
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        plant_fmu = build_fmu(tmp / "TWIP.fmu")
+        native_fmu = build_native_fmu(tmp / "TWIP_native.fmu")
+        controller_fmu = build_controller_fmu(tmp / "TWIP_LQR.fmu")
+        plant = extract(str(plant_fmu), str(tmp / "plant"))
+        native = extract(str(native_fmu), str(tmp / "native"))
+        controller = extract(str(controller_fmu), str(tmp / "controller"))
+        same_slave = extract(str(build_fmu(tmp / "floor.fmu", slave_class="TWIPFloor")),
+                             str(tmp / "same_slave"))
+        minimal = build_floor(tmp, "MinimalFloor", [
+            ("Real", "tau_L", "input", "continuous"), ("Real", "tau_R", "input", "continuous"),
+            ("Real", "x", "output", "continuous"), ("Real", "phi", "output", "continuous")])
+        plant_floor = build_floor(tmp, "PlantFloor", interface_of(plant))
+        controller_floor = build_floor(tmp, "ControllerFloor", interface_of(controller))
+        mds = {u: read_model_description(u) for u in (plant, native, controller, plant_floor,
+                                                      controller_floor)}
+        python_loop = ((plant, mds[plant]), (controller, mds[controller]))
+        floor_loop = ((plant_floor, mds[plant_floor]), (controller_floor, mds[controller_floor]))
+        native_loop = ((native, mds[native]), (controller, mds[controller]))
+        loop_starts = {"phi": 0.1}
+
+        per: dict[str, list[float]] = {}
+
+        def measure(key: str, fn: Callable[[], float]) -> None:
+            per.setdefault(key, []).append(fn())
+
+        for u in (plant, native, minimal, same_slave):  # warm up imports and caches
+            fmpy_run(u, 0.05, True, {})
+        for _ in range(rounds):  # interleaved: machine noise hits every figure alike
+            measure("min_driven", lambda: fmpy_per_step(minimal, True, {}, long, repeats))
+            measure("plant_driven", lambda: fmpy_per_step(plant, True, {}, long, repeats))
+            measure("native_driven", lambda: fmpy_per_step(native, True, {}, long, repeats))
+            measure("min_tilt", lambda: fmpy_per_step(minimal, False, {}, long, repeats))
+            measure("same_tilt", lambda: fmpy_per_step(same_slave, False, tilt, long, repeats))
+            measure("plant_tilt", lambda: fmpy_per_step(plant, False, tilt, long, repeats))
+            measure("floor_loop", lambda: loop_per_step(floor_loop, loop_starts, long, repeats))
+            measure("python_loop",
+                    lambda: loop_per_step(python_loop, loop_starts, long, repeats))
+            measure("native_loop",
+                    lambda: loop_per_step(native_loop, loop_starts, long, repeats))
+
+        def ratio(a: str, b: str) -> tuple[float, list[float]]:
+            return min(per[a]) / min(per[b]), [x / y for x, y in
+                                               zip(per[a], per[b], strict=True)]
+
+        table = [
+            Ratio("1. driven: Python plant / minimal floor", "<= 2.0",
+                  *ratio("plant_driven", "min_driven")),
+            Ratio("   driven: Python plant / native plant", "(info)",
+                  *ratio("plant_driven", "native_driven")),
+            Ratio("   driven: native plant / minimal floor", "(info)",
+                  *ratio("native_driven", "min_driven")),
+            Ratio("2. tilt: Python plant / minimal floor", "<= 1.3",
+                  *ratio("plant_tilt", "min_tilt")),
+            Ratio("   tilt: Python plant / TWIPFloor (same slave)", "<= 1.5",
+                  *ratio("plant_tilt", "same_tilt")),
+            Ratio("3. closed loop: Python FMUs / do-nothing FMUs", "<= 3.0",
+                  *ratio("python_loop", "floor_loop")),
+            Ratio("   closed loop: native plant + Python LQR / do-nothing", "(info)",
+                  *ratio("native_loop", "floor_loop")),
+        ]
+        runs = 2 if quick else 5
+        rate_python = sweep_rate(plant_fmu, controller_fmu, runs)
+        rate_native = sweep_rate(native_fmu, controller_fmu, runs)
+        twip = shutil.which("twip-fmu", path=str(Path(sys.executable).parent)) or "twip-fmu"
+        n_start = 3 if quick else 7
+        help_time = startup([twip, "--help"], n_start)
+        import_time = startup([sys.executable, "-c", "import twip_fmu"], n_start)
+        bare_time = startup([sys.executable, "-c", "pass"], n_start)
+        long_steps = 100_000 if quick else 1_000_000
+        along = along_a_run(plant, long_steps, 10, 2000)
+        one = with_instances(plant, 1, 2000 if quick else 10000)
+        many = with_instances(plant, 8, 2000 if quick else 10000)
+
+    us = {k: min(v) * 1e6 for k, v in per.items()}
+    print(f"Workloads at a {STEP * 1e3:g} ms communication step, best of {rounds} interleaved "
+          f"rounds{' (--quick)' if quick else ''}")
+    print("  us per step: " + ", ".join(f"{k} {v:.1f}" for k, v in us.items()))
+    print(f"  {'ratio':<52} {'best':>7}  {'target':<8}")
+    for r in table:
+        print(r.line())
+    print("   closed loop: native plant + native controller          n/a (no native controller "
+          "yet)")
+    print("4. sweep (recovery_monte_carlo, closed loop, one worker, this process):")
+    for label, rate in (("Python plant + Python LQR", rate_python),
+                        ("native plant + Python LQR", rate_native)):
+        text = f"{rate:6.2f} runs/s per worker" if isinstance(rate, float) else rate
+        print(f"     {label} : {text}")
+    if isinstance(rate_python, float) and isinstance(rate_native, float):
+        print(f"     native / Python: {rate_native / rate_python:.2f}x (target >= 5x with the "
+              "native controller too: n/a, no native controller yet)")
+    print("5. start-up (wall time of a process, best of", n_start, "):")
+    print(f"     python -c pass            : {bare_time * 1e3:7.1f} ms")
+    print(f"     python -c 'import twip_fmu': {import_time * 1e3:7.1f} ms")
+    print(f"     twip-fmu --help           : {help_time * 1e3:7.1f} ms")
+    first, last = along[:3], along[-3:]
+    print(f"6. growth: {long_steps} closed-loop steps (LQR in the host), 10 windows of 2000:")
+    print("     us/step per window: " + " ".join(f"{c * 1e6:.1f}" for c in along))
+    print(f"     last 3 / first 3 windows (best): {min(last) / min(first):.2f}x  (target ~1.0, "
+          "flat)")
+    print(f"     8 instances / 1 instance, per step per instance: {many / one:.2f}x  "
+          f"({one * 1e6:.1f} vs {many * 1e6:.1f} us; target ~1.0, flat)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
