@@ -3,15 +3,13 @@ build from an ``LqrDesign`` and the command ``twip-fmu build-controller``."""
 
 from __future__ import annotations
 
-from twip_fmu.build.documentation import controller_documentation_html
-
 import argparse
-import html
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from twip_fmu.build.documentation import controller_documentation_html
 from twip_fmu.control.lqr import MODES, LqrDesign, design_lqr
 from twip_fmu.model.controller_variables import (
     CONTROLLER_VARIABLES,

@@ -59,7 +59,9 @@ def runtime_package_name(extra: bytes = b"") -> str:
     return f"twip_runtime_{digest.hexdigest()[:12]}"
 
 
-def validated_starts(starts: Mapping[str, float], variables: Sequence[Variable]) -> dict[str, float]:
+def validated_starts(
+    starts: Mapping[str, float], variables: Sequence[Variable]
+) -> dict[str, float]:
     by_name = {v.name: v for v in variables}
     problems = []
     for name, value in starts.items():

@@ -49,7 +49,8 @@ The closed loop (``dist/TWIP_closed_loop.ssp``, :func:`build_closed_loop_ssp`)::
   balance test), with the same OSP fixed-step annotation.
 * The controller delays its command by one communication step (``twip_fmu.fmu.controller``),
   so the loop has no algebraic loop and a Jacobi master (libcosim steps all components in
-  parallel, then transfers the connections) computes what ``twip_fmu.simulate.cosim``'s fmpy master does.
+  parallel, then transfers the connections) computes what ``twip_fmu.simulate.cosim``'s fmpy master
+  does.
 
 Measured in tests/test_closed_loop_ssp.py: libcosim (``from_ssp_file``) and Ecos (in-process)
 run the package as it is, apply both bound sets (libcosim by default, Ecos by name; the
@@ -69,9 +70,9 @@ from pathlib import Path
 import defusedxml.ElementTree as SafeET
 
 from twip_fmu import __version__
-from twip_fmu.model.controller_variables import COMMANDS, CONTROLLER_VARIABLES, MEASURED
 from twip_fmu.build.model_description import Experiment
 from twip_fmu.io.ssv import SSC_NS, SSV_NS, SSV_VERSION, SsvError, read_ssv, write_ssv
+from twip_fmu.model.controller_variables import COMMANDS, CONTROLLER_VARIABLES, MEASURED
 from twip_fmu.model.variables import BASE_UNITS, PARAMETERS, VARIABLES, Variable
 
 SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"

@@ -8,12 +8,14 @@ sign conventions are those of ``dist/TWIP.fmu``; the state derivatives ``der(x)`
 
 Where the code comes from
 -------------------------
-* ``codegen``: the equations of motion (``twip_fmu.analysis.derivation.accelerations()``), the energy and
+* ``codegen``: the equations of motion (``twip_fmu.analysis.derivation.accelerations()``), the
+energy and
   the wheel angles become C through sympy's C99 printer, their parameter-only coefficients
   computed once per parameter set; the variable table becomes a C table; DOP853's step and dense
   output are unrolled from scipy's tableau in the same order of operations as the Python FMU's.
 * ``c/``: hand-written and physics-free: ``twip_fmi2.c`` (the FMI functions), ``twip_solver.c``
-  (a port of ``twip_fmu.model.integrator.Dop853``: PI step control, stepping ahead with dense output,
+  (a port of ``twip_fmu.model.integrator.Dop853``: PI step control, stepping ahead with dense
+  output,
   restart on an input change, Illinois location of the fall), and the FMI 2.0 headers of
   modelica/fmi-standard v2.0.5 (BSD 2-clause, ``c/LICENSE-fmi-standard.txt``).
 * ``model_description``: ``twip_fmu.build.model_description.build_model_description`` with Model

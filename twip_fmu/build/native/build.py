@@ -1,6 +1,7 @@
 """Build ``dist/TWIP_native.fmu``: the TWIP plant as C, FMI 2.0 Co-Simulation and Model Exchange.
 
-The C model is generated from the derivation and the variable table (``twip_fmu.build.native.codegen``),
+The C model is generated from the derivation and the variable table
+(``twip_fmu.build.native.codegen``),
 the FMI adapter and the solver driver are hand-written (``twip_fmu/build/native/c/``), the FMI 2.0
 headers are the standard's (``modelica/fmi-standard``, tag v2.0.5, BSD 2-clause). The FMU holds:
 
@@ -18,11 +19,8 @@ GUID, any change gives another.
 
 from __future__ import annotations
 
-from twip_fmu.build.documentation import native_documentation_html
-
 import argparse
 import hashlib
-import html
 import shutil
 import subprocess
 import tempfile
@@ -32,12 +30,16 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from twip_fmu.build.documentation import native_documentation_html
 from twip_fmu.build.fmu import validated_starts
 from twip_fmu.build.model_description import to_bytes
+from twip_fmu.build.native import codegen
+from twip_fmu.build.native.model_description import (
+    DERIVATIVES,
+    native_model_description,
+)
 from twip_fmu.fmu.plant import DEFAULT_TOLERANCE
 from twip_fmu.model.variables import VARIABLES
-from twip_fmu.build.native import codegen
-from twip_fmu.build.native.model_description import DERIVATIVE_VR, DERIVATIVES, native_model_description
 
 MODEL_IDENTIFIER = "TWIP_native"
 #: The benchmarks' do-nothing twin: the same variables and calls, an empty doStep.
