@@ -19,10 +19,10 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow
+
 PLAIN_SLAVE = '''
 from pythonfmu import Fmi2Causality, Fmi2Slave, Real
-
-pytestmark = pytest.mark.slow
 
 
 class Plain(Fmi2Slave):
