@@ -233,6 +233,7 @@ def test_run_all_reports_where_the_files_went(
 
 
 def test_cli_ssv_write_and_build_delegate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)  # whatever the delegated build would write stays there
     path = tmp_path / "t1.ssv"
     assert cli.main(["ssv-write", str(path)]) == 0
     assert read_ssv(path) == read_ssv(TABLE1_SSV)
