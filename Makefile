@@ -73,6 +73,7 @@ run: fmu
 	$(BIN)/twip-fmu report out
 
 lint: $(TEST_STAMP)
+	$(BIN)/ruff format --check .
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
 

@@ -52,9 +52,19 @@ _RUN = (
 def instructions(unzipped: str, stop: float) -> int:
     """CPU instructions of a whole run under callgrind."""
     out = subprocess.run(
-        ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
-         sys.executable, "-c", _RUN, unzipped, str(stop)],
-        capture_output=True, text=True, check=True,
+        [
+            "valgrind",
+            "--tool=callgrind",
+            "--callgrind-out-file=/dev/null",
+            sys.executable,
+            "-c",
+            _RUN,
+            unzipped,
+            str(stop),
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
     ).stderr
     match = re.search(r"refs:\s+([\d,]+)", out)
     assert match, out
@@ -73,13 +83,16 @@ def instructions_per_step(unzipped: str, repeats: int = 3) -> float:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--callgrind", action="store_true",
-                        help="also count instructions per step under valgrind")
+    parser.add_argument(
+        "--callgrind", action="store_true", help="also count instructions per step under valgrind"
+    )
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         plant = extract(str(build_fmu(Path(tmp) / "TWIP.fmu")), str(Path(tmp) / "plant"))
-        floor = extract(str(build_fmu(Path(tmp) / "floor.fmu", slave_class="TWIPFloor")),
-                        str(Path(tmp) / "floor"))
+        floor = extract(
+            str(build_fmu(Path(tmp) / "floor.fmu", slave_class="TWIPFloor")),
+            str(Path(tmp) / "floor"),
+        )
         _run(plant, SHORT), _run(floor, SHORT)  # warm up imports and caches
         results: dict[str, list[float]] = {"plant": [], "floor": []}
         for _ in range(3):  # interleave so that machine noise hits both alike

@@ -58,8 +58,9 @@ def fmpy_steps(fmu: Path) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         unzipped = extract(str(fmu), tmp)
         md = read_model_description(unzipped)
-        slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier="TWIP",
-                          instanceName=COMPONENT)
+        slave = FMU2Slave(
+            guid=md.guid, unzipDirectory=unzipped, modelIdentifier="TWIP", instanceName=COMPONENT
+        )
         slave.instantiate()
         slave.setupExperiment(startTime=0.0)
         slave.enterInitializationMode()
@@ -100,9 +101,26 @@ def ecos_cli_steps(ssp: Path) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         env = host_python_environment()
         env["TMPDIR"] = tmp
-        subprocess.run([str(ecos_executable()), "simulate", "--path", str(ssp), "--stepSize",
-                        "0.001", "--stopTime", "2.5005", "--parameterSet", "tilt", "--noCsv",
-                        "--logLevel", "warn"], cwd=tmp, env=env, check=True)
+        subprocess.run(
+            [
+                str(ecos_executable()),
+                "simulate",
+                "--path",
+                str(ssp),
+                "--stepSize",
+                "0.001",
+                "--stopTime",
+                "2.5005",
+                "--parameterSet",
+                "tilt",
+                "--noCsv",
+                "--logLevel",
+                "warn",
+            ],
+            cwd=tmp,
+            env=env,
+            check=True,
+        )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -116,11 +134,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         ssp = build_ssp(fmu, folder / "tilt.ssp", folder / "tilt.ssv")
         hosts: list[tuple[str, Callable[[], Result], Callable[[], None]]] = [
             ("fmpy (FMU2Slave)", lambda: run_fmpy(fmu, TILT), lambda: fmpy_steps(fmu)),
-            ("libcosim (libcosimpy)", lambda: run_libcosim(fmu, TILT),
-             lambda: libcosim_steps(fmu)),
+            ("libcosim (libcosimpy)", lambda: run_libcosim(fmu, TILT), lambda: libcosim_steps(fmu)),
             ("Ecos in-process (ecospy)", lambda: run_ecos(fmu, TILT), lambda: ecos_steps(fmu)),
-            ("Ecos CLI (ecos simulate)", lambda: run_ecos_cli(fmu, TILT),
-             lambda: ecos_cli_steps(ssp)),
+            (
+                "Ecos CLI (ecos simulate)",
+                lambda: run_ecos_cli(fmu, TILT),
+                lambda: ecos_cli_steps(ssp),
+            ),
         ]
         reference = run_fmpy(fmu, TILT)
         rows = []
@@ -128,10 +148,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             result = recorded()  # warm-up: imports, page cache
             steps()
             difference = max(float(np.max(np.abs(result[n] - reference[n]))) for n in REAL_OUTPUTS)
-            rows.append((name, best(args.repeats, recorded), best(args.repeats, steps),
-                         difference))
-    print(f"Tilt test, {TILT.stop_time} s at a {TILT.step_size * 1e3:g} ms step "
-          f"({TILT.steps} steps), best of {args.repeats}")
+            rows.append((name, best(args.repeats, recorded), best(args.repeats, steps), difference))
+    print(
+        f"Tilt test, {TILT.stop_time} s at a {TILT.step_size * 1e3:g} ms step "
+        f"({TILT.steps} steps), best of {args.repeats}"
+    )
     print()
     print("| importer | recorded (s) | steps only (s) | max abs. difference from fmpy |")
     print("|---|---:|---:|---:|")

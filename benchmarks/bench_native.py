@@ -37,8 +37,9 @@ from twip_fmu.simulate.importers import host_python_environment
 
 HOST_SOURCE = Path(__file__).with_name("host_loop.c")
 HOST_STEPS = round(LONG / STEP)
-OUTPUTS = ",".join(str(VALUE_REFERENCE[v.name]) for v in VARIABLES
-                   if v.causality == "output" and v.type == "Real")
+OUTPUTS = ",".join(
+    str(VALUE_REFERENCE[v.name]) for v in VARIABLES if v.causality == "output" and v.type == "Real"
+)
 
 
 @dataclass(frozen=True)
@@ -50,8 +51,24 @@ class Fmu:
 
 def compile_host(folder: Path) -> Path:
     exe = folder / "host_loop"
-    subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror",
-                    "-I", str(C_DIR), "-o", str(exe), str(HOST_SOURCE), "-ldl"], check=True)
+    subprocess.run(
+        [
+            "gcc",
+            "-std=c99",
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Wpedantic",
+            "-Werror",
+            "-I",
+            str(C_DIR),
+            "-o",
+            str(exe),
+            str(HOST_SOURCE),
+            "-ldl",
+        ],
+        check=True,
+    )
     return exe
 
 
@@ -59,8 +76,16 @@ def host_command(exe: Path, fmu: Fmu, steps: int) -> list[str]:
     md = read_model_description(str(fmu.unzipped))
     identifier = md.coSimulation.modelIdentifier
     library = fmu.unzipped / "binaries" / "linux64" / f"{identifier}.so"
-    return [str(exe), str(library), md.guid, (fmu.unzipped / "resources").as_uri(), str(steps),
-            repr(STEP), f"{VALUE_REFERENCE['phi']}=0.0001", OUTPUTS]
+    return [
+        str(exe),
+        str(library),
+        md.guid,
+        (fmu.unzipped / "resources").as_uri(),
+        str(steps),
+        repr(STEP),
+        f"{VALUE_REFERENCE['phi']}=0.0001",
+        OUTPUTS,
+    ]
 
 
 def host_per_step(exe: Path, fmu: Fmu, repeats: int) -> float:
@@ -68,8 +93,9 @@ def host_per_step(exe: Path, fmu: Fmu, repeats: int) -> float:
     env = host_python_environment() if fmu.python else None
     best = float("inf")
     for _ in range(repeats):
-        out = subprocess.run(host_command(exe, fmu, HOST_STEPS), capture_output=True, text=True,
-                             env=env, check=True).stdout
+        out = subprocess.run(
+            host_command(exe, fmu, HOST_STEPS), capture_output=True, text=True, env=env, check=True
+        ).stdout
         match = re.search(r"ns_per_step (\S+)", out)
         assert match, out
         best = min(best, float(match.group(1)) * 1e-9)
@@ -80,9 +106,17 @@ def host_instructions_per_step(exe: Path, fmu: Fmu) -> float:
     """CPU instructions per step in the C host under callgrind, fixed costs removed."""
 
     def count(steps: int) -> int:
-        err = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null",
-                              *host_command(exe, fmu, steps)], capture_output=True, text=True,
-                             check=True).stderr
+        err = subprocess.run(
+            [
+                "valgrind",
+                "--tool=callgrind",
+                "--callgrind-out-file=/dev/null",
+                *host_command(exe, fmu, steps),
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stderr
         match = re.search(r"refs:\s+([\d,]+)", err)
         assert match, err
         return int(match.group(1).replace(",", ""))
@@ -97,11 +131,15 @@ def _row(label: str, values: Sequence[float], unit: str = "us") -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--callgrind", action="store_true",
-                        help="also count the C host's instructions per step under valgrind")
+    parser.add_argument(
+        "--callgrind",
+        action="store_true",
+        help="also count the C host's instructions per step under valgrind",
+    )
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="twip_bench_native_") as tmp:
         folder = Path(tmp)
@@ -110,13 +148,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             return Path(extract(str(path), str(folder / path.stem)))
 
         fmus = {
-            "native": Fmu("native", unzip(build_native_fmu(folder / "TWIP_native.fmu",
-                                                           win64=False)), False),
-            "native floor": Fmu("native floor", unzip(build_native_fmu(
-                folder / "TWIP_native_floor.fmu", do_nothing=True, win64=False)), False),
+            "native": Fmu(
+                "native", unzip(build_native_fmu(folder / "TWIP_native.fmu", win64=False)), False
+            ),
+            "native floor": Fmu(
+                "native floor",
+                unzip(
+                    build_native_fmu(folder / "TWIP_native_floor.fmu", do_nothing=True, win64=False)
+                ),
+                False,
+            ),
             "python": Fmu("python", unzip(build_fmu(folder / "TWIP.fmu")), True),
-            "python floor": Fmu("python floor", unzip(build_fmu(
-                folder / "TWIP_floor.fmu", slave_class="TWIPFloor")), True),
+            "python floor": Fmu(
+                "python floor",
+                unzip(build_fmu(folder / "TWIP_floor.fmu", slave_class="TWIPFloor")),
+                True,
+            ),
         }
         exe = compile_host(folder)
         for fmu in fmus.values():  # warm up imports, caches and the page cache
@@ -129,23 +176,33 @@ def main(argv: Sequence[str] | None = None) -> int:
                 host_cost[name] = min(host_cost[name], host_per_step(exe, fmu, args.repeats))
         counted = None
         if args.callgrind and shutil.which("valgrind"):
-            counted = {name: host_instructions_per_step(exe, fmus[name])
-                       for name in ("native", "native floor")}
+            counted = {
+                name: host_instructions_per_step(exe, fmus[name])
+                for name in ("native", "native floor")
+            }
 
     print("Cost per 1 ms communication step, tilt test (phi0 = 1e-4 rad), all Real outputs read")
     print(f"  {'':<24}{'fmpy':>12}{'C host':>12}")
     for name in fmus:
         print(_row(f"{name} [us]", (fmpy_cost[name], host_cost[name])))
     print("ratios")
-    print(f"  {'native / native floor':<24}{fmpy_cost['native'] / fmpy_cost['native floor']:12.3f}"
-          f"{host_cost['native'] / host_cost['native floor']:12.3f}   (target in fmpy <= 1.2)")
-    print(f"  {'python / native':<24}{fmpy_cost['python'] / fmpy_cost['native']:12.1f}"
-          f"{host_cost['python'] / host_cost['native']:12.1f}")
-    print(f"  {'python / python floor':<24}{fmpy_cost['python'] / fmpy_cost['python floor']:12.3f}"
-          f"{host_cost['python'] / host_cost['python floor']:12.3f}")
+    print(
+        f"  {'native / native floor':<24}{fmpy_cost['native'] / fmpy_cost['native floor']:12.3f}"
+        f"{host_cost['native'] / host_cost['native floor']:12.3f}   (target in fmpy <= 1.2)"
+    )
+    print(
+        f"  {'python / native':<24}{fmpy_cost['python'] / fmpy_cost['native']:12.1f}"
+        f"{host_cost['python'] / host_cost['native']:12.1f}"
+    )
+    print(
+        f"  {'python / python floor':<24}{fmpy_cost['python'] / fmpy_cost['python floor']:12.3f}"
+        f"{host_cost['python'] / host_cost['python floor']:12.3f}"
+    )
     verdict = "meets" if host_cost["native"] <= 1e-6 else "misses"
-    print(f"native in the C host: {host_cost['native'] * 1e9:.0f} ns per step, {verdict} the "
-          "1 us target")
+    print(
+        f"native in the C host: {host_cost['native'] * 1e9:.0f} ns per step, {verdict} the "
+        "1 us target"
+    )
     if counted is not None:
         print("instructions per step in the C host (valgrind callgrind)")
         for name, value in counted.items():

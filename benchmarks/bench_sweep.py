@@ -54,8 +54,9 @@ RUNS = 200
 Metrics = list[dict[str, float]]  # per run: metric name -> value
 
 
-def plain_loop(sweep: Sweep, fmu: Path, cases: Sequence[Case] | None = None,
-               ready: Any = None) -> tuple[float, Metrics]:
+def plain_loop(
+    sweep: Sweep, fmu: Path, cases: Sequence[Case] | None = None, ready: Any = None
+) -> tuple[float, Metrics]:
     """Seconds for ``cases`` (default: all) in this process with no sweep machinery, and the
     metrics. ``ready`` (a barrier) is waited on just before the clock starts."""
     plan = make_plan(sweep, fmu)  # the same start values, input table and outputs as the sweep
@@ -66,17 +67,28 @@ def plain_loop(sweep: Sweep, fmu: Path, cases: Sequence[Case] | None = None,
     unzipdir = extract(str(fmu))
     md = read_model_description(unzipdir)
     log: list[str] = []
-    instance = instantiate_fmu(unzipdir, md, "CoSimulation", debug_logging=True,
-                               logger=lambda *args: log.append(args[-1].decode()))
+    instance = instantiate_fmu(
+        unzipdir,
+        md,
+        "CoSimulation",
+        debug_logging=True,
+        logger=lambda *args: log.append(args[-1].decode()),
+    )
     metrics = []
     for i, case in enumerate(cases):
         if i:
             instance.reset()
         log.clear()
-        raw = simulate_fmu(unzipdir, model_description=md, fmu_instance=instance,
-                           stop_time=plan.scenario.stop_time, output_interval=plan.scenario.step,
-                           start_values={**plan.starts, **case.values}, input=plan.fmpy_input,
-                           output=list(plan.outputs))
+        raw = simulate_fmu(
+            unzipdir,
+            model_description=md,
+            fmu_instance=instance,
+            stop_time=plan.scenario.stop_time,
+            output_interval=plan.scenario.step,
+            start_values={**plan.starts, **case.values},
+            input=plan.fmpy_input,
+            output=list(plan.outputs),
+        )
         run = RunOutput(result_table(raw, plan.schedule), tuple((0, m) for m in log))
         metrics.append({m.name: m.function(run) for m in plan.metrics})
     instance.freeInstance()
@@ -95,8 +107,10 @@ def plain_processes(sweep: Sweep, fmu: Path, processes: int) -> tuple[float, Met
     loop run here."""
     context = multiprocessing.get_context("spawn")
     ready, out = context.Barrier(processes), context.Queue()
-    children = [context.Process(target=_child, args=(sweep, fmu, i, processes, ready, out))
-                for i in range(processes)]
+    children = [
+        context.Process(target=_child, args=(sweep, fmu, i, processes, ready, out))
+        for i in range(processes)
+    ]
     for child in children:
         child.start()
     results = sorted(out.get() for _ in children)
@@ -117,16 +131,20 @@ def dask_sweep(sweep: Sweep, fmu: Path, client: Client) -> tuple[float, float, M
     failed = result.failed()
     if failed:
         print(f"  ({len(failed)} runs failed, e.g. {failed[0].error})")
-    computing = sum(s["stop"] - s["start"] for task in stream.data for s in task["startstops"]
-                    if s["action"] == "compute")
+    computing = sum(
+        s["stop"] - s["start"]
+        for task in stream.data
+        for s in task["startstops"]
+        if s["action"] == "compute"
+    )
     busy = computing / (result.elapsed * result.workers)
     return result.elapsed, busy, [dict(r.metrics) for r in result.rows]
 
 
 def _same(a: Metrics, b: Metrics) -> bool:
     return len(a) == len(b) and all(
-        x.keys() == y.keys() and all(
-            x[k] == y[k] or (math.isnan(x[k]) and math.isnan(y[k])) for k in x)
+        x.keys() == y.keys()
+        and all(x[k] == y[k] or (math.isnan(x[k]) and math.isnan(y[k])) for k in x)
         for x, y in zip(a, b)
     )
 
@@ -135,8 +153,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     from distributed import Client
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5,
-                        help="interleaved rounds; the best of each is reported (default 5)")
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=5,
+        help="interleaved rounds; the best of each is reported (default 5)",
+    )
     parser.add_argument("--runs", type=int, default=RUNS, help=f"runs per sweep (default {RUNS})")
     args = parser.parse_args(argv)
 
@@ -156,10 +178,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             clients[workers].wait_for_workers(workers)
             startup[workers] = time.perf_counter() - start
         n = args.runs
-        print(f"{n} runs of {sweep.scenario.name} ({sweep.scenario.stop_time:g} s at "
-              f"{sweep.scenario.step * 1e3:g} ms steps), runs/s:", flush=True)
-        ways = {"plain": "plain loop", "task": "loop as a task", "split": "2 processes",
-                "1": "sweep, 1 worker", "2": "sweep, 2 workers"}
+        print(
+            f"{n} runs of {sweep.scenario.name} ({sweep.scenario.stop_time:g} s at "
+            f"{sweep.scenario.step * 1e3:g} ms steps), runs/s:",
+            flush=True,
+        )
+        ways = {
+            "plain": "plain loop",
+            "task": "loop as a task",
+            "split": "2 processes",
+            "1": "sweep, 1 worker",
+            "2": "sweep, 2 workers",
+        }
         print(" " * 10 + "".join(f"{label:>{len(label) + 3}}" for label in ways.values()))
         # Rounds interleave the ways, so that a slow spell of this shared machine costs each of
         # them alike; the best round of each is its figure. Each round is printed: the spread
@@ -170,20 +200,26 @@ def main(argv: Sequence[str] | None = None) -> int:
             shares: dict[int, float] = {}
             seconds["plain"], reference = plain_processes(sweep, fmu, 1)
             seconds["1"], shares[1], one_worker = dask_sweep(sweep, fmu, clients[1])
-            seconds["task"], in_worker = clients[1].submit(plain_loop, sweep, fmu,
-                                                           pure=False).result()
+            seconds["task"], in_worker = (
+                clients[1].submit(plain_loop, sweep, fmu, pure=False).result()
+            )
             seconds["split"], split = plain_processes(sweep, fmu, 2)
             seconds["2"], shares[2], two_workers = dask_sweep(sweep, fmu, clients[2])
-            agree = agree and all(_same(m, reference)
-                                  for m in (in_worker, split, one_worker, two_workers))
+            agree = agree and all(
+                _same(m, reference) for m in (in_worker, split, one_worker, two_workers)
+            )
             for workers in (1, 2):
                 if seconds[str(workers)] < best[str(workers)]:
                     busy[workers] = shares[workers]
             best = {way: min(best[way], seconds[way]) for way in best}
             rounds.append(seconds)
-            print(f"  round {k + 1}:" + "".join(
-                f"{n / seconds[way]:>{len(label) + 3}.2f}" for way, label in ways.items()),
-                flush=True)
+            print(
+                f"  round {k + 1}:"
+                + "".join(
+                    f"{n / seconds[way]:>{len(label) + 3}.2f}" for way, label in ways.items()
+                ),
+                flush=True,
+            )
 
     plain, task, split, one, two = (best[w] for w in ("plain", "task", "split", "1", "2"))
 
@@ -199,17 +235,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(line("plain loop as a task in a worker", task))
     print(line("plain loop split over 2 processes", split))
     for workers, seconds in ((1, one), (2, two)):
-        print(line(f"sweep, {workers} worker{'s' if workers > 1 else ''}", seconds,
-                   f"; workers computing {busy[workers]:.0%} of it; cluster start "
-                   f"{startup[workers]:.1f} s"))
-    print(f"  speed-up 2 / 1 workers            : {one / two:6.2f}   (target >= 1.8; "
-          f"rounds: {each('1', '2')})")
-    print(f"  the machine's own, 2 processes    : {plain / split:6.2f}   (the plain loop split; "
-          f"rounds: {each('plain', 'split')})")
-    print(f"  sweep / plain loop, per run       : {one / plain:6.3f}  (target <= 1.1; "
-          f"{(one - plain) / n * 1e3:+.2f} ms per run; rounds: {each('1', 'plain')})")
-    print(f"  of which the worker process itself: {task / plain:6.3f}  (the loop as a task / the "
-          f"loop; rounds: {each('task', 'plain')})")
+        print(
+            line(
+                f"sweep, {workers} worker{'s' if workers > 1 else ''}",
+                seconds,
+                f"; workers computing {busy[workers]:.0%} of it; cluster start "
+                f"{startup[workers]:.1f} s",
+            )
+        )
+    print(
+        f"  speed-up 2 / 1 workers            : {one / two:6.2f}   (target >= 1.8; "
+        f"rounds: {each('1', '2')})"
+    )
+    print(
+        f"  the machine's own, 2 processes    : {plain / split:6.2f}   (the plain loop split; "
+        f"rounds: {each('plain', 'split')})"
+    )
+    print(
+        f"  sweep / plain loop, per run       : {one / plain:6.3f}  (target <= 1.1; "
+        f"{(one - plain) / n * 1e3:+.2f} ms per run; rounds: {each('1', 'plain')})"
+    )
+    print(
+        f"  of which the worker process itself: {task / plain:6.3f}  (the loop as a task / the "
+        f"loop; rounds: {each('task', 'plain')})"
+    )
     print(f"  sweep metrics equal the loop's    : {'yes' if agree else 'NO'}")
     return 0
 

@@ -54,7 +54,7 @@ SWEEP = ROOT / "scenarios" / "sweeps" / "recovery_monte_carlo.toml"
 
 # A do-nothing pythonfmu slave with the given variables: the floor of the pythonfmu + fmpy path.
 # Only what pythonfmu itself does per call is left: its getters and setters, an empty doStep.
-_FLOOR = '''
+_FLOOR = """
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 
 
@@ -69,7 +69,7 @@ class {name}(Fmi2Slave):
 
     def do_step(self, current_time, step_size):
         return True
-'''
+"""
 
 
 def build_floor(folder: Path, name: str, variables: Sequence[tuple[str, str, str, str]]) -> str:
@@ -119,13 +119,20 @@ def driven_input(stop: float) -> np.ndarray:
 def fmpy_run(unzipped: str, stop: float, driven: bool, starts: dict[str, float]) -> float:
     kwargs: dict[str, Any] = {"input": driven_input(stop)} if driven else {}
     start = time.perf_counter()
-    simulate_fmu(unzipped, start_values=starts, stop_time=stop, output_interval=STEP,
-                 output=RECORDED, **kwargs)
+    simulate_fmu(
+        unzipped,
+        start_values=starts,
+        stop_time=stop,
+        output_interval=STEP,
+        output=RECORDED,
+        **kwargs,
+    )
     return time.perf_counter() - start
 
 
-def fmpy_per_step(unzipped: str, driven: bool, starts: dict[str, float], long: float,
-                  repeats: int) -> float:
+def fmpy_per_step(
+    unzipped: str, driven: bool, starts: dict[str, float], long: float, repeats: int
+) -> float:
     """Seconds per communication step: (long run - short run) / steps between them."""
     short = 0.05
     t_long = min(fmpy_run(unzipped, long, driven, starts) for _ in range(repeats))
@@ -138,17 +145,24 @@ def instance(unzipped: str, md: Any, name: str) -> Any:
     which ``cosim.instantiate`` leaves out), logging off."""
     from fmpy.fmi2 import FMU2Slave
 
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
-                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    fmu = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=unzipped,
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName=name,
+    )
     fmu.instantiate()
     return fmu
 
 
-def loop_run(pair: tuple[tuple[str, Any], tuple[str, Any]], stop: float,
-             starts: dict[str, float]) -> float:
+def loop_run(
+    pair: tuple[tuple[str, Any], tuple[str, Any]], stop: float, starts: dict[str, float]
+) -> float:
     """One closed loop through ``cosim.drive`` on fresh instances; wall time of the drive."""
-    ports = [Port(instance(u, md, name), md)
-             for (u, md), name in zip(pair, ("plant", "controller"), strict=True)]
+    ports = [
+        Port(instance(u, md, name), md)
+        for (u, md), name in zip(pair, ("plant", "controller"), strict=True)
+    ]
     start = time.perf_counter()
     drive(ports[0], ports[1], stop_time=stop, step=STEP, plant_starts=starts)
     elapsed = time.perf_counter() - start
@@ -158,8 +172,12 @@ def loop_run(pair: tuple[tuple[str, Any], tuple[str, Any]], stop: float,
     return elapsed
 
 
-def loop_per_step(pair: tuple[tuple[str, Any], tuple[str, Any]], starts: dict[str, float],
-                  long: float, repeats: int) -> float:
+def loop_per_step(
+    pair: tuple[tuple[str, Any], tuple[str, Any]],
+    starts: dict[str, float],
+    long: float,
+    repeats: int,
+) -> float:
     short = 0.05
     t_long = min(loop_run(pair, long, starts) for _ in range(repeats))
     t_short = min(loop_run(pair, short, starts) for _ in range(repeats))
@@ -175,7 +193,7 @@ def sweep_rate(plant_fmu: Path, controller_fmu: Path, runs: int) -> float | str:
 
     sweep = load_sweep(SWEEP)
     plan = make_plan(sweep, plant_fmu, controller=controller_fmu)
-    cases = sweep.cases()[:runs + 1]
+    cases = sweep.cases()[: runs + 1]
     run_case(plan, cases[0])  # the worker's first run unzips and instantiates the FMUs
     start = time.perf_counter()
     for case in cases[1:]:
@@ -268,13 +286,16 @@ class Ratio:
 
     def line(self) -> str:
         low, high = min(self.rounds), max(self.rounds)
-        return (f"  {self.label:<52} {self.best:6.2f}x  {self.target:<8} "
-                f"(single rounds {low:.2f}-{high:.2f})")
+        return (
+            f"  {self.label:<52} {self.best:6.2f}x  {self.target:<8} "
+            f"(single rounds {low:.2f}-{high:.2f})"
+        )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--quick", action="store_true", help="fewer, shorter rounds (< 1 min)")
     args = parser.parse_args(argv)
     quick = args.quick
@@ -288,15 +309,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         plant = extract(str(plant_fmu), str(tmp / "plant"))
         native = extract(str(native_fmu), str(tmp / "native"))
         controller = extract(str(controller_fmu), str(tmp / "controller"))
-        same_slave = extract(str(build_fmu(tmp / "floor.fmu", slave_class="TWIPFloor")),
-                             str(tmp / "same_slave"))
-        minimal = build_floor(tmp, "MinimalFloor", [
-            ("Real", "tau_L", "input", "continuous"), ("Real", "tau_R", "input", "continuous"),
-            ("Real", "x", "output", "continuous"), ("Real", "phi", "output", "continuous")])
+        same_slave = extract(
+            str(build_fmu(tmp / "floor.fmu", slave_class="TWIPFloor")), str(tmp / "same_slave")
+        )
+        minimal = build_floor(
+            tmp,
+            "MinimalFloor",
+            [
+                ("Real", "tau_L", "input", "continuous"),
+                ("Real", "tau_R", "input", "continuous"),
+                ("Real", "x", "output", "continuous"),
+                ("Real", "phi", "output", "continuous"),
+            ],
+        )
         plant_floor = build_floor(tmp, "PlantFloor", interface_of(plant))
         controller_floor = build_floor(tmp, "ControllerFloor", interface_of(controller))
-        mds = {u: read_model_description(u) for u in (plant, native, controller, plant_floor,
-                                                      controller_floor)}
+        mds = {
+            u: read_model_description(u)
+            for u in (plant, native, controller, plant_floor, controller_floor)
+        }
         python_loop = ((plant, mds[plant]), (controller, mds[controller]))
         floor_loop = ((plant_floor, mds[plant_floor]), (controller_floor, mds[controller_floor]))
         native_loop = ((native, mds[native]), (controller, mds[controller]))
@@ -317,30 +348,46 @@ def main(argv: Sequence[str] | None = None) -> int:
             measure("same_tilt", lambda: fmpy_per_step(same_slave, False, tilt, long, repeats))
             measure("plant_tilt", lambda: fmpy_per_step(plant, False, tilt, long, repeats))
             measure("floor_loop", lambda: loop_per_step(floor_loop, loop_starts, long, repeats))
-            measure("python_loop",
-                    lambda: loop_per_step(python_loop, loop_starts, long, repeats))
-            measure("native_loop",
-                    lambda: loop_per_step(native_loop, loop_starts, long, repeats))
+            measure("python_loop", lambda: loop_per_step(python_loop, loop_starts, long, repeats))
+            measure("native_loop", lambda: loop_per_step(native_loop, loop_starts, long, repeats))
 
         def ratio(a: str, b: str) -> tuple[float, list[float]]:
-            return min(per[a]) / min(per[b]), [x / y for x, y in
-                                               zip(per[a], per[b], strict=True)]
+            return min(per[a]) / min(per[b]), [x / y for x, y in zip(per[a], per[b], strict=True)]
 
         table = [
-            Ratio("1. driven: Python plant / minimal floor", "<= 2.0",
-                  *ratio("plant_driven", "min_driven")),
-            Ratio("   driven: Python plant / native plant", "(info)",
-                  *ratio("plant_driven", "native_driven")),
-            Ratio("   driven: native plant / minimal floor", "(info)",
-                  *ratio("native_driven", "min_driven")),
-            Ratio("2. tilt: Python plant / minimal floor", "<= 1.3",
-                  *ratio("plant_tilt", "min_tilt")),
-            Ratio("   tilt: Python plant / TWIPFloor (same slave)", "<= 1.5",
-                  *ratio("plant_tilt", "same_tilt")),
-            Ratio("3. closed loop: Python FMUs / do-nothing FMUs", "<= 3.0",
-                  *ratio("python_loop", "floor_loop")),
-            Ratio("   closed loop: native plant + Python LQR / do-nothing", "(info)",
-                  *ratio("native_loop", "floor_loop")),
+            Ratio(
+                "1. driven: Python plant / minimal floor",
+                "<= 2.0",
+                *ratio("plant_driven", "min_driven"),
+            ),
+            Ratio(
+                "   driven: Python plant / native plant",
+                "(info)",
+                *ratio("plant_driven", "native_driven"),
+            ),
+            Ratio(
+                "   driven: native plant / minimal floor",
+                "(info)",
+                *ratio("native_driven", "min_driven"),
+            ),
+            Ratio(
+                "2. tilt: Python plant / minimal floor", "<= 1.3", *ratio("plant_tilt", "min_tilt")
+            ),
+            Ratio(
+                "   tilt: Python plant / TWIPFloor (same slave)",
+                "<= 1.5",
+                *ratio("plant_tilt", "same_tilt"),
+            ),
+            Ratio(
+                "3. closed loop: Python FMUs / do-nothing FMUs",
+                "<= 3.0",
+                *ratio("python_loop", "floor_loop"),
+            ),
+            Ratio(
+                "   closed loop: native plant + Python LQR / do-nothing",
+                "(info)",
+                *ratio("native_loop", "floor_loop"),
+            ),
         ]
         runs = 2 if quick else 5
         rate_python = sweep_rate(plant_fmu, controller_fmu, runs)
@@ -356,22 +403,29 @@ def main(argv: Sequence[str] | None = None) -> int:
         many = with_instances(plant, 8, 2000 if quick else 10000)
 
     us = {k: min(v) * 1e6 for k, v in per.items()}
-    print(f"Workloads at a {STEP * 1e3:g} ms communication step, best of {rounds} interleaved "
-          f"rounds{' (--quick)' if quick else ''}")
+    print(
+        f"Workloads at a {STEP * 1e3:g} ms communication step, best of {rounds} interleaved "
+        f"rounds{' (--quick)' if quick else ''}"
+    )
     print("  us per step: " + ", ".join(f"{k} {v:.1f}" for k, v in us.items()))
     print(f"  {'ratio':<52} {'best':>7}  {'target':<8}")
     for r in table:
         print(r.line())
-    print("   closed loop: native plant + native controller          n/a (no native controller "
-          "yet)")
+    print(
+        "   closed loop: native plant + native controller          n/a (no native controller yet)"
+    )
     print("4. sweep (recovery_monte_carlo, closed loop, one worker, this process):")
-    for label, rate in (("Python plant + Python LQR", rate_python),
-                        ("native plant + Python LQR", rate_native)):
+    for label, rate in (
+        ("Python plant + Python LQR", rate_python),
+        ("native plant + Python LQR", rate_native),
+    ):
         text = f"{rate:6.2f} runs/s per worker" if isinstance(rate, float) else rate
         print(f"     {label} : {text}")
     if isinstance(rate_python, float) and isinstance(rate_native, float):
-        print(f"     native / Python: {rate_native / rate_python:.2f}x (target >= 5x with the "
-              "native controller too: n/a, no native controller yet)")
+        print(
+            f"     native / Python: {rate_native / rate_python:.2f}x (target >= 5x with the "
+            "native controller too: n/a, no native controller yet)"
+        )
     print("5. start-up (wall time of a process, best of", n_start, "):")
     print(f"     python -c pass            : {bare_time * 1e3:7.1f} ms")
     print(f"     python -c 'import twip_fmu': {import_time * 1e3:7.1f} ms")
@@ -379,10 +433,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     first, last = along[:3], along[-3:]
     print(f"6. growth: {long_steps} closed-loop steps (LQR in the host), 10 windows of 2000:")
     print("     us/step per window: " + " ".join(f"{c * 1e6:.1f}" for c in along))
-    print(f"     last 3 / first 3 windows (best): {min(last) / min(first):.2f}x  (target ~1.0, "
-          "flat)")
-    print(f"     8 instances / 1 instance, per step per instance: {many / one:.2f}x  "
-          f"({one * 1e6:.1f} vs {many * 1e6:.1f} us; target ~1.0, flat)")
+    print(
+        f"     last 3 / first 3 windows (best): {min(last) / min(first):.2f}x  (target ~1.0, flat)"
+    )
+    print(
+        f"     8 instances / 1 instance, per step per instance: {many / one:.2f}x  "
+        f"({one * 1e6:.1f} vs {many * 1e6:.1f} us; target ~1.0, flat)"
+    )
     return 0
 
 

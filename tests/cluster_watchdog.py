@@ -38,8 +38,9 @@ def within(work: Callable[[], T], client: Any = None, timeout: float = SWEEP_TIM
     thread.start()
     thread.join(timeout)
     if thread.is_alive():
-        pytest.fail(f"the sweep did not finish within {timeout:g} s\n{_state(client)}",
-                    pytrace=False)
+        pytest.fail(
+            f"the sweep did not finish within {timeout:g} s\n{_state(client)}", pytrace=False
+        )
     if raised:
         raise raised[0]
     return outcome[0]
@@ -48,8 +49,10 @@ def within(work: Callable[[], T], client: Any = None, timeout: float = SWEEP_TIM
 def _scheduler_state(dask_scheduler: Any) -> dict[str, Any]:
     return {
         "workers": {a: str(ws.status) for a, ws in dask_scheduler.workers.items()},
-        "tasks": {str(k): (ts.state, sorted(str(d.key) for d in ts.dependencies))
-                  for k, ts in dask_scheduler.tasks.items()},
+        "tasks": {
+            str(k): (ts.state, sorted(str(d.key) for d in ts.dependencies))
+            for k, ts in dask_scheduler.tasks.items()
+        },
     }
 
 
@@ -59,14 +62,15 @@ def _state(client: Any) -> str:
         scheduler: list[Any] = []
         # In a thread of its own: a scheduler that does not answer must not hang the dump.
         asking = threading.Thread(
-            target=lambda: scheduler.append(client.run_on_scheduler(_scheduler_state)),
-            daemon=True)
+            target=lambda: scheduler.append(client.run_on_scheduler(_scheduler_state)), daemon=True
+        )
         asking.start()
         asking.join(_DUMP_TIMEOUT)
         parts.append(f"scheduler: {scheduler[0] if scheduler else 'no answer'}")
-        parts.append(f"client futures: {({str(k): s.status for k, s in client.futures.items()})}")
+        parts.append(f"client futures: { ({str(k): s.status for k, s in client.futures.items()}) }")
     names = {t.ident: t.name for t in threading.enumerate()}
     for ident, frame in sys._current_frames().items():
-        parts.append(f"thread {names.get(ident, ident)}:\n"
-                     + "".join(traceback.format_stack(frame)))
+        parts.append(
+            f"thread {names.get(ident, ident)}:\n" + "".join(traceback.format_stack(frame))
+        )
     return "\n".join(parts)

@@ -29,8 +29,9 @@ class Logged:
     """An instance of the FMU unzipped in ``unzipped`` (Co-Simulation, or with ``kind="ME"``
     Model Exchange), its log messages kept in ``messages``."""
 
-    def __init__(self, unzipped: Path, name: str = "harness", kind: str = "CS",
-                 logging: bool = True) -> None:
+    def __init__(
+        self, unzipped: Path, name: str = "harness", kind: str = "CS", logging: bool = True
+    ) -> None:
         md = read_model_description(str(unzipped))
         self.messages: list[tuple[int, str]] = []
 
@@ -45,8 +46,12 @@ class Logged:
         self.callbacks.freeMemory = defaultCallbacks.freeMemory
         interface = md.coSimulation if kind == "CS" else md.modelExchange
         cls = FMU2Slave if kind == "CS" else FMU2Model
-        self.fmu = cls(guid=md.guid, unzipDirectory=str(unzipped),
-                       modelIdentifier=interface.modelIdentifier, instanceName=name)
+        self.fmu = cls(
+            guid=md.guid,
+            unzipDirectory=str(unzipped),
+            modelIdentifier=interface.modelIdentifier,
+            instanceName=name,
+        )
         self.fmu.instantiate(callbacks=self.callbacks, loggingOn=logging)
 
     def initialize(self, tolerance: float | None = None) -> None:

@@ -27,8 +27,8 @@ class Need(NamedTuple):
 
 def _program(*candidates: str) -> Callable[[], bool]:
     def present() -> bool:
-        return any(shutil.which(c) or (c.startswith("/") and Path(c).is_file())
-                   for c in candidates)
+        return any(shutil.which(c) or (c.startswith("/") and Path(c).is_file()) for c in candidates)
+
     return present
 
 
@@ -38,13 +38,18 @@ def _library(name: str) -> Callable[[], bool]:
 
 NEEDS = (
     Need("libtbb12", "Ecos (the ecospy importer tests) links Intel TBB", _library("tbb")),
-    Need("gcc-mingw-w64-x86-64", "the native FMU's win64 DLL is cross-compiled",
-         _program("x86_64-w64-mingw32-gcc")),
+    Need(
+        "gcc-mingw-w64-x86-64",
+        "the native FMU's win64 DLL is cross-compiled",
+        _program("x86_64-w64-mingw32-gcc"),
+    ),
     # Debian 12 puts the wine64 loader in /usr/lib/wine, off PATH.
-    Need("wine64", "the win64 DLL is run under Wine",
-         _program("wine64", "/usr/lib/wine/wine64")),
-    Need("valgrind", "memcheck runs over the native FMU and the exit-time tests",
-         _program("valgrind")),
+    Need("wine64", "the win64 DLL is run under Wine", _program("wine64", "/usr/lib/wine/wine64")),
+    Need(
+        "valgrind",
+        "memcheck runs over the native FMU and the exit-time tests",
+        _program("valgrind"),
+    ),
     Need("chromium", "the HTML report is loaded in a real browser", _program("chromium")),
 )
 
@@ -68,12 +73,14 @@ def main() -> int:
             print(f"still missing after apt-get: {' '.join(still)}", file=sys.stderr)
             return 1
         return 0
-    print("The test suite needs these Debian packages, which are not installed:",
-          file=sys.stderr)
+    print("The test suite needs these Debian packages, which are not installed:", file=sys.stderr)
     for need in lacking:
         print(f"  {need.package}: {need.why}", file=sys.stderr)
-    print(f"Install them as root (sudo apt-get install {' '.join(names)}), then run make test "
-          "again. make run needs none of them.", file=sys.stderr)
+    print(
+        f"Install them as root (sudo apt-get install {' '.join(names)}), then run make test "
+        "again. make run needs none of them.",
+        file=sys.stderr,
+    )
     return 1
 
 

@@ -21,8 +21,12 @@ def test_build_with_parameter_file(tmp_path: Path) -> None:
     md = read_model_description(str(out))
     xml_starts = {v.name: float(v.start) for v in md.modelVariables if v.name in overrides}
     assert xml_starts == overrides
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(out), str(tmp_path / "x")),
-                    modelIdentifier="TWIP", instanceName="heavy")
+    fmu = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=extract(str(out), str(tmp_path / "x")),
+        modelIdentifier="TWIP",
+        instanceName="heavy",
+    )
     fmu.instantiate()
     try:
         vrs = {v.name: v.valueReference for v in md.modelVariables}
@@ -47,16 +51,22 @@ def test_bad_parameter_file_builds_nothing(tmp_path: Path) -> None:
     assert not out.exists()
 
 
-@pytest.mark.parametrize(("argv", "message"), [
-    (["--params", "missing.ssv"], "--params missing.ssv: cannot read it (No such file"),
-    (["--params", "."], "--params .: is a folder; give a .ssv file"),
-    (["-o", "existing"], "is a folder; give the path of the FMU file to write"),
-    (["-o", "file/TWIP.fmu"], "is a file, not a folder"),
-    (["-o", "/proc/nope/TWIP.fmu"], "cannot write in /proc"),
-])
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--params", "missing.ssv"], "--params missing.ssv: cannot read it (No such file"),
+        (["--params", "."], "--params .: is a folder; give a .ssv file"),
+        (["-o", "existing"], "is a folder; give the path of the FMU file to write"),
+        (["-o", "file/TWIP.fmu"], "is a file, not a folder"),
+        (["-o", "/proc/nope/TWIP.fmu"], "cannot write in /proc"),
+    ],
+)
 def test_user_errors_exit_2_with_a_message_and_build_nothing(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
-    argv: list[str], message: str,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+    argv: list[str],
+    message: str,
 ) -> None:
     monkeypatch.chdir(tmp_path)
     (tmp_path / "existing").mkdir()

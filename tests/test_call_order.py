@@ -52,8 +52,9 @@ class Host:
     def new(self, name: str = "twip") -> Any:
         from fmpy.fmi2 import FMU2Slave
 
-        fmu = FMU2Slave(guid=self.guid, unzipDirectory=self.unzipped, modelIdentifier="TWIP",
-                        instanceName=name)
+        fmu = FMU2Slave(
+            guid=self.guid, unzipDirectory=self.unzipped, modelIdentifier="TWIP", instanceName=name
+        )
         fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
         return fmu
 
@@ -67,9 +68,14 @@ class Host:
             status = OK
         except FMICallException as error:
             status = int(error.status)
-        self.calls.append({"label": label, "status": status,
-                           "log": [m for _, m in self.log[seen:]],
-                           "log_status": [s for s, _ in self.log[seen:]]})
+        self.calls.append(
+            {
+                "label": label,
+                "status": status,
+                "log": [m for _, m in self.log[seen:]],
+                "log_status": [s for s, _ in self.log[seen:]],
+            }
+        )
         return status
 
     def initialize(self, fmu: Any, phi: float = 0.1) -> None:
@@ -243,12 +249,22 @@ def nan_communication_point(host: Host) -> None:
     fmu.freeInstance()
 
 
-SEQUENCES: dict[str, Callable[[Host], None]] = {f.__name__: f for f in (
-    step_before_initialization, step_in_initialization_mode,
-    fixed_parameter_after_initialization, negative_step, free_instance_mid_run,
-    free_instance_before_initialization, terminate_then_step, double_initialization,
-    restore_a_state, unsupported_functions, nan_communication_point,
-)}
+SEQUENCES: dict[str, Callable[[Host], None]] = {
+    f.__name__: f
+    for f in (
+        step_before_initialization,
+        step_in_initialization_mode,
+        fixed_parameter_after_initialization,
+        negative_step,
+        free_instance_mid_run,
+        free_instance_before_initialization,
+        terminate_then_step,
+        double_initialization,
+        restore_a_state,
+        unsupported_functions,
+        nan_communication_point,
+    )
+}
 
 
 def _child(name: str, unzipped: str) -> None:
@@ -264,8 +280,13 @@ def _child(name: str, unzipped: str) -> None:
 
 
 def run_sequence(unzipped: Path, name: str) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
-    done = subprocess.run([sys.executable, __file__, name, str(unzipped)], capture_output=True,
-                          text=True, timeout=120, check=False)
+    done = subprocess.run(
+        [sys.executable, __file__, name, str(unzipped)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert done.returncode == 0, f"the host process died ({done.returncode}):\n{done.stderr}"
     record = json.loads(done.stdout.strip().splitlines()[-1])
     return {c["label"]: c for c in record["calls"]}, record["values"]
@@ -337,9 +358,11 @@ def test_terminate_then_step(unzipped: Path) -> None:
 
 def test_double_initialization(unzipped: Path) -> None:
     calls, _ = run_sequence(unzipped, "double_initialization")
-    for label, phase in (("enter initialization twice", "initialization mode"),
-                         ("exit initialization twice", "step mode"),
-                         ("setup experiment in step mode", "step mode")):
+    for label, phase in (
+        ("enter initialization twice", "initialization mode"),
+        ("exit initialization twice", "step mode"),
+        ("setup experiment in step mode", "step mode"),
+    ):
         assert calls[label]["log_status"] == [ERROR], label
         assert phase in calls[label]["log"][0], label
     step = calls["step"]
@@ -351,8 +374,12 @@ def test_double_initialization(unzipped: Path) -> None:
 
 def test_restoring_a_state_repeats_the_run_exactly(unzipped: Path) -> None:
     calls, values = run_sequence(unzipped, "restore_a_state")
-    for label in ("setFMUstate", "step after restore", "setFMUstate into a fresh instance",
-                  "step after freeing the state"):
+    for label in (
+        "setFMUstate",
+        "step after restore",
+        "setFMUstate into a fresh instance",
+        "step after freeing the state",
+    ):
         assert calls[label]["status"] == OK and ERROR not in calls[label]["log_status"], label
     assert values["phi after restore"] == values["phi at save"]
     assert values["phi second time"] == values["phi first time"]

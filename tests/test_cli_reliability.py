@@ -27,8 +27,11 @@ from twip_fmu.simulate.timegrid import MAX_STEPS, grid_steps
 
 ROOT = Path(__file__).resolve().parents[1]
 POSITIVE_TILT = ROOT / "scenarios" / "positive_tilt.toml"
-TWIP_FMU = [sys.executable, "-c", "import sys; from twip_fmu.cli.main import main; "
-            "sys.exit(main(sys.argv[1:]))"]
+TWIP_FMU = [
+    sys.executable,
+    "-c",
+    "import sys; from twip_fmu.cli.main import main; sys.exit(main(sys.argv[1:]))",
+]
 LOADERS = [(load_scenario, ScenarioError), (load_closed_loop, ClosedLoopScenarioError)]
 
 
@@ -54,7 +57,10 @@ def _main(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str
 @pytest.mark.parametrize("command", ["simulate", "run-all", "closed-loop"])
 @pytest.mark.parametrize("bad", ["/proc/nope", "file", "file/below"])
 def test_an_output_that_cannot_be_written_is_refused_before_running(
-    command: str, bad: str, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    command: str,
+    bad: str,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     (tmp_path / "file").write_text("not a folder")
@@ -62,10 +68,17 @@ def test_an_output_that_cannot_be_written_is_refused_before_running(
     ran: list[object] = []
     # Nothing may run: a run would be lost at the end.
     monkeypatch.setattr(scenario, "simulate_reference", lambda *a, **k: ran.append(a))
-    argv = {"simulate": ["simulate", str(POSITIVE_TILT), "--fmu", str(tmp_path / "none.fmu")],
-            "run-all": ["run-all", "--fmu", str(tmp_path / "none.fmu")],
-            "closed-loop": ["closed-loop", "--plant", str(POSITIVE_TILT),
-                            "--controller", str(POSITIVE_TILT)]}[command]
+    argv = {
+        "simulate": ["simulate", str(POSITIVE_TILT), "--fmu", str(tmp_path / "none.fmu")],
+        "run-all": ["run-all", "--fmu", str(tmp_path / "none.fmu")],
+        "closed-loop": [
+            "closed-loop",
+            "--plant",
+            str(POSITIVE_TILT),
+            "--controller",
+            str(POSITIVE_TILT),
+        ],
+    }[command]
     status, err = _main([*argv, "--out", out], capsys)
     assert status == 2 and not ran
     assert err.count("\n") == 1 and out in err and "Traceback" not in err
@@ -73,15 +86,17 @@ def test_an_output_that_cannot_be_written_is_refused_before_running(
     assert (tmp_path / "file").read_text() == "not a folder"
 
 
-def test_an_output_file_that_is_a_folder_is_refused(tmp_path: Path,
-                                                    capsys: pytest.CaptureFixture[str]) -> None:
+def test_an_output_file_that_is_a_folder_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     (tmp_path / "positive_tilt.png").mkdir()
     status, err = _main(["simulate", str(POSITIVE_TILT), "--out", str(tmp_path)], capsys)
     assert status == 2 and "positive_tilt.png is a folder" in err
 
 
-def test_a_failure_while_writing_leaves_no_file(fmu_path: Path, tmp_path: Path,
-                                                monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_failure_while_writing_leaves_no_file(
+    fmu_path: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     def broken_plot(*_args: object) -> None:
         raise OSError(28, "No space left on device")
 
@@ -110,8 +125,14 @@ def _interrupt(argv: list[str], tmp_path: Path, marker: str) -> tuple[int, str, 
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     env = {**os.environ, "TMPDIR": str(tmp), "MPLBACKEND": "Agg"}
-    child = subprocess.Popen([*TWIP_FMU, *argv], cwd=tmp_path, env=env, text=True,
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    child = subprocess.Popen(
+        [*TWIP_FMU, *argv],
+        cwd=tmp_path,
+        env=env,
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     try:
         deadline = time.monotonic() + 60
         while not any(p.name.startswith(marker) for p in tmp.iterdir()):
@@ -132,8 +153,11 @@ def _interrupt(argv: list[str], tmp_path: Path, marker: str) -> tuple[int, str, 
 def test_ctrl_c_during_simulate_exits_130_and_cleans_up(fmu_path: Path, tmp_path: Path) -> None:
     long = _scenario(tmp_path, "", "long.toml")
     long.write_text('title = "long"\nstop_time = 1000.0\nstep = 0.001\n')
-    status, err, left = _interrupt(["simulate", str(long), "--fmu", str(fmu_path),
-                                    "--out", str(tmp_path / "out")], tmp_path, "twip_scenario_")
+    status, err, left = _interrupt(
+        ["simulate", str(long), "--fmu", str(fmu_path), "--out", str(tmp_path / "out")],
+        tmp_path,
+        "twip_scenario_",
+    )
     assert status == 130, err
     assert err == "twip-fmu: interrupted\n"
     assert left == [] and not (tmp_path / "out").exists()
@@ -145,8 +169,19 @@ def test_ctrl_c_during_closed_loop_exits_130_and_cleans_up(
     long = _scenario(tmp_path, "", "long.toml")
     long.write_text('title = "long"\nstop_time = 1000.0\nstep = 0.001\n[start]\nphi = 0.05\n')
     status, err, left = _interrupt(
-        ["closed-loop", str(long), "--plant", str(fmu_path), "--controller", str(controller_fmu),
-         "--out", str(tmp_path / "out")], tmp_path, "twip_cosim_")
+        [
+            "closed-loop",
+            str(long),
+            "--plant",
+            str(fmu_path),
+            "--controller",
+            str(controller_fmu),
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        tmp_path,
+        "twip_cosim_",
+    )
     assert status == 130, err
     assert err == "twip-fmu: interrupted\n"
     assert left == [] and not (tmp_path / "out").exists()
@@ -157,11 +192,14 @@ def test_ctrl_c_during_closed_loop_exits_130_and_cleans_up(
 
 
 @pytest.mark.parametrize(("load", "error"), LOADERS)
-@pytest.mark.parametrize(("content", "message"), [
-    (b'title = "\xff\xfe"\nstop_time = 1.0\nstep = 0.1\n', "not UTF-8 text (byte 9 is 0xff)"),
-    (b"a = " + b"[" * 5000 + b"]" * 5000 + b"\n", "nested too deeply"),
-    (b"# " + b"x" * MAX_FILE_BYTES + b"\n", f"larger than {MAX_FILE_BYTES:,} bytes"),
-])
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (b'title = "\xff\xfe"\nstop_time = 1.0\nstep = 0.1\n', "not UTF-8 text (byte 9 is 0xff)"),
+        (b"a = " + b"[" * 5000 + b"]" * 5000 + b"\n", "nested too deeply"),
+        (b"# " + b"x" * MAX_FILE_BYTES + b"\n", f"larger than {MAX_FILE_BYTES:,} bytes"),
+    ],
+)
 def test_unreadable_scenario_files_are_refused_with_the_reason(
     tmp_path: Path, load: object, error: type[Exception], content: bytes, message: str
 ) -> None:
@@ -174,8 +212,9 @@ def test_unreadable_scenario_files_are_refused_with_the_reason(
 
 @pytest.mark.parametrize(("load", "error"), LOADERS)
 @pytest.mark.parametrize("name", ["..", ".", ".hidden", "a/b", "", "x" * 101, "a b", "ü"])
-def test_a_name_must_be_a_plain_file_name_word(tmp_path: Path, load: object,
-                                               error: type[Exception], name: str) -> None:
+def test_a_name_must_be_a_plain_file_name_word(
+    tmp_path: Path, load: object, error: type[Exception], name: str
+) -> None:
     path = _scenario(tmp_path, f"name = {name!r}\n".replace("'", '"'))
     with pytest.raises(error, match="must be a plain file-name word"):
         load(path)  # type: ignore[operator]
@@ -184,24 +223,28 @@ def test_a_name_must_be_a_plain_file_name_word(tmp_path: Path, load: object,
 @pytest.mark.parametrize(("load", "_error"), LOADERS)
 @given(name=st.from_regex(r"[A-Za-z0-9_-][A-Za-z0-9_.-]{0,40}", fullmatch=True))
 @settings(deadline=None, max_examples=25)
-def test_plain_names_are_accepted(tmp_path_factory: pytest.TempPathFactory, load: object,
-                                  _error: object, name: str) -> None:
+def test_plain_names_are_accepted(
+    tmp_path_factory: pytest.TempPathFactory, load: object, _error: object, name: str
+) -> None:
     path = _scenario(tmp_path_factory.mktemp("n"), f'name = "{name}"\n')
     assert load(path).name == name  # type: ignore[operator]
 
 
 @pytest.mark.parametrize(("load", "error"), LOADERS)
 @pytest.mark.parametrize(("stop_time", "step"), [(1.0, 1e-300), (1e7, 1e-3), (1e308, 5e-324)])
-def test_a_grid_too_long_to_hold_is_refused(tmp_path: Path, load: object, error: type[Exception],
-                                            stop_time: float, step: float) -> None:
+def test_a_grid_too_long_to_hold_is_refused(
+    tmp_path: Path, load: object, error: type[Exception], stop_time: float, step: float
+) -> None:
     path = tmp_path / "long.toml"
     path.write_text(f'title = "t"\nstop_time = {stop_time!r}\nstep = {step!r}\n')
     with pytest.raises(error, match=f"at most {MAX_STEPS:,} are allowed"):
         load(path)  # type: ignore[operator]
 
 
-@given(stop_time=st.floats(allow_nan=True, allow_infinity=True),
-       step=st.floats(allow_nan=True, allow_infinity=True))
+@given(
+    stop_time=st.floats(allow_nan=True, allow_infinity=True),
+    step=st.floats(allow_nan=True, allow_infinity=True),
+)
 @settings(deadline=None, max_examples=200)
 def test_grid_steps_is_bounded_or_refused(stop_time: float, step: float) -> None:
     try:
@@ -213,9 +256,10 @@ def test_grid_steps_is_bounded_or_refused(stop_time: float, step: float) -> None
 
 
 _TOML_VALUES = st.recursive(
-    st.none() | st.booleans() | st.integers(-2**70, 2**70) | st.floats() | st.text(max_size=8),
-    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner,
-                                                                max_size=3),
+    st.none() | st.booleans() | st.integers(-(2**70), 2**70) | st.floats() | st.text(max_size=8),
+    lambda inner: (
+        st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner, max_size=3)
+    ),
     max_leaves=8,
 )
 
@@ -237,18 +281,46 @@ def _toml(value: object) -> str:
 
 
 def _string(text: str) -> str:
-    return '"' + "".join(c if c.isalnum() or c in " _.-" else f"\\u{ord(c):04x}"
-                         for c in text if ord(c) < 0xD800 or ord(c) > 0xDFFF) + '"'
+    return (
+        '"'
+        + "".join(
+            c if c.isalnum() or c in " _.-" else f"\\u{ord(c):04x}"
+            for c in text
+            if ord(c) < 0xD800 or ord(c) > 0xDFFF
+        )
+        + '"'
+    )
 
 
 @pytest.mark.parametrize(("load", "error"), LOADERS)
-@given(key=st.sampled_from(["stop_time", "step", "title", "name", "start", "inputs", "plot",
-                            "summary", "controller", "references", "disturbance", "note",
-                            "parameters", "outputs", "hypothesis"]),
-       value=_TOML_VALUES)
+@given(
+    key=st.sampled_from(
+        [
+            "stop_time",
+            "step",
+            "title",
+            "name",
+            "start",
+            "inputs",
+            "plot",
+            "summary",
+            "controller",
+            "references",
+            "disturbance",
+            "note",
+            "parameters",
+            "outputs",
+            "hypothesis",
+        ]
+    ),
+    value=_TOML_VALUES,
+)
 @settings(deadline=None, max_examples=60)
 def test_any_toml_value_is_accepted_or_refused_with_a_message(
-    tmp_path_factory: pytest.TempPathFactory, load: object, error: type[Exception], key: str,
+    tmp_path_factory: pytest.TempPathFactory,
+    load: object,
+    error: type[Exception],
+    key: str,
     value: object,
 ) -> None:
     base = {"title": '"t"', "stop_time": "0.01", "step": "0.001", key: _toml(value)}
@@ -269,8 +341,14 @@ def test_any_toml_value_is_accepted_or_refused_with_a_message(
 
 
 def _run_child(argv: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*TWIP_FMU, *argv], cwd=cwd, capture_output=True, text=True,
-                          timeout=60, env={**os.environ, "MPLBACKEND": "Agg"})
+    return subprocess.run(
+        [*TWIP_FMU, *argv],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "MPLBACKEND": "Agg"},
+    )
 
 
 def test_a_huge_torque_fails_with_a_message_naming_it(fmu_path: Path, tmp_path: Path) -> None:
@@ -283,8 +361,9 @@ def test_a_huge_torque_fails_with_a_message_naming_it(fmu_path: Path, tmp_path: 
 
 
 def test_extreme_values_rank_by_their_variables_scale() -> None:
-    ranked = scenario.extreme_values({"[start] m_B": 15.0, "[start] d": 1e6,
-                                      "[inputs] tau_L": 2.0, "[start] phi": 0.0})
+    ranked = scenario.extreme_values(
+        {"[start] m_B": 15.0, "[start] d": 1e6, "[inputs] tau_L": 2.0, "[start] phi": 0.0}
+    )
     assert ranked[0] == "[start] d = 1000000.0" and "[start] phi = 0.0" not in ranked
 
 
@@ -297,21 +376,29 @@ def test_ssv_write_to_an_unwritable_path(capsys: pytest.CaptureFixture[str]) -> 
     assert status == 2 and "/proc/nope/table1.ssv" in err and err.count("\n") == 1
 
 
-def test_run_all_needs_a_folder_of_scenarios(tmp_path: Path,
-                                             capsys: pytest.CaptureFixture[str]) -> None:
+def test_run_all_needs_a_folder_of_scenarios(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     status, err = _main(["run-all", "--scenarios", str(POSITIVE_TILT)], capsys)
     assert status == 2 and "not a folder" in err
 
 
-@pytest.mark.parametrize(("option", "message"), [
-    (["--params", "missing.ssv"], "cannot read it"),
-    (["--params", "."], "is a folder"),
-    (["-o", "."], "is a folder"),
-    (["--json", "/proc/nope/d.json"], "cannot write in /proc"),
-])
-def test_build_controller_user_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                                      monkeypatch: pytest.MonkeyPatch, option: list[str],
-                                      message: str) -> None:
+@pytest.mark.parametrize(
+    ("option", "message"),
+    [
+        (["--params", "missing.ssv"], "cannot read it"),
+        (["--params", "."], "is a folder"),
+        (["-o", "."], "is a folder"),
+        (["--json", "/proc/nope/d.json"], "cannot write in /proc"),
+    ],
+)
+def test_build_controller_user_errors(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    option: list[str],
+    message: str,
+) -> None:
     monkeypatch.chdir(tmp_path)
     argv = ["build-controller", "-o", str(tmp_path / "c.fmu"), *option]
     status, err = _main(argv, capsys)
@@ -322,6 +409,16 @@ def test_build_controller_user_errors(tmp_path: Path, capsys: pytest.CaptureFixt
 def test_recovery_limit_refuses_a_grid_it_cannot_hold(
     fmu_path: Path, controller_fmu: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    status, err = _main(["recovery-limit", "--plant", str(fmu_path), "--controller",
-                         str(controller_fmu), "--step", "1e-300"], capsys)
+    status, err = _main(
+        [
+            "recovery-limit",
+            "--plant",
+            str(fmu_path),
+            "--controller",
+            str(controller_fmu),
+            "--step",
+            "1e-300",
+        ],
+        capsys,
+    )
     assert status == 2 and "--step" in err and "at most 1,000,000" in err

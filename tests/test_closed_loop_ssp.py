@@ -68,34 +68,47 @@ SAME_AS_FMPY = 1e-9
 #: that a bound set that was not applied could not go unnoticed.
 HEAVY_TAU_MAX = 12.0
 
+
 def _run(scenario: ClosedLoopScenario) -> Run:
     return Run(scenario.stop_time, scenario.step, starts=dict(scenario.start))
 
 
-def fmpy_reference(loop: ClosedLoop, run: Run,
-                   controller_starts: Mapping[str, float] | None = None) -> np.ndarray:
+def fmpy_reference(
+    loop: ClosedLoop, run: Run, controller_starts: Mapping[str, float] | None = None
+) -> np.ndarray:
     """The fmpy master's rows ``t = h, ..., stop_time``, as the hosts report them."""
-    result = loop.run(stop_time=run.stop_time, step=run.step_size, plant_starts=run.starts,
-                      controller_starts=controller_starts).result
+    result = loop.run(
+        stop_time=run.stop_time,
+        step=run.step_size,
+        plant_starts=run.starts,
+        controller_starts=controller_starts,
+    ).result
     return result[1:]
 
 
 def max_difference(host: Result, reference: np.ndarray) -> dict[str, float]:
-    return {name: float(np.max(np.abs(host[name] - reference[name])))
-            for name in (*MEASURED, *COMMANDS)}
+    return {
+        name: float(np.max(np.abs(host[name] - reference[name]))) for name in (*MEASURED, *COMMANDS)
+    }
 
 
 def test_the_scenario_uses_the_controller_fmu_as_built() -> None:
     # The controller FMU (conftest) has the default design, so the scenario must ask for it.
     assert (SCENARIO.mode, SCENARIO.tau_max, SCENARIO.weights, SCENARIO.parameters) == (
-        "position", DEFAULT_TAU_MAX, Weights(), read_ssv(PARAMS / "table1.ssv"))
+        "position",
+        DEFAULT_TAU_MAX,
+        Weights(),
+        read_ssv(PARAMS / "table1.ssv"),
+    )
 
 
 @pytest.fixture(scope="module")
-def closed_loop_ssp(fmu_path: Path, controller_fmu: Path,
-                    tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return build_closed_loop_ssp(fmu_path, controller_fmu,
-                                 tmp_path_factory.mktemp("ssp") / "TWIP_closed_loop.ssp")
+def closed_loop_ssp(
+    fmu_path: Path, controller_fmu: Path, tmp_path_factory: pytest.TempPathFactory
+) -> Path:
+    return build_closed_loop_ssp(
+        fmu_path, controller_fmu, tmp_path_factory.mktemp("ssp") / "TWIP_closed_loop.ssp"
+    )
 
 
 @pytest.fixture(scope="module")
@@ -110,15 +123,20 @@ def reference(loop: ClosedLoop) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def heavy(fmu_path: Path, controller_fmu: Path,
-          tmp_path_factory: pytest.TempPathFactory) -> tuple[LqrDesign, Path]:
+def heavy(
+    fmu_path: Path, controller_fmu: Path, tmp_path_factory: pytest.TempPathFactory
+) -> tuple[LqrDesign, Path]:
     """The heavy-payload robot's own design and the package binding it with the robot's set."""
-    design = design_lqr(parameters_from(read_ssv(PARAMS / "heavy_payload.ssv")),
-                        tau_max=HEAVY_TAU_MAX)
-    ssp = build_closed_loop_ssp(fmu_path, controller_fmu,
-                                tmp_path_factory.mktemp("heavy") / "heavy.ssp",
-                                PARAMS / "heavy_payload.ssv",
-                                controller_parameters=design.fmu_start_values())
+    design = design_lqr(
+        parameters_from(read_ssv(PARAMS / "heavy_payload.ssv")), tau_max=HEAVY_TAU_MAX
+    )
+    ssp = build_closed_loop_ssp(
+        fmu_path,
+        controller_fmu,
+        tmp_path_factory.mktemp("heavy") / "heavy.ssp",
+        PARAMS / "heavy_payload.ssv",
+        controller_parameters=design.fmu_start_values(),
+    )
     return design, ssp
 
 
@@ -136,18 +154,21 @@ def _check_connectors(component: etree._Element, variables: tuple[Variable, ...]
     ns = {"ssd": SSD_NS}
     connectors = component.findall("ssd:Connectors/ssd:Connector", ns)
     assert [(c.get("name"), c.get("kind")) for c in connectors] == [
-        (v.name, v.causality) for v in variables]  # SSP kinds named as FMI causalities
+        (v.name, v.causality) for v in variables
+    ]  # SSP kinds named as FMI causalities
     for connector, var in zip(connectors, variables, strict=True):
         (typed,) = list(connector)
         assert etree.QName(typed).localname == var.type
         assert typed.get("unit") == var.unit
 
 
-def test_closed_loop_package_follows_ssp_1_0(closed_loop_ssp: Path, fmu_path: Path,
-                                             controller_fmu: Path) -> None:
+def test_closed_loop_package_follows_ssp_1_0(
+    closed_loop_ssp: Path, fmu_path: Path, controller_fmu: Path
+) -> None:
     with zipfile.ZipFile(closed_loop_ssp) as package:
         assert sorted(package.namelist()) == sorted(
-            [SSD_FILE, FMU_RESOURCE, CONTROLLER_RESOURCE, "resources/table1.ssv"])
+            [SSD_FILE, FMU_RESOURCE, CONTROLLER_RESOURCE, "resources/table1.ssv"]
+        )
         ssd = etree.fromstring(package.read(SSD_FILE))
         ssv = etree.fromstring(package.read("resources/table1.ssv"))
         assert package.read(FMU_RESOURCE) == fmu_path.read_bytes()
@@ -160,8 +181,10 @@ def test_closed_loop_package_follows_ssp_1_0(closed_loop_ssp: Path, fmu_path: Pa
     ns = {"ssd": SSD_NS, "ssc": SSC_NS, "osp": OSP_NS}
     plant, controller = ssd.findall("ssd:System/ssd:Elements/ssd:Component", ns)
     assert (plant.get("name"), plant.get("source")) == (COMPONENT, FMU_RESOURCE)
-    assert (controller.get("name"), controller.get("source")) == (CONTROLLER_COMPONENT,
-                                                                  CONTROLLER_RESOURCE)
+    assert (controller.get("name"), controller.get("source")) == (
+        CONTROLLER_COMPONENT,
+        CONTROLLER_RESOURCE,
+    )
     _check_connectors(plant, VARIABLES)
     _check_connectors(controller, CONTROLLER_VARIABLES)
     (binding,) = plant.findall("ssd:ParameterBindings/ssd:ParameterBinding", ns)
@@ -169,11 +192,16 @@ def test_closed_loop_package_follows_ssp_1_0(closed_loop_ssp: Path, fmu_path: Pa
     # Without bound controller parameters the gains are the controller FMU's start values.
     assert controller.find("ssd:ParameterBindings", ns) is None
 
-    wired = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"),
-              c.get("endConnector"))
-             for c in ssd.findall("ssd:System/ssd:Connections/ssd:Connection", ns)]
-    assert sorted(wired) == sorted([*((COMPONENT, s, CONTROLLER_COMPONENT, s) for s in MEASURED),
-                                    *((CONTROLLER_COMPONENT, c, COMPONENT, c) for c in COMMANDS)])
+    wired = [
+        (c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
+        for c in ssd.findall("ssd:System/ssd:Connections/ssd:Connection", ns)
+    ]
+    assert sorted(wired) == sorted(
+        [
+            *((COMPONENT, s, CONTROLLER_COMPONENT, s) for s in MEASURED),
+            *((CONTROLLER_COMPONENT, c, COMPONENT, c) for c in COMMANDS),
+        ]
+    )
 
     units = ssd.findall("ssd:Units/ssc:Unit", ns)
     defined = {u.get("name"): u.find("ssc:BaseUnit", ns) for u in units}
@@ -183,15 +211,20 @@ def test_closed_loop_package_follows_ssp_1_0(closed_loop_ssp: Path, fmu_path: Pa
 
     default = ssd.find("ssd:DefaultExperiment", ns)
     assert (float(default.get("startTime")), float(default.get("stopTime"))) == (
-        0.0, SCENARIO.stop_time)
+        0.0,
+        SCENARIO.stop_time,
+    )
     (fixed,) = default.findall(
         "ssd:Annotations/ssc:Annotation[@type='com.opensimulationplatform']"
-        "/osp:Algorithm/osp:FixedStepAlgorithm", ns)
+        "/osp:Algorithm/osp:FixedStepAlgorithm",
+        ns,
+    )
     assert float(fixed.get("baseStepSize")) == SCENARIO.step == 1e-3
 
 
 def test_bound_controller_parameters_are_a_valid_parameter_set(
-        heavy: tuple[LqrDesign, Path]) -> None:
+    heavy: tuple[LqrDesign, Path],
+) -> None:
     design, ssp = heavy
     source = controller_set_resource("heavy_payload")
     with zipfile.ZipFile(ssp) as package:
@@ -204,7 +237,9 @@ def test_bound_controller_parameters_are_a_valid_parameter_set(
     ns = {"ssd": SSD_NS, "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues"}
     (binding,) = ssd.findall(
         f"ssd:System/ssd:Elements/ssd:Component[@name='{CONTROLLER_COMPONENT}']"
-        "/ssd:ParameterBindings/ssd:ParameterBinding", ns)
+        "/ssd:ParameterBindings/ssd:ParameterBinding",
+        ns,
+    )
     assert binding.get("source") == source
     # One name for both sets: Ecos applies sets by name.
     assert lqr_set.get("name") == "heavy_payload"
@@ -216,14 +251,19 @@ def test_bound_controller_parameters_are_a_valid_parameter_set(
         assert float(values[name].get("value")) == gain
 
 
-def test_bad_controller_parameters_are_refused(fmu_path: Path, controller_fmu: Path,
-                                               tmp_path: Path) -> None:
-    for bad, message in (({"tau_max": -1.0}, "tau_max"), ({"K_theta": 1.0}, "K_theta"),
-                         ({"phi": 0.1}, "not a parameter of the controller"),
-                         ({"track_speed": 0.5}, "not a Boolean")):
+def test_bad_controller_parameters_are_refused(
+    fmu_path: Path, controller_fmu: Path, tmp_path: Path
+) -> None:
+    for bad, message in (
+        ({"tau_max": -1.0}, "tau_max"),
+        ({"K_theta": 1.0}, "K_theta"),
+        ({"phi": 0.1}, "not a parameter of the controller"),
+        ({"track_speed": 0.5}, "not a Boolean"),
+    ):
         with pytest.raises(ValueError, match=message):
-            build_closed_loop_ssp(fmu_path, controller_fmu, tmp_path / "bad.ssp",
-                                  controller_parameters=bad)
+            build_closed_loop_ssp(
+                fmu_path, controller_fmu, tmp_path / "bad.ssp", controller_parameters=bad
+            )
         assert not (tmp_path / "bad.ssp").exists()
 
 
@@ -242,21 +282,21 @@ def _check_settles(host: Result, reference: np.ndarray) -> None:
     settled = settling_time(host["time"], host["phi"])
     assert settled is not None
     # The same communication point; the hosts' clocks differ from k * h in the last bits.
-    assert settled == pytest.approx(settling_time(reference["time"], reference["phi"]),
-                                    abs=1e-12)
+    assert settled == pytest.approx(settling_time(reference["time"], reference["phi"]), abs=1e-12)
 
 
-def test_libcosim_runs_the_closed_loop_like_the_fmpy_master(closed_loop_ssp: Path,
-                                                            reference: np.ndarray,
-                                                            tmp_path: Path) -> None:
+def test_libcosim_runs_the_closed_loop_like_the_fmpy_master(
+    closed_loop_ssp: Path, reference: np.ndarray, tmp_path: Path
+) -> None:
     run = _run(SCENARIO)
     host = run_libcosim_closed_loop(closed_loop_ssp, run)
     _check_against_fmpy(host, reference, run)
     _check_settles(host, reference)
 
 
-def test_ecos_runs_the_closed_loop_like_the_fmpy_master(closed_loop_ssp: Path,
-                                                        reference: np.ndarray) -> None:
+def test_ecos_runs_the_closed_loop_like_the_fmpy_master(
+    closed_loop_ssp: Path, reference: np.ndarray
+) -> None:
     run = _run(SCENARIO)
     host = run_ecos_closed_loop(closed_loop_ssp, run)
     _check_against_fmpy(host, reference, run)
@@ -264,19 +304,21 @@ def test_ecos_runs_the_closed_loop_like_the_fmpy_master(closed_loop_ssp: Path,
 
 
 def test_bound_controller_parameters_take_effect_in_both_hosts(
-        heavy: tuple[LqrDesign, Path], loop: ClosedLoop, tmp_path: Path) -> None:
+    heavy: tuple[LqrDesign, Path], loop: ClosedLoop, tmp_path: Path
+) -> None:
     """The heavy payload with its own design bound: without it the FMU's Table 1 gains at
     15 N.m let this robot fall; with it both hosts follow fmpy given the same gains."""
     design, ssp = heavy
     run = _run(SCENARIO)
     robot = {**read_ssv(PARAMS / "heavy_payload.ssv"), **run.starts}
-    unbound = loop.run(stop_time=run.stop_time, step=run.step_size, plant_starts=robot,
-                       stop_on_fall=True)
+    unbound = loop.run(
+        stop_time=run.stop_time, step=run.step_size, plant_starts=robot, stop_on_fall=True
+    )
     assert unbound.fall_time is not None
-    reference = fmpy_reference(loop, Run(run.stop_time, run.step_size, starts=robot),
-                               design.fmu_start_values())
+    reference = fmpy_reference(
+        loop, Run(run.stop_time, run.step_size, starts=robot), design.fmu_start_values()
+    )
     assert np.max(np.abs(reference["tau_L"])) == HEAVY_TAU_MAX  # the bound limit is reached
-    for host in (run_libcosim_closed_loop(ssp, run),
-                 run_ecos_closed_loop(ssp, run)):
+    for host in (run_libcosim_closed_loop(ssp, run), run_ecos_closed_loop(ssp, run)):
         _check_against_fmpy(host, reference, run)
         _check_settles(host, reference)

@@ -32,8 +32,11 @@ SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 HEAVY = lin.parameters_from(read_ssv(SCENARIOS / "params" / "heavy_payload.ssv"))
 #: A body with I_1 != I_2 and other wheels: the (I_1 - I_2) terms must drop out upright.
 ODD = TABLE1.replace(I_1=1.4, m_W=1.3, L=0.26, R=0.08)
-PARAMETER_SETS = [pytest.param(TABLE1, id="table1"), pytest.param(HEAVY, id="heavy_payload"),
-                  pytest.param(ODD, id="I1_ne_I2")]
+PARAMETER_SETS = [
+    pytest.param(TABLE1, id="table1"),
+    pytest.param(HEAVY, id="heavy_payload"),
+    pytest.param(ODD, id="I1_ne_I2"),
+]
 
 
 def finite_differences(p: Parameters, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -46,10 +49,8 @@ def finite_differences(p: Parameters, h: float = 1e-6) -> tuple[np.ndarray, np.n
         return np.array(derivatives(k, y, float(tau[0]), float(tau[1]))[:6])  # type: ignore[arg-type]
 
     z0, tau0 = np.zeros(6), np.zeros(2)
-    A = np.column_stack([(f(z0 + h * e, tau0) - f(z0 - h * e, tau0)) / (2 * h)
-                         for e in np.eye(6)])
-    B = np.column_stack([(f(z0, tau0 + h * e) - f(z0, tau0 - h * e)) / (2 * h)
-                         for e in np.eye(2)])
+    A = np.column_stack([(f(z0 + h * e, tau0) - f(z0 - h * e, tau0)) / (2 * h) for e in np.eye(6)])
+    B = np.column_stack([(f(z0, tau0 + h * e) - f(z0, tau0 - h * e)) / (2 * h) for e in np.eye(2)])
     return A, B
 
 
@@ -119,8 +120,11 @@ def test_saved_model_reads_back(tmp_path: Path, suffix: str) -> None:
     back = lin.Linearization.load(model.save(tmp_path / f"model{suffix}"))
     assert back.parameters == HEAVY
     for ours, theirs in zip(model.systems(), back.systems(), strict=True):
-        assert (ours.states, ours.inputs, ours.outputs) == (theirs.states, theirs.inputs,
-                                                            theirs.outputs)
+        assert (ours.states, ours.inputs, ours.outputs) == (
+            theirs.states,
+            theirs.inputs,
+            theirs.outputs,
+        )
         for k in "ABCD":
             assert np.array_equal(getattr(ours, k), getattr(theirs, k))
 
@@ -132,8 +136,9 @@ def _cli(module: object, argv: list[str]) -> int:
     return int(args.run(args))
 
 
-def test_linearize_command_prints_and_writes(tmp_path: Path,
-                                             capsys: pytest.CaptureFixture[str]) -> None:
+def test_linearize_command_prints_and_writes(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "heavy.json"
     params = SCENARIOS / "params" / "heavy_payload.ssv"
     assert _cli(lin, ["linearize", "--params", str(params), "--out", str(out)]) == 0
@@ -151,11 +156,18 @@ def test_linearize_command_prints_and_writes(tmp_path: Path,
 
 @pytest.mark.parametrize("params", PARAMETER_SETS)
 @pytest.mark.parametrize("mode", ["position", "speed"])
-@pytest.mark.parametrize("weights", [Weights(), Weights(x=1.0, phi=1000.0, tau_sum=1.0),
-                                     Weights(x_dot=16.0, psi=1.0, tau_diff=0.1)],
-                         ids=["default", "stiff_tilt", "fast_speed"])
-def test_closed_loop_poles_are_in_the_left_half_plane(params: Parameters, mode: str,
-                                                      weights: Weights) -> None:
+@pytest.mark.parametrize(
+    "weights",
+    [
+        Weights(),
+        Weights(x=1.0, phi=1000.0, tau_sum=1.0),
+        Weights(x_dot=16.0, psi=1.0, tau_diff=0.1),
+    ],
+    ids=["default", "stiff_tilt", "fast_speed"],
+)
+def test_closed_loop_poles_are_in_the_left_half_plane(
+    params: Parameters, mode: str, weights: Weights
+) -> None:
     design = design_lqr(params, mode=mode, weights=weights)  # type: ignore[arg-type]
     assert np.all(design.pitch_poles().real < 0) and np.all(design.yaw_poles().real < 0)
     full = design.poles()
@@ -169,8 +181,14 @@ def test_gains_solve_the_riccati_equations() -> None:
     design = design_lqr()
     w, m = design.weights, design.model
     for A, B, Q, r, P, K in (
-        (m.pitch.A, m.pitch.B, np.diag([w.x, w.phi, w.x_dot, w.phi_dot]), w.tau_sum,
-         design.P_pitch, design.K_pitch),
+        (
+            m.pitch.A,
+            m.pitch.B,
+            np.diag([w.x, w.phi, w.x_dot, w.phi_dot]),
+            w.tau_sum,
+            design.P_pitch,
+            design.K_pitch,
+        ),
         (m.yaw.A, m.yaw.B, np.diag([w.psi, w.psi_dot]), w.tau_diff, design.P_yaw, design.K_yaw),
     ):
         residual = A.T @ P + P @ A - P @ B @ B.T @ P / r + Q
@@ -247,8 +265,7 @@ def test_unsaturated_law_is_the_state_feedback() -> None:
     for _ in range(20):
         y = rng.normal(scale=0.02, size=6)
         refs = rng.normal(scale=0.02, size=3)
-        tau_L, tau_R, saturated = wheel_torques(law(design.gains, 1e3), y.tolist(),
-                                                refs.tolist())
+        tau_L, tau_R, saturated = wheel_torques(law(design.gains, 1e3), y.tolist(), refs.tolist())
         error = y - np.array([refs[0], refs[2], 0.0, refs[1], 0.0, 0.0])
         assert not saturated
         assert np.allclose([tau_L, tau_R], -design.K_full @ error, rtol=1e-12, atol=1e-12)

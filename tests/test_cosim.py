@@ -62,12 +62,12 @@ def test_validate_controller_fmu_reports_no_problems(controller_fmu: Path) -> No
 
 
 def test_controller_model_description_comes_from_the_table_and_design(
-        controller_fmu: Path, fmu_path: Path) -> None:
+    controller_fmu: Path, fmu_path: Path
+) -> None:
     md = read_model_description(str(controller_fmu))
     assert md.coSimulation.modelIdentifier == "TWIP_LQR"
     assert [v.name for v in md.modelVariables] == [v.name for v in CONTROLLER_VARIABLES]
-    assert [v.causality for v in md.modelVariables] == [v.causality
-                                                        for v in CONTROLLER_VARIABLES]
+    assert [v.causality for v in md.modelVariables] == [v.causality for v in CONTROLLER_VARIABLES]
     starts = {v.name: v.start for v in md.modelVariables}
     for name, value in design_lqr().fmu_start_values().items():
         if name == "track_speed":
@@ -105,8 +105,9 @@ def test_bundled_packages_run_on_the_standard_library_only() -> None:
                 continue
             for name in names:
                 top = name.split(".")[0]
-                assert top in sys.stdlib_module_names or top in ("__future__", "pythonfmu"), \
+                assert top in sys.stdlib_module_names or top in ("__future__", "pythonfmu"), (
                     f"{path.name} imports {name}"
+                )
 
 
 class Harness(Logged):
@@ -136,8 +137,9 @@ def harness(controller_unzipped: Path) -> Iterator[Harness]:
 def expected(measured: dict[str, float], refs: dict[str, float]) -> tuple[float, float, bool]:
     design = design_lqr()
     law = Law(**design.gains, tau_max=design.tau_max, track_speed=False)
-    return wheel_torques(law, [measured.get(n, 0.0) for n in MEASURED],
-                         [refs.get(n, 0.0) for n in REFERENCES])
+    return wheel_torques(
+        law, [measured.get(n, 0.0) for n in MEASURED], [refs.get(n, 0.0) for n in REFERENCES]
+    )
 
 
 def test_command_is_computed_in_the_step_from_the_inputs_before_it(harness: Harness) -> None:
@@ -159,8 +161,7 @@ def test_command_is_computed_in_the_step_from_the_inputs_before_it(harness: Harn
 
 @pytest.mark.parametrize("name", [*MEASURED, *REFERENCES])
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
-def test_non_finite_input_is_rejected_and_named(harness: Harness, name: str,
-                                                value: float) -> None:
+def test_non_finite_input_is_rejected_and_named(harness: Harness, name: str, value: float) -> None:
     harness.initialize(phi=0.01)
     command = harness.get("tau_L", "tau_R")
     harness.set(**{name: value})
@@ -204,7 +205,8 @@ def test_track_speed_switches_the_law(harness: Harness) -> None:
     harness.fmu.exitInitializationMode()
     law = Law(**speed.gains, tau_max=15.0, track_speed=True)
     assert harness.get("tau_L", "tau_R") == pytest.approx(
-        wheel_torques(law, [0.0] * 6, [0.0, 0.4, 0.0])[:2], rel=1e-15)
+        wheel_torques(law, [0.0] * 6, [0.0, 0.4, 0.0])[:2], rel=1e-15
+    )
     harness.fmu.setBoolean([VR["track_speed"]], [False])
     assert "track_speed can only be set before" in harness.errors()[-1]
 
@@ -215,8 +217,12 @@ def test_track_speed_switches_the_law(harness: Harness) -> None:
 
 def test_balance_recovery_settles_within_the_predicted_time(loop: ClosedLoop) -> None:
     design = design_lqr(loop.plant_parameters())
-    run = loop.run(stop_time=5.0, step=H, plant_starts={"phi": 0.1},
-                   controller_starts=design.fmu_start_values())
+    run = loop.run(
+        stop_time=5.0,
+        step=H,
+        plant_starts={"phi": 0.1},
+        controller_starts=design.fmu_start_values(),
+    )
     r = run.result
     t_nl = settling_time(r["time"], r["phi"])
     t_lin = design.predicted_settling_time(0.1, H)
@@ -236,8 +242,12 @@ def test_balance_recovery_settles_within_the_predicted_time(loop: ClosedLoop) ->
 def test_ten_millisecond_communication_step(loop: ClosedLoop) -> None:
     step = 1e-2
     design = design_lqr(loop.plant_parameters())
-    r = loop.run(stop_time=5.0, step=step, plant_starts={"phi": 0.1},
-                 controller_starts=design.fmu_start_values()).result
+    r = loop.run(
+        stop_time=5.0,
+        step=step,
+        plant_starts={"phi": 0.1},
+        controller_starts=design.fmu_start_values(),
+    ).result
     t_lin = design.predicted_settling_time(0.1, step)
     t_nl = settling_time(r["time"], r["phi"])
     assert t_nl is not None and t_lin is not None and abs(t_nl - t_lin) <= 0.02 * t_lin
@@ -253,8 +263,12 @@ def test_too_small_a_torque_limit_lets_the_robot_fall(loop: ClosedLoop) -> None:
     needed = -free / per_newton_metre
     assert needed == pytest.approx(0.549, abs=1e-3)
     design = design_lqr(p, tau_max=0.5)
-    run = loop.run(stop_time=3.0, step=H, plant_starts={"phi": 0.1},
-                   controller_starts=design.fmu_start_values())
+    run = loop.run(
+        stop_time=3.0,
+        step=H,
+        plant_starts={"phi": 0.1},
+        controller_starts=design.fmu_start_values(),
+    )
     r = run.result
     assert run.fall_time is not None and r["fallen"][-1] == 1.0
     assert r["phi"][-1] == pytest.approx(math.pi / 2)
@@ -268,9 +282,15 @@ def test_recovery_limit_of_the_default_design(loop: ClosedLoop) -> None:
     design = design_lqr(loop.plant_parameters())
 
     def outcome(phi0: float) -> bool:
-        return recovered(loop.run(stop_time=8.0, step=H, plant_starts={"phi": phi0},
-                                  controller_starts=design.fmu_start_values(),
-                                  stop_on_fall=True).result)
+        return recovered(
+            loop.run(
+                stop_time=8.0,
+                step=H,
+                plant_starts={"phi": phi0},
+                controller_starts=design.fmu_start_values(),
+                stop_on_fall=True,
+            ).result
+        )
 
     assert outcome(0.8339) and not outcome(0.8341)
 
@@ -282,9 +302,12 @@ def test_recovery_limit_of_the_default_design(loop: ClosedLoop) -> None:
 def test_shipped_scenarios(fmu_path: Path, controller_fmu: Path, tmp_path: Path) -> None:
     files = {f.stem: f for f in closed_loop_files()}
     assert set(files) == {"balance_recovery", "drive_and_turn", "push_disturbance"}
-    results = {name: run_closed_loop(load_closed_loop(f), plant=fmu_path,
-                                     controller=controller_fmu, out_dir=tmp_path)
-               for name, f in files.items()}
+    results = {
+        name: run_closed_loop(
+            load_closed_loop(f), plant=fmu_path, controller=controller_fmu, out_dir=tmp_path
+        )
+        for name, f in files.items()
+    }
     for name, r in results.items():
         assert r.csv.is_file() and r.png.is_file() and name in r.summary()
         assert not r.result["fallen"].any()
@@ -307,7 +330,7 @@ def test_bad_scenario_is_rejected_before_running(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text(
         'title = "bad"\nstop_time = 1.0\nstep = 0.01\n'
-        '[start]\nphi = 3.0\n'
+        "[start]\nphi = 3.0\n"
         '[controller]\nmode = "speed"\ntau_max = -1.0\n'
         '[references]\nv_ref = { shape = "step", start = 0.105, height = 1.0 }\n'
     )
@@ -320,16 +343,25 @@ def test_bad_scenario_is_rejected_before_running(tmp_path: Path) -> None:
         load_closed_loop(bad)
 
 
-def test_closed_loop_command_reports_missing_fmus(tmp_path: Path,
-                                                  capsys: pytest.CaptureFixture[str]) -> None:
+def test_closed_loop_command_reports_missing_fmus(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     import argparse
 
     from twip_fmu.simulate import closed_loop
 
     parser = argparse.ArgumentParser()
     closed_loop.add_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["closed-loop", str(CLOSED_LOOP_DIR), "--plant",
-                              str(tmp_path / "none.fmu"), "--out", str(tmp_path)])
+    args = parser.parse_args(
+        [
+            "closed-loop",
+            str(CLOSED_LOOP_DIR),
+            "--plant",
+            str(tmp_path / "none.fmu"),
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert args.run(args) == 2
     assert "none.fmu: no such FMU" in capsys.readouterr().err
     assert not list(tmp_path.glob("*.csv"))

@@ -21,7 +21,7 @@ import pytest
 
 pytestmark = pytest.mark.slow
 
-PLAIN_SLAVE = '''
+PLAIN_SLAVE = """
 from pythonfmu import Fmi2Causality, Fmi2Slave, Real
 
 
@@ -34,7 +34,7 @@ class Plain(Fmi2Slave):
     def do_step(self, current_time, step_size):
         self.y += step_size
         return True
-'''
+"""
 
 
 def _valgrind() -> str:
@@ -53,8 +53,9 @@ def _run(script: str, tmp_path: Path, *, valgrind: bool = False) -> tuple[int, s
     command = [sys.executable, str(path)]
     if valgrind:
         command = [_valgrind(), "--tool=memcheck", f"--log-file={log}", *command]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=300, check=False,
-                          cwd=tmp_path)
+    done = subprocess.run(
+        command, capture_output=True, text=True, timeout=300, check=False, cwd=tmp_path
+    )
     return done.returncode, done.stderr, log.read_text() if valgrind else ""
 
 
@@ -62,8 +63,9 @@ def _errors_in(memcheck: str, function: str) -> list[str]:
     """The memcheck error reports (a header line and its stack, up to a blank line) that
     mention ``function``."""
     blocks = re.split(r"\n==\d+== \n", memcheck)
-    return [b for b in blocks if re.search(r"==\d+== (Invalid|Conditional|Use of)", b)
-            and function in b]
+    return [
+        b for b in blocks if re.search(r"==\d+== (Invalid|Conditional|Use of)", b) and function in b
+    ]
 
 
 @pytest.mark.valgrind
@@ -73,11 +75,15 @@ def test_plain_pythonfmu_fmu_touches_freed_memory_at_exit(tmp_path: Path) -> Non
     source = tmp_path / "plain.py"
     source.write_text(PLAIN_SLAVE)
     fmu = FmuBuilder.build_FMU(source, dest=tmp_path)
-    status, stderr, memcheck = _run(f"""
+    status, stderr, memcheck = _run(
+        f"""
         from fmpy import simulate_fmu
         r = simulate_fmu({str(fmu)!r}, stop_time=0.01, output_interval=0.001)
         assert abs(r["y"][-1] - 0.01) < 1e-12
-    """, tmp_path, valgrind=True)
+    """,
+        tmp_path,
+        valgrind=True,
+    )
     assert status == 0, stderr
     errors = _errors_in(memcheck, "finalizePythonInterpreter")
     assert errors, f"memcheck found no use of freed memory at exit:\n{memcheck[-3000:]}"
@@ -85,28 +91,35 @@ def test_plain_pythonfmu_fmu_touches_freed_memory_at_exit(tmp_path: Path) -> Non
 
 
 @pytest.mark.valgrind
-def test_project_fmus_exit_without_touching_freed_memory(fmu_path: Path, controller_fmu: Path,
-                                                          tmp_path: Path) -> None:
-    status, stderr, memcheck = _run(f"""
+def test_project_fmus_exit_without_touching_freed_memory(
+    fmu_path: Path, controller_fmu: Path, tmp_path: Path
+) -> None:
+    status, stderr, memcheck = _run(
+        f"""
         from fmpy import simulate_fmu
         from twip_fmu.simulate.cosim import cosimulate
         r = simulate_fmu({str(fmu_path)!r}, stop_time=0.01, output_interval=0.001)
         c = cosimulate({str(fmu_path)!r}, {str(controller_fmu)!r}, stop_time=0.01, step=0.001,
                        plant_starts={{"phi": 0.1}})
         assert r["phi"][-1] == 0.0 and c.result["phi"][-1] != 0.1
-    """, tmp_path, valgrind=True)
+    """,
+        tmp_path,
+        valgrind=True,
+    )
     assert status == 0, stderr
     assert "ERROR SUMMARY" in memcheck  # memcheck did run to the end of the process
     assert _errors_in(memcheck, "finalizePythonInterpreter") == []
     assert _errors_in(memcheck, "TWIP") == []  # nothing in either FMU's binary at all
 
 
-def test_libcosim_then_fmpy_closed_loop_exits_normally(fmu_path: Path, controller_fmu: Path,
-                                                       tmp_path: Path) -> None:
+def test_libcosim_then_fmpy_closed_loop_exits_normally(
+    fmu_path: Path, controller_fmu: Path, tmp_path: Path
+) -> None:
     from twip_fmu.build.ssp import build_closed_loop_ssp
 
     ssp = build_closed_loop_ssp(fmu_path, controller_fmu, tmp_path / "loop.ssp")
-    status, stderr, _ = _run(f"""
+    status, stderr, _ = _run(
+        f"""
         from pathlib import Path
         from twip_fmu.simulate.cosim import cosimulate
         from twip_fmu.simulate.importers import Run, run_libcosim_closed_loop
@@ -115,14 +128,18 @@ def test_libcosim_then_fmpy_closed_loop_exits_normally(fmu_path: Path, controlle
                           plant_starts={{"phi": 0.1}})
         assert abs(host["phi"][-1] - ours.result["phi"][-1]) < 1e-9
         print("ran", flush=True)
-    """, tmp_path)
+    """,
+        tmp_path,
+    )
     assert status == 0, f"exit status {status}: {stderr[-2000:]}"
     assert "corrupted" not in stderr
 
 
-def test_the_remedy_is_registered_once_per_library(fmu_path: Path, controller_fmu: Path,
-                                                   tmp_path: Path) -> None:
-    status, stderr, _ = _run(f"""
+def test_the_remedy_is_registered_once_per_library(
+    fmu_path: Path, controller_fmu: Path, tmp_path: Path
+) -> None:
+    status, stderr, _ = _run(
+        f"""
         import sys
         from fmpy import simulate_fmu
         from twip_fmu.simulate.cosim import cosimulate
@@ -134,5 +151,7 @@ def test_the_remedy_is_registered_once_per_library(fmu_path: Path, controller_fm
         names = sorted(path.rsplit("/", 1)[1] for path in guarded)
         # fmpy extracts each simulate_fmu call anew: three plant libraries, then the loop's two
         assert names == ["TWIP.so"] * 4 + ["TWIP_LQR.so"], names
-    """, tmp_path)
+    """,
+        tmp_path,
+    )
     assert status == 0, stderr

@@ -74,8 +74,12 @@ def test_internal_defaults_equal_xml_start_values(unzipped: Path) -> None:
     from fmpy.fmi2 import FMU2Slave
 
     md = read_model_description(str(unzipped))
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzipped),
-                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="defaults")
+    fmu = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=str(unzipped),
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="defaults",
+    )
     fmu.instantiate()
     try:
         with_start = [v for v in md.modelVariables if v.start is not None and v.type == "Real"]
@@ -90,14 +94,18 @@ def test_build_time_overrides_reach_xml_and_slave(tmp_path: Path) -> None:
 
     path = build_fmu(tmp_path / "heavy.fmu", {"m_B": 25.0, "d": 0.3})
     md = read_model_description(str(path))
-    starts = {v.name: float(v.start) for v in md.modelVariables if v.start is not None
-              and v.type == "Real"}
+    starts = {
+        v.name: float(v.start)
+        for v in md.modelVariables
+        if v.start is not None and v.type == "Real"
+    }
     assert starts["m_B"] == 25.0 and starts["d"] == 0.3 and starts["R"] == TABLE1.R
     from fmpy import extract
 
     unzipped = extract(str(path), str(tmp_path / "x"))
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier="TWIP",
-                    instanceName="heavy")
+    fmu = FMU2Slave(
+        guid=md.guid, unzipDirectory=unzipped, modelIdentifier="TWIP", instanceName="heavy"
+    )
     fmu.instantiate()
     try:
         vrs = {v.name: v.valueReference for v in md.modelVariables}
@@ -166,8 +174,13 @@ def test_tolerance_from_setup_experiment_is_honoured(fmu_path: Path) -> None:
     ref = simulate_reference(initial_state(phi=1e-4), 2.1)
     errors = {}
     for tol in (1e-6, 1e-11):
-        result = simulate_fmu(str(fmu_path), start_values={"phi": 1e-4}, stop_time=2.0,
-                              output_interval=1e-2, relative_tolerance=tol)
+        result = simulate_fmu(
+            str(fmu_path),
+            start_values={"phi": 1e-4},
+            stop_time=2.0,
+            output_interval=1e-2,
+            relative_tolerance=tol,
+        )
         errors[tol] = float(np.max(np.abs(result["phi"] - ref(result["time"])[2])))
     assert errors[1e-6] > 100 * errors[1e-11]
     assert errors[1e-6] < 1e-3
@@ -179,8 +192,9 @@ def test_after_the_fall_the_body_rests_and_states_stop(fmu_path: Path) -> None:
         start_values={"phi": 0.3, "x_dot": 0.5, "psi_dot": 0.8},
         stop_time=3.0,
         output_interval=1e-2,
-        input=np.array([(0.0, 1.0, -2.0)], dtype=[("time", float), ("tau_L", float),
-                                                   ("tau_R", float)]),
+        input=np.array(
+            [(0.0, 1.0, -2.0)], dtype=[("time", float), ("tau_L", float), ("tau_R", float)]
+        ),
     )
     fall = first_fall(result)
     after = result[fall:]
@@ -197,8 +211,7 @@ def test_energy_output_is_conserved_with_zero_torque(fmu_path: Path) -> None:
     """Moving, turning and tilting at once, over 2 s or until the fall (which loses energy:
     the body hits the ground); E is the model's own output."""
     starts = {"x_dot": 0.2, "psi_dot": 1.0, "phi": 0.3, "phi_dot": -0.5}
-    result = simulate_fmu(str(fmu_path), start_values=starts, stop_time=2.0,
-                          output_interval=1e-3)
+    result = simulate_fmu(str(fmu_path), start_values=starts, stop_time=2.0, output_interval=1e-3)
     upright = result[~result["fallen"]]
     assert upright["time"][-1] > 0.5 and np.ptp(upright["psi"]) > 0.4  # it moved and turned
     e0 = energy(Coefficients.of(TABLE1), initial_state(**starts))
@@ -208,18 +221,20 @@ def test_energy_output_is_conserved_with_zero_torque(fmu_path: Path) -> None:
 
 
 def test_equal_torques_never_yaw(fmu_path: Path) -> None:
-    inputs = np.array([(0.0, 0.7, 0.7), (0.5, -0.4, -0.4)],
-                      dtype=[("time", float), ("tau_L", float), ("tau_R", float)])
-    result = simulate_fmu(str(fmu_path), start_values={"phi": 0.05}, stop_time=1.0,
-                          output_interval=1e-3, input=inputs)
+    inputs = np.array(
+        [(0.0, 0.7, 0.7), (0.5, -0.4, -0.4)],
+        dtype=[("time", float), ("tau_L", float), ("tau_R", float)],
+    )
+    result = simulate_fmu(
+        str(fmu_path), start_values={"phi": 0.05}, stop_time=1.0, output_interval=1e-3, input=inputs
+    )
     assert np.all(result["psi"] == 0.0) and np.all(result["Y"] == 0.0)
     assert np.ptp(result["x"]) > 0.01  # it did move
 
 
 def test_sign_conventions(fmu_path: Path) -> None:
     """tau_R > tau_L turns left (psi > 0, Y > 0 while moving forward); phi > 0 is forward."""
-    drive = np.array([(0.0, 0.5, 1.0)], dtype=[("time", float), ("tau_L", float),
-                                               ("tau_R", float)])
+    drive = np.array([(0.0, 0.5, 1.0)], dtype=[("time", float), ("tau_L", float), ("tau_R", float)])
     result = simulate_fmu(str(fmu_path), stop_time=0.3, output_interval=1e-3, input=drive)
     assert result["psi"][-1] > 0 and result["psi_dot"][-1] > 0
     # Equal-and-opposite reaction on the body: forward wheel torque tilts the body backwards.
@@ -233,8 +248,12 @@ def test_two_instances_in_one_process_stay_independent(unzipped: Path) -> None:
 
     md = read_model_description(str(unzipped))
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    a, b = (FMU2Slave(guid=md.guid, unzipDirectory=str(unzipped), modelIdentifier="TWIP",
-                      instanceName=name) for name in ("a", "b"))
+    a, b = (
+        FMU2Slave(
+            guid=md.guid, unzipDirectory=str(unzipped), modelIdentifier="TWIP", instanceName=name
+        )
+        for name in ("a", "b")
+    )
     for fmu, phi0, m_b in ((a, 0.1, 15.0), (b, -0.2, 30.0)):
         fmu.instantiate()
         fmu.setReal([vr["phi"], vr["m_B"]], [phi0, m_b])
@@ -261,8 +280,9 @@ def test_many_instantiations_in_one_process(unzipped: Path) -> None:
 
     md = read_model_description(str(unzipped))
     for i in range(200):
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzipped), modelIdentifier="TWIP",
-                        instanceName=f"i{i}")
+        fmu = FMU2Slave(
+            guid=md.guid, unzipDirectory=str(unzipped), modelIdentifier="TWIP", instanceName=f"i{i}"
+        )
         fmu.instantiate()
         fmu.freeInstance()
 
@@ -284,8 +304,15 @@ def test_fmu_runs_without_twip_fmu_installed(fmu_path: Path, tmp_path: Path) -> 
         "print(r['x'][-1], bool(r['fallen'][-1]), flush=True)\n"
     )
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                         env=env, cwd=tmp_path, timeout=120, check=True).stdout.split()
+    out = subprocess.run(
+        [sys.executable, str(script)],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=120,
+        check=True,
+    ).stdout.split()
     k = Coefficients.of(TABLE1)
     assert float(out[0]) == pytest.approx(-k.m_d / k.m_t * (1 - math.sin(1e-4)), abs=1e-9)
     assert out[1] == "True"

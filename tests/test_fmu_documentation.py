@@ -77,8 +77,9 @@ def _design() -> LqrDesign:
 def test_page_is_rendered_html_not_markdown(which: str) -> None:
     page = PAGES[which]()
     parsed = _parse(page)
-    assert [h for h in parsed.headings if h[0] == "h1"][:1] and \
-        sum(1 for h in parsed.headings if h[0] == "h1") == 1
+    assert [h for h in parsed.headings if h[0] == "h1"][:1] and sum(
+        1 for h in parsed.headings if h[0] == "h1"
+    ) == 1
     h2 = {text for level, text in parsed.headings if level == "h2"}
     assert "Variables" in h2
     assert "Importing the TWIP FMUs into other tools" in h2

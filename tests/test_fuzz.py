@@ -38,8 +38,7 @@ operations = st.lists(
     st.one_of(
         st.tuples(st.just("set"), st.sampled_from(REAL_NAMES), values),
         st.tuples(st.just("step"), steps),
-        st.sampled_from([("setup",), ("enter",), ("exit",), ("terminate",), ("reset",),
-                         ("get",)]),
+        st.sampled_from([("setup",), ("enter",), ("exit",), ("terminate",), ("reset",), ("get",)]),
     ),
     max_size=25,
 )
@@ -52,8 +51,9 @@ class Model:
     phase: str = "instantiated"
     failed: bool = False
     time: float = 0.0
-    values: dict[str, float] = field(default_factory=lambda: {
-        v.name: float(v.start) for v in VARIABLES if v.type == "Real"})
+    values: dict[str, float] = field(
+        default_factory=lambda: {v.name: float(v.start) for v in VARIABLES if v.type == "Real"}
+    )
 
     def settable(self, name: str) -> bool:
         var = BY_NAME[name]
@@ -88,13 +88,13 @@ def apply(h: Harness, model: Model, op: tuple, native: bool = False) -> None:  #
         if BY_NAME[name].causality != "output" or BY_NAME[name].initial == "exact":
             got = h.get(name)
             if model.phase in ("instantiated", "initializing"):
-                assert got == model.values[name] or (math.isnan(got) and math.isnan(
-                    model.values[name]))
+                assert got == model.values[name] or (
+                    math.isnan(got) and math.isnan(model.values[name])
+                )
     elif kind == "step":
         h_step = op[1]
         status = h.step_status(model.time, h_step)
-        legal = (model.phase == "stepping" and not model.failed
-                 and 0.0 < h_step <= 1e4)
+        legal = model.phase == "stepping" and not model.failed and 0.0 < h_step <= 1e4
         if legal:
             if status == FMI2_OK:
                 model.time += h_step
@@ -115,8 +115,9 @@ def apply(h: Harness, model: Model, op: tuple, native: bool = False) -> None:  #
             assert status == FMI2_OK
     elif kind in ("enter", "exit"):
         call = h.fmu.enterInitializationMode if kind == "enter" else h.fmu.exitInitializationMode
-        before, after = ("instantiated", "initializing") if kind == "enter" else (
-            "initializing", "stepping")
+        before, after = (
+            ("instantiated", "initializing") if kind == "enter" else ("initializing", "stepping")
+        )
         status = h.status(call)
         if model.phase == before:
             model.phase = after
@@ -152,7 +153,8 @@ def fmu_under_test(request: pytest.FixtureRequest) -> tuple[Path, bool]:
 @FUZZ
 @given(ops=operations)
 def test_random_call_sequences_follow_the_state_machine(
-    fmu_under_test: tuple[Path, bool], ops: list  # type: ignore[type-arg]
+    fmu_under_test: tuple[Path, bool],
+    ops: list,  # type: ignore[type-arg]
 ) -> None:
     unzipped, native = fmu_under_test
     h = Harness(unzipped, "fuzz")
@@ -178,7 +180,8 @@ def reference_run(h: Harness) -> list[list[float]]:
 @settings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
 @given(ops=operations)
 def test_after_reset_the_fmu_behaves_as_new(
-    fmu_under_test: tuple[Path, bool], ops: list  # type: ignore[type-arg]
+    fmu_under_test: tuple[Path, bool],
+    ops: list,  # type: ignore[type-arg]
 ) -> None:
     unzipped, native = fmu_under_test
     fresh = Harness(unzipped, "fresh")
@@ -202,10 +205,19 @@ positive = st.floats(min_value=0.05, max_value=5.0)
 
 @settings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
 @given(
-    m_B=st.floats(1.0, 100.0), m_W=st.floats(0.05, 5.0), L=st.floats(0.05, 1.0),
-    R=st.floats(0.02, 0.5), I_1=positive, I_2=positive, I_3=positive, g=st.floats(0.0, 20.0),
-    d=st.floats(0.02, 1.0), phi=st.floats(-1.0, 1.0), x_dot=st.floats(-2.0, 2.0),
-    psi_dot=st.floats(-2.0, 2.0), phi_dot=st.floats(-2.0, 2.0),
+    m_B=st.floats(1.0, 100.0),
+    m_W=st.floats(0.05, 5.0),
+    L=st.floats(0.05, 1.0),
+    R=st.floats(0.02, 0.5),
+    I_1=positive,
+    I_2=positive,
+    I_3=positive,
+    g=st.floats(0.0, 20.0),
+    d=st.floats(0.02, 1.0),
+    phi=st.floats(-1.0, 1.0),
+    x_dot=st.floats(-2.0, 2.0),
+    psi_dot=st.floats(-2.0, 2.0),
+    phi_dot=st.floats(-2.0, 2.0),
 )
 def test_valid_zero_torque_runs_conserve_energy(unzipped: Path, **starts: float) -> None:
     h = Harness(unzipped, "energy")

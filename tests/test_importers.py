@@ -93,8 +93,9 @@ def ssp_path(fmu_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def heavy_ssp(fmu_path: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return build_ssp(fmu_path, tmp_path_factory.mktemp("heavy") / "heavy.ssp",
-                     PARAMS / "heavy_payload.ssv")
+    return build_ssp(
+        fmu_path, tmp_path_factory.mktemp("heavy") / "heavy.ssp", PARAMS / "heavy_payload.ssv"
+    )
 
 
 Host = Callable[[Path, Run], Result]
@@ -139,7 +140,8 @@ def test_ssp_package_follows_ssp_1_0(ssp_path: Path) -> None:
     connectors = component.findall("ssd:Connectors/ssd:Connector", ns)
     kinds = {"parameter": "parameter", "input": "input", "output": "output"}
     assert [(c.get("name"), c.get("kind")) for c in connectors] == [
-        (v.name, kinds[v.causality]) for v in VARIABLES]
+        (v.name, kinds[v.causality]) for v in VARIABLES
+    ]
     for connector, var in zip(connectors, VARIABLES, strict=True):
         (typed,) = list(connector)
         assert etree.QName(typed).localname == var.type
@@ -153,15 +155,16 @@ def test_ssp_package_follows_ssp_1_0(ssp_path: Path) -> None:
     assert binding.get("source") == "resources/table1.ssv"
 
 
-def test_ssp_binds_table1_or_a_given_file_in_the_fmus_units(fmu_path: Path,
-                                                            tmp_path: Path) -> None:
+def test_ssp_binds_table1_or_a_given_file_in_the_fmus_units(fmu_path: Path, tmp_path: Path) -> None:
     with zipfile.ZipFile(build_ssp(fmu_path, tmp_path / "a.ssp")) as package:
         (tmp_path / "table1.ssv").write_bytes(package.read("resources/table1.ssv"))
-    assert read_ssv(tmp_path / "table1.ssv") == {v.name: v.start for v in VARIABLES
-                                                 if v.causality == "parameter"}
+    assert read_ssv(tmp_path / "table1.ssv") == {
+        v.name: v.start for v in VARIABLES if v.causality == "parameter"
+    }
     # A file in g, mm and g.cm2 is bound in kg, m and kg.m2: libcosim and Ecos ignore units.
-    with zipfile.ZipFile(build_ssp(fmu_path, tmp_path / "b.ssp",
-                                   PARAMS / "table1_g_mm.ssv")) as package:
+    with zipfile.ZipFile(
+        build_ssp(fmu_path, tmp_path / "b.ssp", PARAMS / "table1_g_mm.ssv")
+    ) as package:
         text = package.read("resources/table1_g_mm.ssv")
         (tmp_path / "bound.ssv").write_bytes(text)
     assert b'unit="g"' not in text and b'unit="mm"' not in text
@@ -183,18 +186,21 @@ def test_ssp_refuses_an_invalid_parameter_file(fmu_path: Path, tmp_path: Path) -
 
 @pytest.mark.parametrize("host", [h for h in HOSTS if h not in ("fmpy", "ecos-cli")])
 @pytest.mark.parametrize("experiment", ["tilt", "torque"])
-def test_host_equals_fmpy_at_the_same_steps(results: dict[tuple[str, str], Result],
-                                            host: str, experiment: str) -> None:
+def test_host_equals_fmpy_at_the_same_steps(
+    results: dict[tuple[str, str], Result], host: str, experiment: str
+) -> None:
     ours, theirs = results[host, experiment], results["fmpy", experiment]
-    assert len(ours["time"]) == len(theirs["time"]) == (TILT if experiment == "tilt"
-                                                         else TORQUE).steps
+    assert (
+        len(ours["time"]) == len(theirs["time"]) == (TILT if experiment == "tilt" else TORQUE).steps
+    )
     np.testing.assert_allclose(ours["time"], theirs["time"], rtol=0, atol=1e-12)
     assert max_difference(ours, theirs) <= SAME_AS_FMPY
 
 
 @pytest.mark.parametrize("experiment", ["tilt", "torque"])
-def test_ecos_cli_prints_exactly_what_fmpy_computes(results: dict[tuple[str, str], Result],
-                                                    experiment: str) -> None:
+def test_ecos_cli_prints_exactly_what_fmpy_computes(
+    results: dict[tuple[str, str], Result], experiment: str
+) -> None:
     """The runner's CSV has six decimals: fmpy's values printed with %f, digit for digit."""
     cli, fmpy = results["ecos-cli", experiment], results["fmpy", experiment]
     np.testing.assert_allclose(cli["time"], fmpy["time"], rtol=0, atol=1e-12)
@@ -204,8 +210,9 @@ def test_ecos_cli_prints_exactly_what_fmpy_computes(results: dict[tuple[str, str
 
 @pytest.mark.parametrize("host", list(HOSTS))
 @pytest.mark.parametrize("experiment", ["tilt", "torque"])
-def test_host_matches_the_reference_model(results: dict[tuple[str, str], Result],
-                                          host: str, experiment: str) -> None:
+def test_host_matches_the_reference_model(
+    results: dict[tuple[str, str], Result], host: str, experiment: str
+) -> None:
     run = TILT if experiment == "tilt" else TORQUE
     result = results[host, experiment]
     tolerance = REFERENCE_TOLERANCE + (PRINTED if host == "ecos-cli" else 0.0)
@@ -213,15 +220,17 @@ def test_host_matches_the_reference_model(results: dict[tuple[str, str], Result]
     if experiment == "tilt":
         # The body reaches the ground within the run and rests there, where the momentum law says.
         assert result["phi"][-1] == pytest.approx(math.pi / 2, abs=PRINTED)
-        assert result["x"][-1] == pytest.approx(fall_distance(TABLE1), abs=1e-9 + (
-            PRINTED if host == "ecos-cli" else 0.0))
+        assert result["x"][-1] == pytest.approx(
+            fall_distance(TABLE1), abs=1e-9 + (PRINTED if host == "ecos-cli" else 0.0)
+        )
 
 
 # -- parameter sets -------------------------------------------------------------------------
 
 
-def test_heavy_payload_parameter_set_takes_effect_in_every_host(fmu_path: Path,
-                                                                heavy_ssp: Path) -> None:
+def test_heavy_payload_parameter_set_takes_effect_in_every_host(
+    fmu_path: Path, heavy_ssp: Path
+) -> None:
     heavy = parameters_from_values(read_ssv(PARAMS / "heavy_payload.ssv"))
     assert fall_distance(heavy) < fall_distance(TABLE1) - 0.05  # a clearly different robot
     runs = {
@@ -229,9 +238,15 @@ def test_heavy_payload_parameter_set_takes_effect_in_every_host(fmu_path: Path,
         "ecos-ssp": run_ecos(heavy_ssp, TILT, ("x", "phi", "x_dot", "phi_dot")),
         "ecos-cli": run_ecos_cli(fmu_path, TILT, ("x", "phi"), params=PARAMS / "heavy_payload.ssv"),
     }
-    fmpy = run_fmpy(fmu_path, Run(TILT.stop_time, TILT.step_size,
-                                  starts={**read_ssv(PARAMS / "heavy_payload.ssv"), "phi": PHI0}),
-                    ("x", "phi", "x_dot", "phi_dot"))
+    fmpy = run_fmpy(
+        fmu_path,
+        Run(
+            TILT.stop_time,
+            TILT.step_size,
+            starts={**read_ssv(PARAMS / "heavy_payload.ssv"), "phi": PHI0},
+        ),
+        ("x", "phi", "x_dot", "phi_dot"),
+    )
     for host, result in runs.items():
         slack = PRINTED if host == "ecos-cli" else 0.0
         assert result["x"][-1] == pytest.approx(fall_distance(heavy), abs=1e-9 + slack), host
@@ -241,7 +256,8 @@ def test_heavy_payload_parameter_set_takes_effect_in_every_host(fmu_path: Path,
 
 
 def test_libcosim_ignores_a_state_in_a_parameter_set_and_ecos_applies_it(
-        fmu_path: Path, tmp_path: Path) -> None:
+    fmu_path: Path, tmp_path: Path
+) -> None:
     """libcosim applies only parameters and inputs from an SSP set; Ecos applies any variable."""
     write_ssv(tmp_path / "tilt.ssv", {"phi": 0.1})
     ssp = build_ssp(fmu_path, tmp_path / "tilt.ssp", tmp_path / "tilt.ssv")
@@ -267,17 +283,34 @@ def test_a_rejected_value_stops_libcosim_and_freezes_the_plant_in_ecos(fmu_path:
 # -- the Ecos runner without a Python of its own --------------------------------------------
 
 
-def test_ecos_runner_has_no_python_and_the_fmu_brings_its_own(fmu_path: Path,
-                                                              tmp_path: Path) -> None:
+def test_ecos_runner_has_no_python_and_the_fmu_brings_its_own(
+    fmu_path: Path, tmp_path: Path
+) -> None:
     """The runner links no libpython; the FMU's shim (twip_fmu/build/shim.py) loads one, so
     nothing needs to be preloaded (before the shim, the runner died here)."""
     exe = ecos_executable()
     linked = subprocess.run(["ldd", str(exe)], capture_output=True, text=True, check=True)
     assert "libpython" not in linked.stdout
     env = {"PATH": "/usr/bin:/bin", "TMPDIR": str(tmp_path)}
-    done = subprocess.run([str(exe), "simulate", "--path", str(fmu_path), "--stepSize", "0.001",
-                           "--stopTime", "0.0105", "--noCsv"], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=60, check=False)
+    done = subprocess.run(
+        [
+            str(exe),
+            "simulate",
+            "--path",
+            str(fmu_path),
+            "--stepSize",
+            "0.001",
+            "--stopTime",
+            "0.0105",
+            "--noCsv",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
 
 
@@ -286,8 +319,9 @@ def test_ecos_runner_has_no_python_and_the_fmu_brings_its_own(fmu_path: Path,
 
 def _fmutool(*args: str) -> subprocess.CompletedProcess[str]:
     exe = Path(sys.executable).with_name("fmutool")
-    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=60,
-                          check=False)
+    return subprocess.run(
+        [str(exe), *args], capture_output=True, text=True, timeout=60, check=False
+    )
 
 
 def test_fmutool_check_passes(fmu_path: Path) -> None:
@@ -306,8 +340,12 @@ def test_fmutool_summary_and_ports_with_units(fmu_path: Path) -> None:
     counts = {c: sum(v.causality == c for v in VARIABLES) for c in ("parameter", "input", "output")}
     for causality, count in counts.items():
         assert f"|  {causality} : {count}" in output
-    for line in ("|  - linux64", "|  - win64", "|  - stepSize = 0.001",
-                 f"|  - tolerance = {DEFAULT_TOLERANCE!r}"):
+    for line in (
+        "|  - linux64",
+        "|  - win64",
+        "|  - stepSize = 0.001",
+        f"|  - tolerance = {DEFAULT_TOLERANCE!r}",
+    ):
         assert line in output
     # -summary counts ports; the toolbox's own descriptor walk lists them with their units.
     from fmu_manipulation_toolbox.operations import FMU, OperationAbstract
@@ -319,8 +357,14 @@ def test_fmutool_summary_and_ports_with_units(fmu_path: Path) -> None:
             self.ports: list[tuple[str, str, str | None, str | None]] = []
 
         def port_attrs(self, fmu_port) -> int:  # type: ignore[no-untyped-def]
-            self.ports.append((fmu_port["name"], fmu_port.get("causality"), fmu_port.fmi_type,
-                               fmu_port.get("unit")))
+            self.ports.append(
+                (
+                    fmu_port["name"],
+                    fmu_port.get("causality"),
+                    fmu_port.fmi_type,
+                    fmu_port.get("unit"),
+                )
+            )
             return 0
 
     ports = Ports()

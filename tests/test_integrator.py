@@ -29,8 +29,16 @@ def test_one_step_and_dense_output_equal_scipys_dop853(h: float) -> None:
 
     y0 = (0.1, 0.2, 0.3, 0.4, 0.5, -0.6, 0.7, 0.8)
     # Huge tolerances make scipy accept its first step, of exactly h.
-    theirs = DOP853(lambda _t, y: np.array(f(tuple(y))), 0.0, np.array(y0), 1.0,
-                    first_step=h, max_step=h, rtol=1e3, atol=1e3)
+    theirs = DOP853(
+        lambda _t, y: np.array(f(tuple(y))),
+        0.0,
+        np.array(y0),
+        1.0,
+        first_step=h,
+        max_step=h,
+        rtol=1e3,
+        atol=1e3,
+    )
     theirs.step()
     assert theirs.t == h
     y1, _, stages = _dop853.step(f, y0, f(y0), h, 1e3, 1e3)
@@ -38,8 +46,9 @@ def test_one_step_and_dense_output_equal_scipys_dop853(h: float) -> None:
     rows = _dop853.dense(f, y0, y1, stages, h)
     interpolant = theirs.dense_output()
     for x in (0.0, 0.25, 0.5, 0.9, 1.0):
-        np.testing.assert_allclose(_dop853.evaluate(rows, x), interpolant(x * h),
-                                   rtol=0, atol=1e-14)
+        np.testing.assert_allclose(
+            _dop853.evaluate(rows, x), interpolant(x * h), rtol=0, atol=1e-14
+        )
 
 
 def test_eighth_order_convergence() -> None:

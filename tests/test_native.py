@@ -101,8 +101,9 @@ CASES = {
     "drive_forward": _scenario_case("drive_forward"),
     "turn_on_spot": _scenario_case("turn_on_spot"),
     # Driving, turning and tilting at once, until it falls sideways-on.
-    "drive_and_turn": Case("drive_and_turn", 1.5, {"phi": 0.3, "x_dot": 0.5, "psi_dot": 0.8},
-                           ((0.0, 1.0, -2.0),)),
+    "drive_and_turn": Case(
+        "drive_and_turn", 1.5, {"phi": 0.3, "x_dot": 0.5, "psi_dot": 0.8}, ((0.0, 1.0, -2.0),)
+    ),
 }
 
 
@@ -110,8 +111,9 @@ class PiecewiseReference:
     """The reference over a case: one scipy DOP853 run per interval of constant torques."""
 
     def __init__(self, case: Case) -> None:
-        params = TABLE1.replace(**{k: v for k, v in case.starts.items()
-                                   if k in TABLE1.__dataclass_fields__})
+        params = TABLE1.replace(
+            **{k: v for k, v in case.starts.items() if k in TABLE1.__dataclass_fields__}
+        )
         y = tuple(float(case.starts.get(n, 0.0)) for n in STATE_NAMES)
         self.segments: list[tuple[float, Reference]] = []
         self.t_fall: float | None = None
@@ -154,16 +156,29 @@ def assert_agrees(result: np.ndarray, ref: PiecewiseReference, tolerance: float)
 
 
 def run_cs(fmu: Path, case: Case, tolerance: float | None = None) -> np.ndarray:
-    return simulate_fmu(str(fmu), fmi_type="CoSimulation", start_values=dict(case.starts),
-                        stop_time=case.stop_time, output_interval=1e-3, input=case.fmpy_input(),
-                        relative_tolerance=tolerance)
+    return simulate_fmu(
+        str(fmu),
+        fmi_type="CoSimulation",
+        start_values=dict(case.starts),
+        stop_time=case.stop_time,
+        output_interval=1e-3,
+        input=case.fmpy_input(),
+        relative_tolerance=tolerance,
+    )
 
 
 def run_me(fmu: Path, case: Case) -> np.ndarray:
-    return simulate_fmu(str(fmu), fmi_type="ModelExchange", solver="CVode",
-                        relative_tolerance=CVODE_RTOL, start_values=dict(case.starts),
-                        stop_time=case.stop_time, output_interval=1e-3, input=case.fmpy_input(),
-                        record_events=False)
+    return simulate_fmu(
+        str(fmu),
+        fmi_type="ModelExchange",
+        solver="CVode",
+        relative_tolerance=CVODE_RTOL,
+        start_values=dict(case.starts),
+        stop_time=case.stop_time,
+        output_interval=1e-3,
+        input=case.fmpy_input(),
+        record_events=False,
+    )
 
 
 # -- the FMU as a file -------------------------------------------------------------------------
@@ -175,8 +190,13 @@ def test_validate_fmu_reports_no_problems(native_fmu: Path) -> None:
 
 def test_fmutool_check_passes(native_fmu: Path) -> None:
     exe = Path(sys.executable).with_name("fmutool")
-    done = subprocess.run([str(exe), "-input", str(native_fmu), "-check"], capture_output=True,
-                          text=True, timeout=120, check=False)
+    done = subprocess.run(
+        [str(exe), "-input", str(native_fmu), "-check"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     output = done.stdout + done.stderr
     assert done.returncode == 0, output
     assert "This FMU seems to be compliant with FMI-2.0." in output
@@ -188,8 +208,19 @@ def test_same_variables_as_the_python_fmu(native_fmu: Path, fmu_path: Path) -> N
     """Names, value references, causality, units, ranges, starts: those of dist/TWIP.fmu; the
     state derivatives come after them."""
     ours, theirs = read_model_description(str(native_fmu)), read_model_description(str(fmu_path))
-    attributes = ("name", "valueReference", "causality", "variability", "initial", "type",
-                  "unit", "start", "min", "max", "description")
+    attributes = (
+        "name",
+        "valueReference",
+        "causality",
+        "variability",
+        "initial",
+        "type",
+        "unit",
+        "start",
+        "min",
+        "max",
+        "description",
+    )
     n = len(VARIABLES)
     for a, b in zip(ours.modelVariables[:n], theirs.modelVariables, strict=True):
         assert [getattr(a, k) for k in attributes] == [getattr(b, k) for k in attributes]
@@ -201,8 +232,9 @@ def test_same_variables_as_the_python_fmu(native_fmu: Path, fmu_path: Path) -> N
     assert [u.variable.name for u in ours.outputs] == [u.variable.name for u in theirs.outputs]
     assert ours.numberOfContinuousStates == len(STATE_NAMES)
     assert ours.numberOfEventIndicators == 1
-    assert ours.modelExchange.modelIdentifier == ours.coSimulation.modelIdentifier == \
-        MODEL_IDENTIFIER
+    assert (
+        ours.modelExchange.modelIdentifier == ours.coSimulation.modelIdentifier == MODEL_IDENTIFIER
+    )
     for interface in (ours.modelExchange, ours.coSimulation):
         assert interface.canGetAndSetFMUstate and interface.canSerializeFMUstate
         assert not interface.needsExecutionTool
@@ -220,8 +252,14 @@ def test_binaries_and_sources_are_inside(native_fmu: Path) -> None:
         names = set(z.namelist())
         header = z.read("sources/twip_model.h").decode()
     assert f"binaries/linux64/{MODEL_IDENTIFIER}.so" in names
-    for name in ("twip_fmi2.c", "twip_solver.c", "twip_dop853.c", "twip_model.c",
-                 "fmi2Functions.h", "LICENSE-fmi-standard.txt"):
+    for name in (
+        "twip_fmi2.c",
+        "twip_solver.c",
+        "twip_dop853.c",
+        "twip_model.c",
+        "fmi2Functions.h",
+        "LICENSE-fmi-standard.txt",
+    ):
         assert f"sources/{name}" in names
     assert "do not edit" in header
 
@@ -243,11 +281,16 @@ def test_win64_dll_is_cross_compiled(native_fmu: Path, tmp_path: Path) -> None:
     with zipfile.ZipFile(native_fmu) as z:
         dll = tmp_path / f"{MODEL_IDENTIFIER}.dll"
         dll.write_bytes(z.read(f"binaries/win64/{MODEL_IDENTIFIER}.dll"))
-    dump = subprocess.run([objdump, "-p", str(dll)], capture_output=True, text=True,
-                          check=True).stdout
+    dump = subprocess.run(
+        [objdump, "-p", str(dll)], capture_output=True, text=True, check=True
+    ).stdout
     assert "pei-x86-64" in dump
-    for function in ("fmi2Instantiate", "fmi2DoStep", "fmi2GetDerivatives",
-                      "fmi2SerializeFMUstate"):
+    for function in (
+        "fmi2Instantiate",
+        "fmi2DoStep",
+        "fmi2GetDerivatives",
+        "fmi2SerializeFMUstate",
+    ):
         assert function in dump
     # Nothing beyond Windows' own DLLs: no libgcc, no MinGW runtime to ship.
     imported = {line.split()[-1].lower() for line in dump.splitlines() if "DLL Name" in line}
@@ -265,16 +308,37 @@ def test_win64_dll_runs_under_wine(native_fmu: Path, tmp_path: Path) -> None:
     unzipped = Path(extract(str(native_fmu), str(tmp_path / "fmu")))
     exe = tmp_path / "host_loop.exe"
     source = Path(__file__).resolve().parents[1] / "benchmarks" / "host_loop.c"
-    subprocess.run([mingw, "-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror",
-                    "-I", str(C_DIR), "-o", str(exe), str(source)], check=True)
+    subprocess.run(
+        [
+            mingw,
+            "-std=c99",
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Wpedantic",
+            "-Werror",
+            "-I",
+            str(C_DIR),
+            "-o",
+            str(exe),
+            str(source),
+        ],
+        check=True,
+    )
     command = _host_command(exe, unzipped, 2500)
     command[1] = "Z:" + str(unzipped / "binaries" / "win64" / f"{MODEL_IDENTIFIER}.dll")
     env = dict(os.environ, WINEPREFIX=str(tmp_path / "wine"), WINEDEBUG="-all")
-    done = subprocess.run([wine, *command], capture_output=True, text=True, env=env,
-                          timeout=300, check=False)
+    done = subprocess.run(
+        [wine, *command], capture_output=True, text=True, env=env, timeout=300, check=False
+    )
     assert done.returncode == 0, done.stdout + done.stderr
-    linux = subprocess.run(_host_command(_host_loop(tmp_path), unzipped, 2500),
-                           capture_output=True, text=True, timeout=60, check=True)
+    linux = subprocess.run(
+        _host_command(_host_loop(tmp_path), unzipped, 2500),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
     windows, ours = _final(done.stdout), _final(linux.stdout)
     for name in ("x", "psi", "phi", "x_dot", "X", "Y", "theta_L", "theta_R"):
         assert windows[name] == ours[name], name
@@ -290,9 +354,13 @@ def test_compiles_from_sources_with_fmpy(native_fmu: Path, tmp_path: Path) -> No
             if not item.filename.startswith("binaries/"):
                 dst.writestr(item, src.read(item.filename))
     fmpy = Path(sys.executable).with_name("fmpy")
-    done = subprocess.run([str(fmpy), "compile", "--all-warnings", "--warning-as-error",
-                           str(source_only)], capture_output=True, text=True, timeout=300,
-                          check=False)
+    done = subprocess.run(
+        [str(fmpy), "compile", "--all-warnings", "--warning-as-error", str(source_only)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     with zipfile.ZipFile(source_only) as z:
         assert f"binaries/linux64/{MODEL_IDENTIFIER}.so" in z.namelist()
@@ -308,8 +376,9 @@ def test_compiles_from_sources_with_fmpy(native_fmu: Path, tmp_path: Path) -> No
 class Native(Logged):
     """One native instance (Co-Simulation or Model Exchange), read and written by name."""
 
-    def __init__(self, unzipped: Path, kind: str = "CS", logging: bool = True,
-                 name: str = "native") -> None:
+    def __init__(
+        self, unzipped: Path, kind: str = "CS", logging: bool = True, name: str = "native"
+    ) -> None:
         super().__init__(unzipped, name, kind, logging)
 
     def get(self, name: str) -> float:
@@ -350,10 +419,21 @@ def test_me_generated_equations_equal_physics(native_unzipped: Path) -> None:
     states, torques and parameters (I_1 != I_2 included)."""
     rng = np.random.default_rng(5)
     for trial in range(6):
-        params = TABLE1 if trial == 0 else TABLE1.replace(
-            m_B=rng.uniform(5, 30), m_W=rng.uniform(0.1, 2), L=rng.uniform(0.1, 0.4),
-            R=rng.uniform(0.05, 0.2), I_1=rng.uniform(0.2, 1.5), I_2=rng.uniform(0.2, 1.5),
-            I_3=rng.uniform(0.2, 2), g=rng.uniform(0, 20), d=rng.uniform(0.05, 0.5))
+        params = (
+            TABLE1
+            if trial == 0
+            else TABLE1.replace(
+                m_B=rng.uniform(5, 30),
+                m_W=rng.uniform(0.1, 2),
+                L=rng.uniform(0.1, 0.4),
+                R=rng.uniform(0.05, 0.2),
+                I_1=rng.uniform(0.2, 1.5),
+                I_2=rng.uniform(0.2, 1.5),
+                I_3=rng.uniform(0.2, 2),
+                g=rng.uniform(0, 20),
+                d=rng.uniform(0.05, 0.5),
+            )
+        )
         n = Native(native_unzipped, "ME")
         try:
             n.set(**{f: getattr(params, f) for f in params.__dataclass_fields__})
@@ -367,8 +447,9 @@ def test_me_generated_equations_equal_physics(native_unzipped: Path) -> None:
                 n.states(list(y))
                 expected = derivatives(k, y, *tau)
                 np.testing.assert_allclose(n.derivatives(), expected, rtol=1e-13, atol=1e-13)
-                assert n.fmu.getReal([DERIVATIVE_VR[d.name] for d in DERIVATIVES]) == \
-                    n.derivatives()
+                assert (
+                    n.fmu.getReal([DERIVATIVE_VR[d.name] for d in DERIVATIVES]) == n.derivatives()
+                )
                 assert n.get("E") == pytest.approx(energy(k, y), rel=1e-13, abs=1e-13)
                 theta = wheel_angles(params, y[0], y[1])
                 assert n.get("theta_L") == pytest.approx(theta[0], rel=1e-13, abs=1e-13)
@@ -392,8 +473,16 @@ def test_me_fall_event_rests_the_body(me: Native) -> None:
     me.fmu.enterEventMode()
     assert me.fmu.newDiscreteStates()[3]  # the states changed
     assert me.fmu.getBoolean([VR["fallen"]]) == [True]
-    assert me.fmu.getReal([VR[n] for n in STATE_NAMES]) == [0.1, 0.2, -math.pi / 2, 0.0, 0.0,
-                                                             0.0, 0.5, 0.6]
+    assert me.fmu.getReal([VR[n] for n in STATE_NAMES]) == [
+        0.1,
+        0.2,
+        -math.pi / 2,
+        0.0,
+        0.0,
+        0.0,
+        0.5,
+        0.6,
+    ]
     me.fmu.enterContinuousTimeMode()
     assert me.derivatives() == [0.0] * len(STATE_NAMES)
     me.fmu.getEventIndicators(z, 1)
@@ -409,8 +498,7 @@ def test_cs_agrees_with_the_python_fmu(native_fmu: Path, fmu_path: Path, case: C
     ours, theirs = run_cs(native_fmu, case), run_cs(fmu_path, case)
     np.testing.assert_array_equal(ours["fallen"], theirs["fallen"])
     for name in REAL_OUTPUTS:
-        np.testing.assert_allclose(ours[name], theirs[name], rtol=0, atol=AGREEMENT,
-                                   err_msg=name)
+        np.testing.assert_allclose(ours[name], theirs[name], rtol=0, atol=AGREEMENT, err_msg=name)
 
 
 @pytest.mark.parametrize("case", CASES.values(), ids=CASES.keys())
@@ -424,8 +512,7 @@ def test_me_cvode_agrees_with_the_reference(native_fmu: Path, case: Case) -> Non
 
 
 @pytest.mark.parametrize("case", CASES.values(), ids=CASES.keys())
-def test_me_cvode_agrees_with_the_python_fmu(native_fmu: Path, fmu_path: Path,
-                                              case: Case) -> None:
+def test_me_cvode_agrees_with_the_python_fmu(native_fmu: Path, fmu_path: Path, case: Case) -> None:
     ours, theirs = run_me(native_fmu, case), run_cs(fmu_path, case, CS_RTOL)
     np.testing.assert_allclose(ours["time"], theirs["time"], rtol=0, atol=1e-12)
     both = ~(ours["fallen"].astype(bool) | theirs["fallen"].astype(bool))
@@ -456,10 +543,18 @@ def test_cs_momentum_law_at_the_fall(native_fmu: Path) -> None:
 
 @settings(max_examples=60, deadline=None, suppress_health_check=list(HealthCheck))
 @given(
-    m_B=st.floats(1.0, 100.0), m_W=st.floats(0.05, 5.0), L=st.floats(0.05, 1.0),
-    R=st.floats(0.02, 0.5), I_1=st.floats(0.05, 5.0), I_2=st.floats(0.05, 5.0),
-    I_3=st.floats(0.05, 5.0), g=st.floats(0.0, 20.0), d=st.floats(0.02, 1.0),
-    phi=st.floats(-1.0, 1.0), x_dot=st.floats(-2.0, 2.0), psi_dot=st.floats(-2.0, 2.0),
+    m_B=st.floats(1.0, 100.0),
+    m_W=st.floats(0.05, 5.0),
+    L=st.floats(0.05, 1.0),
+    R=st.floats(0.02, 0.5),
+    I_1=st.floats(0.05, 5.0),
+    I_2=st.floats(0.05, 5.0),
+    I_3=st.floats(0.05, 5.0),
+    g=st.floats(0.0, 20.0),
+    d=st.floats(0.02, 1.0),
+    phi=st.floats(-1.0, 1.0),
+    x_dot=st.floats(-2.0, 2.0),
+    psi_dot=st.floats(-2.0, 2.0),
     phi_dot=st.floats(-2.0, 2.0),
 )
 def test_cs_random_valid_runs_conserve_energy(native_unzipped: Path, **starts: float) -> None:
@@ -519,16 +614,35 @@ def test_ecos_runner_without_python(native_fmu: Path, tmp_path: Path) -> None:
         exe = ecos_executable()
     except ImporterError as error:
         pytest.fail(f"Ecos's runner is not usable: {error}")
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")}
+    env = {
+        k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")
+    }
     env["TMPDIR"] = str(tmp_path)
-    done = subprocess.run([str(exe), "simulate", "--path", str(native_fmu), "--stepSize", "0.001",
-                           "--stopTime", "0.0105", "--noCsv"], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=60, check=False)
+    done = subprocess.run(
+        [
+            str(exe),
+            "simulate",
+            "--path",
+            str(native_fmu),
+            "--stepSize",
+            "0.001",
+            "--stopTime",
+            "0.0105",
+            "--noCsv",
+        ],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     outputs = ("x", "phi", "x_dot", "phi_dot", "psi", "E")
-    for run in (Run(stop_time=2.5, starts={"phi": 1e-4}),
-                Run(stop_time=1.0, starts={"phi": 0.05}, inputs={"tau_L": 0.2, "tau_R": 0.6})):
+    for run in (
+        Run(stop_time=2.5, starts={"phi": 1e-4}),
+        Run(stop_time=1.0, starts={"phi": 0.05}, inputs={"tau_L": 0.2, "tau_R": 0.6}),
+    ):
         cli, fmpy = run_ecos_cli(native_fmu, run, outputs), run_fmpy(native_fmu, run, outputs)
         for name in outputs:
             np.testing.assert_array_equal(cli[name], printed_like_ecos(fmpy[name]), err_msg=name)
@@ -537,8 +651,24 @@ def test_ecos_runner_without_python(native_fmu: Path, tmp_path: Path) -> None:
 def _host_loop(tmp_path: Path) -> Path:
     exe = tmp_path / "host_loop"
     source = Path(__file__).resolve().parents[1] / "benchmarks" / "host_loop.c"
-    subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror",
-                    "-I", str(C_DIR), "-o", str(exe), str(source), "-ldl"], check=True)
+    subprocess.run(
+        [
+            "gcc",
+            "-std=c99",
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Wpedantic",
+            "-Werror",
+            "-I",
+            str(C_DIR),
+            "-o",
+            str(exe),
+            str(source),
+            "-ldl",
+        ],
+        check=True,
+    )
     return exe
 
 
@@ -546,8 +676,16 @@ def _host_command(exe: Path, unzipped: Path, steps: int) -> list[str]:
     md = read_model_description(str(unzipped))
     library = unzipped / "binaries" / "linux64" / f"{md.coSimulation.modelIdentifier}.so"
     outputs = ",".join(str(VR[n]) for n in REAL_OUTPUTS)
-    return [str(exe), str(library), md.guid, (unzipped / "resources").as_uri(), str(steps),
-            "0.001", f"{VR['phi']}=0.0001", outputs]
+    return [
+        str(exe),
+        str(library),
+        md.guid,
+        (unzipped / "resources").as_uri(),
+        str(steps),
+        "0.001",
+        f"{VR['phi']}=0.0001",
+        outputs,
+    ]
 
 
 def _final(stdout: str) -> dict[str, float]:
@@ -557,8 +695,13 @@ def _final(stdout: str) -> dict[str, float]:
 
 
 def test_c_host_loop_computes_what_fmpy_does(native_unzipped: Path, tmp_path: Path) -> None:
-    done = subprocess.run(_host_command(_host_loop(tmp_path), native_unzipped, 2050),
-                          capture_output=True, text=True, timeout=60, check=True)
+    done = subprocess.run(
+        _host_command(_host_loop(tmp_path), native_unzipped, 2050),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
     fmpy = run_cs(native_unzipped, Case("tilt", 2.05, {"phi": 1e-4}))
     final = _final(done.stdout)
     for name in REAL_OUTPUTS:
@@ -573,8 +716,9 @@ OVERFLOWING_STARTS = {
 }
 
 
-@pytest.mark.parametrize("starts", [None, *OVERFLOWING_STARTS.values()],
-                         ids=["through the fall", *OVERFLOWING_STARTS])
+@pytest.mark.parametrize(
+    "starts", [None, *OVERFLOWING_STARTS.values()], ids=["through the fall", *OVERFLOWING_STARTS]
+)
 @pytest.mark.valgrind
 def test_valgrind_host_loop(native_unzipped: Path, tmp_path: Path, starts: str | None) -> None:
     """memcheck on the whole life of an instance, through the fall or a step that fails on an
@@ -585,8 +729,14 @@ def test_valgrind_host_loop(native_unzipped: Path, tmp_path: Path, starts: str |
     host = _host_command(_host_loop(tmp_path), native_unzipped, 2500)
     if starts is not None:
         host[6] = starts
-    command = [valgrind, "--error-exitcode=9", "--leak-check=full",
-               "--errors-for-leak-kinds=definite,indirect", "--quiet", *host]
+    command = [
+        valgrind,
+        "--error-exitcode=9",
+        "--leak-check=full",
+        "--errors-for-leak-kinds=definite,indirect",
+        "--quiet",
+        *host,
+    ]
     done = subprocess.run(command, capture_output=True, text=True, timeout=300, check=False)
     if starts is None:
         assert done.returncode == 0, done.stderr
@@ -623,8 +773,9 @@ def _held_steps(n: Native, t0: float, count: int) -> list[list[float]]:
 
 
 @pytest.mark.parametrize("steps", [_steps, _held_steps], ids=["changing", "held"])
-def test_state_get_set_serialize_round_trip_is_bit_identical(native_unzipped: Path,
-                                                             steps: Callable[..., object]) -> None:
+def test_state_get_set_serialize_round_trip_is_bit_identical(
+    native_unzipped: Path, steps: Callable[..., object]
+) -> None:
     a, b = Native(native_unzipped, name="a"), Native(native_unzipped, name="b")
     try:
         a.set(phi=0.2)
@@ -709,8 +860,11 @@ def _init(fmu: object) -> None:
 
 BAD_VALUES: dict[str, tuple[list[BadCall], BadCall]] = {
     # name: (calls that lead up to it, the rejected call)
-    **{f"{p}={v!r}": ([], _set(**{p: v})) for p in ("m_B", "m_W", "L", "R", "I_1", "I_2",
-                                                    "I_3", "d") for v in (0.0, -1.0, math.nan)},
+    **{
+        f"{p}={v!r}": ([], _set(**{p: v}))
+        for p in ("m_B", "m_W", "L", "R", "I_1", "I_2", "I_3", "d")
+        for v in (0.0, -1.0, math.nan)
+    },
     "g=-9.81": ([], _set(g=-9.81)),
     "g=-inf": ([], _set(g=-math.inf)),
     "phi=2": ([], _set(phi=2.0)),
@@ -810,20 +964,35 @@ def test_bad_value_is_logged_even_with_logging_off(native_unzipped: Path) -> Non
     try:
         assert status(lambda: n.set(m_B=-1.0)) == FMI2_ERROR
         assert n.errors() == [
-            "setReal rejected: m_B = -1.0 [kg] is out of range; valid: 0 < m_B kg"]
+            "setReal rejected: m_B = -1.0 [kg] is out of range; valid: 0 < m_B kg"
+        ]
     finally:
         n.fmu.freeInstance()
 
 
-@pytest.mark.parametrize("value", [-1e-5, -0.1, -2.5e-7, -1e-4, -100000.0, -123456789.0,
-                                   -9999999999999998.0, -1e16, -1.5e300, -5e-324, -1e22,
-                                   -0.30000000000000004, -math.inf])
+@pytest.mark.parametrize(
+    "value",
+    [
+        -1e-5,
+        -0.1,
+        -2.5e-7,
+        -1e-4,
+        -100000.0,
+        -123456789.0,
+        -9999999999999998.0,
+        -1e16,
+        -1.5e300,
+        -5e-324,
+        -1e22,
+        -0.30000000000000004,
+        -math.inf,
+    ],
+)
 def test_bad_value_numbers_print_as_python_repr(native_unzipped: Path, value: float) -> None:
     n = Native(native_unzipped)
     try:
         assert status(lambda: n.set(m_B=value)) == FMI2_ERROR
-        reason = ("is not a finite number" if math.isinf(value) else
-                  "[kg] is out of range")
+        reason = "is not a finite number" if math.isinf(value) else "[kg] is out of range"
         assert n.errors() == [f"setReal rejected: m_B = {value!r} {reason}; valid: 0 < m_B kg"]
     finally:
         n.fmu.freeInstance()
@@ -862,8 +1031,9 @@ def test_bad_value_cleared_by_reset(native_unzipped: Path) -> None:
 
 
 def _sanitizer_runtime(name: str) -> str:
-    path = subprocess.run(["gcc", f"-print-file-name={name}"], capture_output=True, text=True,
-                          check=True).stdout.strip()
+    path = subprocess.run(
+        ["gcc", f"-print-file-name={name}"], capture_output=True, text=True, check=True
+    ).stdout.strip()
     if not Path(path).is_file():
         pytest.fail(f"gcc has no {name}: install the compiler's sanitizer runtime")
     return path
@@ -878,23 +1048,50 @@ def test_sanitizers(native_fmu: Path, tmp_path: Path) -> None:
     libasan = _sanitizer_runtime("libasan.so")
     unzipped = Path(extract(str(native_fmu), str(tmp_path / "fmu")))
     library = unzipped / "binaries" / "linux64" / f"{MODEL_IDENTIFIER}.so"
-    compile_binary(unzipped / "sources", library, extra_flags=(
-        "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer",
-        "-g"))
+    compile_binary(
+        unzipped / "sources",
+        library,
+        extra_flags=(
+            "-fsanitize=address,undefined",
+            "-fno-sanitize-recover=all",
+            "-fno-omit-frame-pointer",
+            "-g",
+        ),
+    )
     sanitized = tmp_path / "sanitized.fmu"
     shutil.make_archive(str(sanitized.with_suffix("")), "zip", unzipped)
     sanitized.with_suffix(".zip").replace(sanitized)
-    env = dict(os.environ, TWIP_NATIVE_FMU=str(sanitized), LD_PRELOAD=libasan,
-               # Python itself is not built for leak checking; valgrind checks leaks instead.
-               ASAN_OPTIONS="detect_leaks=0:abort_on_error=0:exitcode=86",
-               UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:exitcode=87")
+    env = dict(
+        os.environ,
+        TWIP_NATIVE_FMU=str(sanitized),
+        LD_PRELOAD=libasan,
+        # Python itself is not built for leak checking; valgrind checks leaks instead.
+        ASAN_OPTIONS="detect_leaks=0:abort_on_error=0:exitcode=86",
+        UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:exitcode=87",
+    )
     # With the refusal paths of tests/test_reliability_native.py: overflows, crafted states.
     reliability = Path(__file__).with_name("test_reliability_native.py")
     done = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", __file__,
-         str(reliability), "-k", "test_cs_ or test_me_ or test_state_ or test_bad_"],
-        capture_output=True, text=True, env=env, timeout=900, check=False,
-        cwd=Path(__file__).resolve().parents[1])
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-x",
+            "-p",
+            "no:cacheprovider",
+            __file__,
+            str(reliability),
+            "-k",
+            "test_cs_ or test_me_ or test_state_ or test_bad_",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+        check=False,
+        cwd=Path(__file__).resolve().parents[1],
+    )
     output = done.stdout + done.stderr
     assert "AddressSanitizer" not in output and "runtime error" not in output, output[-5000:]
     assert done.returncode == 0, output[-5000:]
@@ -912,8 +1109,11 @@ def test_build_time_parameters_reach_xml_and_c(tmp_path: Path) -> None:
     assert main(["-o", str(path), "--params", str(ssv), "--no-win64"]) == 0
     params = read_ssv(ssv)
     md = read_model_description(str(path))
-    starts = {v.name: float(v.start) for v in md.modelVariables if v.start is not None
-              and v.type == "Real"}
+    starts = {
+        v.name: float(v.start)
+        for v in md.modelVariables
+        if v.start is not None and v.type == "Real"
+    }
     assert {k: starts[k] for k in params} == params
     n = Native(Path(extract(str(path), str(tmp_path / "heavy"))))
     try:

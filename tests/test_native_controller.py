@@ -47,7 +47,8 @@ _ECOS_CSV_NS = "http://github.com/Ecos-platform/libecos/resources/schema/CsvConf
 @pytest.fixture(scope="module")
 def native_controller(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return build_native_controller_fmu(
-        tmp_path_factory.mktemp("lqr_native") / f"{MODEL_IDENTIFIER}.fmu", win64=False)
+        tmp_path_factory.mktemp("lqr_native") / f"{MODEL_IDENTIFIER}.fmu", win64=False
+    )
 
 
 @pytest.fixture(scope="module")
@@ -73,8 +74,9 @@ class Slave:
     def __init__(self, unzipped: str) -> None:
         self.md = read_model_description(unzipped)
         self.messages: list[tuple[int, str]] = []
-        self.fmu = instantiate(unzipped, self.md, "lqr",
-                               lambda status, text: self.messages.append((status, text)))
+        self.fmu = instantiate(
+            unzipped, self.md, "lqr", lambda status, text: self.messages.append((status, text))
+        )
 
     def start(self, starts: dict[str, float] | None = None) -> None:
         self.fmu.setupExperiment(startTime=0.0)
@@ -113,26 +115,46 @@ def test_native_controller_validates(native_controller: Path) -> None:
     assert validate_fmu(str(native_controller)) == []
     with zipfile.ZipFile(native_controller) as fmu:
         names = set(fmu.namelist())
-    assert {f"binaries/linux64/{MODEL_IDENTIFIER}.so", "sources/twip_lqr_fmi2.c",
-            "sources/twip_lqr_table.c", "documentation/index.html"} <= names
+    assert {
+        f"binaries/linux64/{MODEL_IDENTIFIER}.so",
+        "sources/twip_lqr_fmi2.c",
+        "sources/twip_lqr_table.c",
+        "documentation/index.html",
+    } <= names
 
 
-def test_same_interface_and_gains_as_the_python_controller(native_controller: Path,
-                                                           controller_fmu: Path) -> None:
-    native, python = (read_model_description(str(p)) for p in (native_controller,
-                                                                  controller_fmu))
+def test_same_interface_and_gains_as_the_python_controller(
+    native_controller: Path, controller_fmu: Path
+) -> None:
+    native, python = (read_model_description(str(p)) for p in (native_controller, controller_fmu))
+
     def variables(md: object) -> list[tuple[object, ...]]:
-        return [(v.name, v.valueReference, v.causality, v.variability, v.type, v.start, v.unit,
-                 v.min, v.max) for v in md.modelVariables]  # type: ignore[attr-defined]
+        return [
+            (
+                v.name,
+                v.valueReference,
+                v.causality,
+                v.variability,
+                v.type,
+                v.start,
+                v.unit,
+                v.min,
+                v.max,
+            )
+            for v in md.modelVariables
+        ]  # type: ignore[attr-defined]
 
     assert variables(native) == variables(python)
     assert [v.name for v in native.modelVariables] == [v.name for v in CONTROLLER_VARIABLES]
     assert (native.defaultExperiment.stopTime, native.defaultExperiment.stepSize) == (
-        python.defaultExperiment.stopTime, python.defaultExperiment.stepSize)
+        python.defaultExperiment.stopTime,
+        python.defaultExperiment.stepSize,
+    )
 
 
 def test_native_commands_equal_the_python_controllers_bit_for_bit(
-        native_fmu: Path, controller_fmu: Path, reference: np.ndarray) -> None:
+    native_fmu: Path, controller_fmu: Path, reference: np.ndarray
+) -> None:
     with ClosedLoop(native_fmu, controller_fmu) as loop:
         python = loop.run(stop_time=STOP, step=STEP, plant_starts={"phi": PHI0}).result[1:]
     for name in reference.dtype.names:
@@ -145,22 +167,39 @@ def test_saturation_and_speed_mode_as_the_python_law(unzipped: str) -> None:
 
     slave = Slave(unzipped)
     try:
-        law_starts = {"K_x": -3.0, "K_phi": -80.0, "K_x_dot": -5.0, "K_phi_dot": -9.0,
-                      "K_psi": 40.0, "K_psi_dot": 4.0, "tau_max": 2.5}
+        law_starts = {
+            "K_x": -3.0,
+            "K_phi": -80.0,
+            "K_x_dot": -5.0,
+            "K_phi_dot": -9.0,
+            "K_psi": 40.0,
+            "K_psi_dot": 4.0,
+            "tau_max": 2.5,
+        }
         slave.fmu.setupExperiment(startTime=0.0)
         slave.fmu.enterInitializationMode()
         slave.fmu.setReal([VR[n] for n in law_starts], list(law_starts.values()))
         slave.fmu.setBoolean([VR["track_speed"]], [True])
         slave.fmu.exitInitializationMode()
-        law = Law(*(law_starts[n] for n in ("K_x", "K_phi", "K_x_dot", "K_phi_dot", "K_psi",
-                                             "K_psi_dot", "tau_max")), True)
+        law = Law(
+            *(
+                law_starts[n]
+                for n in ("K_x", "K_phi", "K_x_dot", "K_phi_dot", "K_psi", "K_psi_dot", "tau_max")
+            ),
+            True,
+        )
         rng = np.random.default_rng(7)
         for k in range(200):
-            measured = [*rng.uniform(-2, 2, 1), *rng.uniform(-1, 1, 1), *rng.uniform(-1.5, 1.5, 1),
-                        *rng.uniform(-3, 3, 3)]
+            measured = [
+                *rng.uniform(-2, 2, 1),
+                *rng.uniform(-1, 1, 1),
+                *rng.uniform(-1.5, 1.5, 1),
+                *rng.uniform(-3, 3, 3),
+            ]
             references = list(rng.uniform(-1, 1, 3))
-            slave.fmu.setReal([VR[n] for n in (*MEASURED, "x_ref", "v_ref", "psi_ref")],
-                              measured + references)
+            slave.fmu.setReal(
+                [VR[n] for n in (*MEASURED, "x_ref", "v_ref", "psi_ref")], measured + references
+            )
             slave.fmu.doStep(k * STEP, STEP)
             tau_L, tau_R, saturated = wheel_torques(law, measured, references)
             assert slave.commands() == [tau_L, tau_R]
@@ -190,7 +229,8 @@ def test_non_finite_and_out_of_range_inputs_are_refused(slave: Slave) -> None:
 def test_parameters_after_initialization_and_outputs_are_refused(slave: Slave) -> None:
     slave.start()
     assert "can only be set before exitInitializationMode" in slave.refused(
-        slave.fmu.setReal, [VR["K_phi"]], [1.0])
+        slave.fmu.setReal, [VR["K_phi"]], [1.0]
+    )
     slave.fmu.reset()
     assert "calculated output" in slave.refused(slave.fmu.setReal, [VR["tau_L"]], [1.0])
     slave.fmu.reset()
@@ -245,17 +285,20 @@ def test_crafted_states_are_refused(slave: Slave) -> None:
 
     def crafted(vr: int, value: float) -> bytes:
         data = bytearray(good)
-        data[values_at + 8 * vr:values_at + 8 * vr + 8] = struct.pack("<d", value)
+        data[values_at + 8 * vr : values_at + 8 * vr + 8] = struct.pack("<d", value)
         data[-8:] = struct.pack("<Q", _fnv1a(bytes(data[:-8])))
         return bytes(data)
 
     flipped = bytearray(good)
     flipped[values_at + 8 * VR["K_phi"]] ^= 1
-    for data, why in ((bytes(flipped), "checksum"), (good[:-1], "bytes"),
-                      (crafted(VR["tau_max"], -1.0), "tau_max = -1"),
-                      (crafted(VR["phi"], float("inf")), "phi = inf"),
-                      (crafted(VR["tau_L"], 1e3), "|tau_L|"),
-                      (crafted(VR["track_speed"], 0.5), "track_speed")):
+    for data, why in (
+        (bytes(flipped), "checksum"),
+        (good[:-1], "bytes"),
+        (crafted(VR["tau_max"], -1.0), "tau_max = -1"),
+        (crafted(VR["phi"], float("inf")), "phi = inf"),
+        (crafted(VR["tau_L"], 1e3), "|tau_L|"),
+        (crafted(VR["track_speed"], 0.5), "track_speed"),
+    ):
         assert why in slave.refused(slave.fmu.deSerializeFMUstate, data), why
     # Nothing of it was applied: the instance steps on.
     slave.fmu.doStep(STEP, STEP)
@@ -277,18 +320,21 @@ def _csv_config(path: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def native_ssp(native_fmu: Path, native_controller: Path,
-               tmp_path_factory: pytest.TempPathFactory) -> Path:
+def native_ssp(
+    native_fmu: Path, native_controller: Path, tmp_path_factory: pytest.TempPathFactory
+) -> Path:
     """The closed loop of native FMUs, the plant's bound set Table 1 with the initial tilt (the
     runner sets start values only from a parameter set)."""
     folder = tmp_path_factory.mktemp("native_ssp")
     write_ssv(folder / "tilt.ssv", {**read_ssv(PARAMS / "table1.ssv"), "phi": PHI0}, name="tilt")
-    return build_closed_loop_ssp(native_fmu, native_controller, folder / "closed_loop.ssp",
-                                 folder / "tilt.ssv")
+    return build_closed_loop_ssp(
+        native_fmu, native_controller, folder / "closed_loop.ssp", folder / "tilt.ssv"
+    )
 
 
 def test_native_closed_loop_runs_in_the_ecos_runner_with_no_python(
-        native_ssp: Path, reference: np.ndarray, tmp_path: Path) -> None:
+    native_ssp: Path, reference: np.ndarray, tmp_path: Path
+) -> None:
     import csv
 
     exe = ecos_executable()
@@ -296,10 +342,31 @@ def test_native_closed_loop_runs_in_the_ecos_runner_with_no_python(
     # env -i: no PYTHONHOME, no LD_PRELOAD, no PATH; TMPDIR only to keep Ecos's unzipped
     # package in this test's folder.
     done = subprocess.run(
-        ["env", "-i", f"TMPDIR={tmp_path}", str(exe), "simulate", "--path", str(native_ssp),
-         "--stepSize", repr(STEP), "--stopTime", repr(STOP + STEP / 2), "--parameterSet", "tilt",
-         "--csvConfig", str(tmp_path / "csv.xml"), "--logLevel", "warn"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=120, check=False)
+        [
+            "env",
+            "-i",
+            f"TMPDIR={tmp_path}",
+            str(exe),
+            "simulate",
+            "--path",
+            str(native_ssp),
+            "--stepSize",
+            repr(STEP),
+            "--stopTime",
+            repr(STOP + STEP / 2),
+            "--parameterSet",
+            "tilt",
+            "--csvConfig",
+            str(tmp_path / "csv.xml"),
+            "--logLevel",
+            "warn",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     maps = subprocess.run(["ldd", str(exe)], capture_output=True, text=True, check=True)
     assert "libpython" not in maps.stdout
@@ -312,14 +379,13 @@ def test_native_closed_loop_runs_in_the_ecos_runner_with_no_python(
         for name in names:
             host = np.array([float(row[columns[f"{component}::{name}"]]) for row in rows])
             # The runner prints six decimals (%f): the fmpy master's values, printed so.
-            np.testing.assert_array_equal(host, printed_like_ecos(reference[name]),
-                                          err_msg=name)
+            np.testing.assert_array_equal(host, printed_like_ecos(reference[name]), err_msg=name)
 
 
 def test_native_closed_loop_in_ecos_equals_the_fmpy_master_to_round_off(
-        native_ssp: Path, reference: np.ndarray) -> None:
+    native_ssp: Path, reference: np.ndarray
+) -> None:
     # Ecos in this process gives every digit; the native FMUs use no Python either way.
     host = run_ecos_closed_loop(native_ssp, Run(STOP, STEP))
     for name in (*MEASURED, *COMMANDS):
-        np.testing.assert_allclose(host[name], reference[name], rtol=0, atol=1e-13,
-                                   err_msg=name)
+        np.testing.assert_allclose(host[name], reference[name], rtol=0, atol=1e-13, err_msg=name)

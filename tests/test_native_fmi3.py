@@ -59,8 +59,7 @@ N_TABLE = len(DERIVATIVE_VR) + len(VARIABLES)
 def fmi3_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     if SANITIZED:
         return Path(SANITIZED)
-    return build_fmi3_fmu(tmp_path_factory.mktemp("fmi3") / f"{MODEL_IDENTIFIER}.fmu",
-                          win64=False)
+    return build_fmi3_fmu(tmp_path_factory.mktemp("fmi3") / f"{MODEL_IDENTIFIER}.fmu", win64=False)
 
 
 @pytest.fixture(scope="session")
@@ -90,10 +89,14 @@ def test_terminals_validate_and_name_the_inputs_and_states(fmi3_unzipped: Path) 
     schema = etree.XMLSchema(etree.parse(str(SCHEMA / "fmi3TerminalsAndIcons.xsd")))
     document = etree.parse(str(path))
     assert schema.validate(document), schema.error_log
-    members = {t.get("name"): [m.get("variableName") for m in t]
-               for t in ET.parse(path).getroot().iter("Terminal")}
-    assert members == {"wheel_torques": [v.name for v in INPUTS],
-                       "states": [v.name for v in STATES]}
+    members = {
+        t.get("name"): [m.get("variableName") for m in t]
+        for t in ET.parse(path).getroot().iter("Terminal")
+    }
+    assert members == {
+        "wheel_torques": [v.name for v in INPUTS],
+        "states": [v.name for v in STATES],
+    }
 
 
 def test_same_variables_as_the_fmi2_fmu(fmi3_fmu: Path, native_fmu: Path) -> None:
@@ -105,7 +108,14 @@ def test_same_variables_as_the_fmi2_fmu(fmi3_fmu: Path, native_fmu: Path) -> Non
     for vr, v in two.items():
         w = three[vr]
         assert (w.name, w.causality, w.variability, w.unit, w.start, w.min, w.max) == (
-            v.name, v.causality, v.variability, v.unit, v.start, v.min, v.max), v.name
+            v.name,
+            v.causality,
+            v.variability,
+            v.unit,
+            v.start,
+            v.min,
+            v.max,
+        ), v.name
         if v.derivative is not None:
             assert w.derivative.valueReference == v.derivative.valueReference
     assert three[TIME_VR].causality == "independent"
@@ -118,8 +128,12 @@ def test_same_variables_as_the_fmi2_fmu(fmi3_fmu: Path, native_fmu: Path) -> Non
 def test_binary_exports_fmi3_only(fmi3_unzipped: Path) -> None:
     """twip_fmi2.c is compiled in, its functions renamed and hidden: a host that looks for
     FMI 2.0 symbols finds none."""
-    nm = subprocess.run(["nm", "-D", "--defined-only", str(_library(fmi3_unzipped))],
-                        capture_output=True, text=True, check=True).stdout
+    nm = subprocess.run(
+        ["nm", "-D", "--defined-only", str(_library(fmi3_unzipped))],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     names = [line.split()[-1] for line in nm.splitlines() if line.strip()]
     assert names and all(n.startswith("fmi3") for n in names), names
     assert len(names) == 75
@@ -134,9 +148,13 @@ def test_compiles_from_sources_with_fmpy(fmi3_fmu: Path, tmp_path: Path) -> None
             if not item.filename.startswith("binaries/"):
                 dst.writestr(item, src.read(item.filename))
     fmpy = Path(sys.executable).with_name("fmpy")
-    done = subprocess.run([str(fmpy), "compile", "--all-warnings", "--warning-as-error",
-                           str(source_only)], capture_output=True, text=True, timeout=300,
-                          check=False)
+    done = subprocess.run(
+        [str(fmpy), "compile", "--all-warnings", "--warning-as-error", str(source_only)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     case = CASES["drive_and_turn"]
     compiled, prebuilt = run_cs(source_only, case), run_cs(fmi3_fmu, case)
@@ -148,9 +166,15 @@ def test_compiles_from_sources_with_fmpy(fmi3_fmu: Path, tmp_path: Path) -> None
 
 
 def run_cs(fmu: Path, case: Case, **options: object) -> np.ndarray:
-    return simulate_fmu(str(fmu), fmi_type="CoSimulation", start_values=dict(case.starts),
-                        stop_time=case.stop_time, output_interval=1e-3, input=case.fmpy_input(),
-                        **options)  # type: ignore[arg-type]
+    return simulate_fmu(
+        str(fmu),
+        fmi_type="CoSimulation",
+        start_values=dict(case.starts),
+        stop_time=case.stop_time,
+        output_interval=1e-3,
+        input=case.fmpy_input(),
+        **options,
+    )  # type: ignore[arg-type]
 
 
 @pytest.mark.parametrize("case", CASES.values(), ids=CASES)
@@ -165,8 +189,9 @@ def test_cs_equals_the_fmi2_fmu(fmi3_fmu: Path, native_fmu: Path, case: Case) ->
 def test_cs_tolerance_reaches_the_solver(fmi3_fmu: Path, native_fmu: Path) -> None:
     case = CASES["tilt"]
     three = run_cs(fmi3_fmu, case, relative_tolerance=1e-12)
-    np.testing.assert_array_equal(three["phi"], run_cs(native_fmu, case,
-                                                       relative_tolerance=1e-12)["phi"])
+    np.testing.assert_array_equal(
+        three["phi"], run_cs(native_fmu, case, relative_tolerance=1e-12)["phi"]
+    )
     assert not np.array_equal(three["phi"], run_cs(fmi3_fmu, case)["phi"])
     assert_agrees(three, PiecewiseReference(case), AGREEMENT)
 
@@ -193,10 +218,17 @@ def test_cs_early_return_at_the_fall(fmi3_fmu: Path, native_fmu: Path, event_mod
 
 @pytest.mark.parametrize("case", CASES.values(), ids=CASES)
 def test_me_cvode_agrees_with_the_reference(fmi3_fmu: Path, case: Case) -> None:
-    result = simulate_fmu(str(fmi3_fmu), fmi_type="ModelExchange", solver="CVode",
-                          relative_tolerance=CVODE_RTOL, start_values=dict(case.starts),
-                          stop_time=case.stop_time, output_interval=1e-3,
-                          input=case.fmpy_input(), record_events=False)
+    result = simulate_fmu(
+        str(fmi3_fmu),
+        fmi_type="ModelExchange",
+        solver="CVode",
+        relative_tolerance=CVODE_RTOL,
+        start_values=dict(case.starts),
+        stop_time=case.stop_time,
+        output_interval=1e-3,
+        input=case.fmpy_input(),
+        record_events=False,
+    )
     assert_agrees(result, PiecewiseReference(case), AGREEMENT)
 
 
@@ -234,15 +266,23 @@ def test_me_event_indicator_and_fall(fmi3_unzipped: Path) -> None:
 
 
 def _slave(unzipped: Path, log: list[str] | None = None, **options: bool) -> FMU3Slave:
-    fmu = FMU3Slave(guid=_token(unzipped), unzipDirectory=str(unzipped),
-                    modelIdentifier=MODEL_IDENTIFIER, instanceName="test")
+    fmu = FMU3Slave(
+        guid=_token(unzipped),
+        unzipDirectory=str(unzipped),
+        modelIdentifier=MODEL_IDENTIFIER,
+        instanceName="test",
+    )
     fmu.instantiate(logMessage=_collect(log), **options)
     return fmu
 
 
 def _model(unzipped: Path, log: list[str] | None = None) -> FMU3Model:
-    fmu = FMU3Model(guid=_token(unzipped), unzipDirectory=str(unzipped),
-                    modelIdentifier=MODEL_IDENTIFIER, instanceName="test")
+    fmu = FMU3Model(
+        guid=_token(unzipped),
+        unzipDirectory=str(unzipped),
+        modelIdentifier=MODEL_IDENTIFIER,
+        instanceName="test",
+    )
     fmu.instantiate(logMessage=_collect(log))
     return fmu
 
@@ -324,7 +364,7 @@ def _resealed(data: bytes, offset: int, replacement: bytes) -> bytes:
     """The state with bytes at offset (into the state, after the header) replaced and the
     checksum recomputed: a crafted state the checksum does not catch."""
     body = bytearray(data[HEADER_SIZE:])
-    body[offset:offset + len(replacement)] = replacement
+    body[offset : offset + len(replacement)] = replacement
     header = bytearray(data[:HEADER_SIZE])
     header[56:64] = _fnv1a(bytes(body)).to_bytes(8, sys.byteorder)
     return bytes(header + body)
@@ -344,11 +384,17 @@ def test_state_bad_bytes_are_refused(fmi3_unzipped: Path) -> None:
             "short": data[:-1],
             "x is nan": _resealed(data, 8 * N_TABLE, nan),
             "m_B is negative": _resealed(data, 8 * VR["m_B"], np.float64(-1.0).tobytes()),
-            "event mode flag": _resealed(data, len(data) - HEADER_SIZE - 8,
-                                         (7).to_bytes(4, sys.byteorder)),
+            "event mode flag": _resealed(
+                data, len(data) - HEADER_SIZE - 8, (7).to_bytes(4, sys.byteorder)
+            ),
         }
-        reasons = {"damaged": "checksum", "short": "wrong size", "x is nan": "x = nan",
-                   "m_B is negative": "m_B = -1.0", "event mode flag": "event mode flag = 7"}
+        reasons = {
+            "damaged": "checksum",
+            "short": "wrong size",
+            "x is nan": "x = nan",
+            "m_B is negative": "m_B = -1.0",
+            "event mode flag": "event mode flag = 7",
+        }
         for name, bad in crafted.items():
             log.clear()
             with pytest.raises(FMICallException):
@@ -368,10 +414,12 @@ def test_bad_value_is_an_error_with_the_fmi2_reason(fmi3_unzipped: Path) -> None
     fmu = _slave(fmi3_unzipped, log)
     try:
         _start(fmu)
-        for vr, value, reason in ((VR["tau_L"], math.nan, "tau_L = nan is not a finite number"),
-                                  (VR["m_B"], 2.0, "m_B can only be set before"),
-                                  (FALL_INDICATOR_VR, 0.0, "fall_indicator is a calculated"),
-                                  (TIME_VR, 1.0, "time is the independent variable")):
+        for vr, value, reason in (
+            (VR["tau_L"], math.nan, "tau_L = nan is not a finite number"),
+            (VR["m_B"], 2.0, "m_B can only be set before"),
+            (FALL_INDICATOR_VR, 0.0, "fall_indicator is a calculated"),
+            (TIME_VR, 1.0, "time is the independent variable"),
+        ):
             log.clear()
             with pytest.raises(FMICallException):
                 fmu.setFloat64([vr], [value])
@@ -379,8 +427,10 @@ def test_bad_value_is_an_error_with_the_fmi2_reason(fmi3_unzipped: Path) -> None
         log.clear()
         with pytest.raises(FMICallException):
             fmu.doStep(0.0, 1e-3)
-        assert any("doStep refused: an earlier call failed: setReal rejected: tau_L = nan" in m
-                   for m in log), log
+        assert any(
+            "doStep refused: an earlier call failed: setReal rejected: tau_L = nan" in m
+            for m in log
+        ), log
         fmu.reset()
         _start(fmu)
         fmu.doStep(0.0, 1e-3)
@@ -395,16 +445,20 @@ def test_bad_calls_are_refused(fmi3_unzipped: Path) -> None:
         with pytest.raises(FMICallException):
             fmu.getFloat64([VR["phi"]], nValues=2)
         assert any("nValues = 2, but nValueReferences = 1" in m for m in log), log
-        for call, reason in ((fmu.enterStepMode, "enterStepMode: Co-Simulation event mode"),
-                             (lambda: fmu.getInt32([VR["phi"]]), "this FMU has no Int32")):
+        for call, reason in (
+            (fmu.enterStepMode, "enterStepMode: Co-Simulation event mode"),
+            (lambda: fmu.getInt32([VR["phi"]]), "this FMU has no Int32"),
+        ):
             log.clear()
             with pytest.raises(FMICallException):
                 call()
             assert any(reason in m for m in log), log
         _start(fmu)
-        for t, h, reason in ((0.5, 1e-3, "but the last step ended at 0.0"),
-                             (0.0, -1.0, "communicationStepSize = -1.0"),
-                             (0.0, math.inf, "communicationStepSize = inf")):
+        for t, h, reason in (
+            (0.5, 1e-3, "but the last step ended at 0.0"),
+            (0.0, -1.0, "communicationStepSize = -1.0"),
+            (0.0, math.inf, "communicationStepSize = inf"),
+        ):
             log.clear()
             with pytest.raises(FMICallException, match="status 2"):  # discard, as FMI 2.0's
                 fmu.doStep(t, h)
@@ -414,8 +468,12 @@ def test_bad_calls_are_refused(fmi3_unzipped: Path) -> None:
         fmu.doStep(0.0, 1e-3)
     finally:
         fmu.freeInstance()
-    bad = FMU3Slave(guid="{not-this-one}", unzipDirectory=str(fmi3_unzipped),
-                    modelIdentifier=MODEL_IDENTIFIER, instanceName="bad")
+    bad = FMU3Slave(
+        guid="{not-this-one}",
+        unzipDirectory=str(fmi3_unzipped),
+        modelIdentifier=MODEL_IDENTIFIER,
+        instanceName="bad",
+    )
     with pytest.raises(Exception, match="instantiate"):
         bad.instantiate()
 
@@ -426,8 +484,25 @@ def test_bad_calls_are_refused(fmi3_unzipped: Path) -> None:
 def _host(tmp_path: Path, sanitize: bool = False) -> Path:
     exe = tmp_path / ("host_fmi3_asan" if sanitize else "host_fmi3")
     flags = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g"] if sanitize else []
-    subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-Wpedantic", "-Werror", *flags,
-                    "-I", str(C_DIR), "-o", str(exe), str(HOST), "-ldl"], check=True)
+    subprocess.run(
+        [
+            "gcc",
+            "-std=c99",
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Wpedantic",
+            "-Werror",
+            *flags,
+            "-I",
+            str(C_DIR),
+            "-o",
+            str(exe),
+            str(HOST),
+            "-ldl",
+        ],
+        check=True,
+    )
     return exe
 
 
@@ -443,12 +518,23 @@ def _final(stdout: str) -> dict[str, float]:
 
 
 @pytest.mark.parametrize("mode", ["cs", "cs-early"])
-def test_c_host_computes_what_fmpy_does(fmi3_unzipped: Path, native_fmu: Path, tmp_path: Path,
-                                        mode: str) -> None:
+def test_c_host_computes_what_fmpy_does(
+    fmi3_unzipped: Path, native_fmu: Path, tmp_path: Path, mode: str
+) -> None:
     done = subprocess.run(
-        _host_command(_host(tmp_path), _library(fmi3_unzipped), _token(fmi3_unzipped), mode,
-                      f"{VR['phi']}=0.0001"),
-        capture_output=True, text=True, timeout=60, check=True, env={})
+        _host_command(
+            _host(tmp_path),
+            _library(fmi3_unzipped),
+            _token(fmi3_unzipped),
+            mode,
+            f"{VR['phi']}=0.0001",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+        env={},
+    )
     assert "state ok" in done.stdout
     assert f"events {int(mode == 'cs-early')}" in done.stdout
     fmpy = run_cs(native_fmu, Case("tilt", 2.5, {"phi": 1e-4}))
@@ -460,24 +546,46 @@ def test_c_host_computes_what_fmpy_does(fmi3_unzipped: Path, native_fmu: Path, t
 def test_c_host_model_exchange_is_fmpys_euler(fmi3_unzipped: Path, tmp_path: Path) -> None:
     """Explicit Euler at 1 ms in the C host and in fmpy (its Euler solver) through the fall."""
     done = subprocess.run(
-        _host_command(_host(tmp_path), _library(fmi3_unzipped), _token(fmi3_unzipped), "me",
-                      f"{VR['phi']}=0.0001"),
-        capture_output=True, text=True, timeout=60, check=True, env={})
+        _host_command(
+            _host(tmp_path),
+            _library(fmi3_unzipped),
+            _token(fmi3_unzipped),
+            "me",
+            f"{VR['phi']}=0.0001",
+        ),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+        env={},
+    )
     assert "events 1" in done.stdout
     final = _final(done.stdout)
     assert final["phi"] == math.pi / 2
-    fmpy = simulate_fmu(str(fmi3_unzipped), fmi_type="ModelExchange", solver="Euler",
-                        step_size=1e-3, output_interval=1e-3, stop_time=2.5,
-                        start_values={"phi": 1e-4})
+    fmpy = simulate_fmu(
+        str(fmi3_unzipped),
+        fmi_type="ModelExchange",
+        solver="Euler",
+        step_size=1e-3,
+        output_interval=1e-3,
+        stop_time=2.5,
+        start_values={"phi": 1e-4},
+    )
     for name in REAL_OUTPUTS:
         assert final[name] == pytest.approx(fmpy[name][-1], rel=1e-12, abs=1e-12), name
 
 
 #: Start values whose first step fails on an overflow: the diagnosis runs under the checkers.
-OVERFLOWING = {"m_B=1e200": f"{VR['m_B']}=1e200,{VR['phi']}=0.1",
-               "phi_dot=1e308": f"{VR['phi_dot']}=1e308"}
-HOST_RUNS = [("cs", f"{VR['phi']}=0.0001"), ("cs-early", f"{VR['phi']}=0.0001"),
-             ("me", f"{VR['phi']}=0.0001"), *(("cs", s) for s in OVERFLOWING.values())]
+OVERFLOWING = {
+    "m_B=1e200": f"{VR['m_B']}=1e200,{VR['phi']}=0.1",
+    "phi_dot=1e308": f"{VR['phi_dot']}=1e308",
+}
+HOST_RUNS = [
+    ("cs", f"{VR['phi']}=0.0001"),
+    ("cs-early", f"{VR['phi']}=0.0001"),
+    ("me", f"{VR['phi']}=0.0001"),
+    *(("cs", s) for s in OVERFLOWING.values()),
+]
 HOST_IDS = ["cs", "cs-early", "me", *OVERFLOWING]
 
 
@@ -497,10 +605,17 @@ def test_valgrind_host(fmi3_unzipped: Path, tmp_path: Path, mode: str, starts: s
     valgrind = shutil.which("valgrind")
     if valgrind is None:
         pytest.fail("valgrind is not installed: make test installs it")
-    host = _host_command(_host(tmp_path), _library(fmi3_unzipped), _token(fmi3_unzipped), mode,
-                         starts)
-    command = [valgrind, "--error-exitcode=9", "--leak-check=full",
-               "--errors-for-leak-kinds=definite,indirect", "--quiet", *host]
+    host = _host_command(
+        _host(tmp_path), _library(fmi3_unzipped), _token(fmi3_unzipped), mode, starts
+    )
+    command = [
+        valgrind,
+        "--error-exitcode=9",
+        "--leak-check=full",
+        "--errors-for-leak-kinds=definite,indirect",
+        "--quiet",
+        *host,
+    ]
     done = subprocess.run(command, capture_output=True, text=True, timeout=300, check=False)
     _check_host_run(done, starts)
     assert "==" not in done.stderr, done.stderr
@@ -508,9 +623,18 @@ def test_valgrind_host(fmi3_unzipped: Path, tmp_path: Path, mode: str, starts: s
 
 def _sanitized_fmu(fmu: Path, tmp_path: Path) -> tuple[Path, Path]:
     unzipped = Path(extract(str(fmu), str(tmp_path / "fmu")))
-    compile_binary(unzipped / "sources", _library(unzipped), LINUX64_FMI3, extra_flags=(
-        "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer",
-        "-g"), files=C_FILES)
+    compile_binary(
+        unzipped / "sources",
+        _library(unzipped),
+        LINUX64_FMI3,
+        extra_flags=(
+            "-fsanitize=address,undefined",
+            "-fno-sanitize-recover=all",
+            "-fno-omit-frame-pointer",
+            "-g",
+        ),
+        files=C_FILES,
+    )
     sanitized = tmp_path / "sanitized.fmu"
     shutil.make_archive(str(sanitized.with_suffix("")), "zip", unzipped)
     sanitized.with_suffix(".zip").replace(sanitized)
@@ -522,26 +646,53 @@ def test_sanitizers(fmi3_fmu: Path, tmp_path: Path) -> None:
     """ASan + UBSan: the C host (built with them) on every run above, then this module's API
     tests in a child pytest with the runtime preloaded."""
     sanitized, unzipped = _sanitized_fmu(fmi3_fmu, tmp_path)
-    env = {"ASAN_OPTIONS": "detect_leaks=1:exitcode=86",
-           "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1:exitcode=87"}
+    env = {
+        "ASAN_OPTIONS": "detect_leaks=1:exitcode=86",
+        "UBSAN_OPTIONS": "print_stacktrace=1:halt_on_error=1:exitcode=87",
+    }
     host = _host(tmp_path, sanitize=True)
     for mode, starts in HOST_RUNS:
-        done = subprocess.run(_host_command(host, _library(unzipped), _token(unzipped), mode,
-                                            starts),
-                              capture_output=True, text=True, timeout=120, env=env, check=False)
+        done = subprocess.run(
+            _host_command(host, _library(unzipped), _token(unzipped), mode, starts),
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env=env,
+            check=False,
+        )
         assert "Sanitizer" not in done.stderr and "runtime error" not in done.stderr, done.stderr
         _check_host_run(done, starts)
-    libasan = subprocess.run(["gcc", "-print-file-name=libasan.so"], capture_output=True,
-                             text=True, check=True).stdout.strip()
-    env = dict(os.environ, TWIP_FMI3_FMU=str(sanitized), LD_PRELOAD=libasan,
-               # Python itself is not built for leak checking; valgrind checks leaks instead.
-               ASAN_OPTIONS="detect_leaks=0:abort_on_error=0:exitcode=86",
-               UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:exitcode=87")
+    libasan = subprocess.run(
+        ["gcc", "-print-file-name=libasan.so"], capture_output=True, text=True, check=True
+    ).stdout.strip()
+    env = dict(
+        os.environ,
+        TWIP_FMI3_FMU=str(sanitized),
+        LD_PRELOAD=libasan,
+        # Python itself is not built for leak checking; valgrind checks leaks instead.
+        ASAN_OPTIONS="detect_leaks=0:abort_on_error=0:exitcode=86",
+        UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:exitcode=87",
+    )
     done = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", __file__,
-         "-k", "(test_cs_ or test_me_ or test_state_ or test_bad_) and not fmi2"],
-        capture_output=True, text=True, env=env, timeout=600, check=False,
-        cwd=Path(__file__).resolve().parents[1])
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "-q",
+            "-x",
+            "-p",
+            "no:cacheprovider",
+            __file__,
+            "-k",
+            "(test_cs_ or test_me_ or test_state_ or test_bad_) and not fmi2",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+        check=False,
+        cwd=Path(__file__).resolve().parents[1],
+    )
     output = done.stdout + done.stderr
     assert "AddressSanitizer" not in output and "runtime error" not in output, output[-5000:]
     assert done.returncode == 0, output[-5000:]

@@ -23,14 +23,21 @@ DPI = 110
 
 def _scenario(tmp_path: Path, plot: str, inputs: str = "") -> Path:
     path = tmp_path / "s.toml"
-    path.write_text(f'title = "t"\nstop_time = 0.3\nstep = 0.01\n[start]\nphi = 0.01\n'
-                    f"{inputs}\n{plot}", encoding="utf-8")
+    path.write_text(
+        f'title = "t"\nstop_time = 0.3\nstep = 0.01\n[start]\nphi = 0.01\n{inputs}\n{plot}',
+        encoding="utf-8",
+    )
     return path
 
 
 def test_a_panel_takes_a_right_axis_and_a_variable_x_axis(tmp_path: Path) -> None:
-    s = load_scenario(_scenario(tmp_path, '[[plot]]\nvariables = ["phi"]\nright = ["x", "X"]\n'
-                                          '[[plot]]\nvariables = ["phi_dot"]\nx = "phi"\n'))
+    s = load_scenario(
+        _scenario(
+            tmp_path,
+            '[[plot]]\nvariables = ["phi"]\nright = ["x", "X"]\n'
+            '[[plot]]\nvariables = ["phi_dot"]\nx = "phi"\n',
+        )
+    )
     over_time, phase = s.plots
     assert (over_time.x, over_time.unit, over_time.right_unit) == ("time", "rad", "m")
     assert phase.x == "phi" and phase.right == ()
@@ -70,10 +77,11 @@ def _png_height(path: Path) -> int:
     return int.from_bytes(data[20:24], "big")
 
 
-def test_the_figure_adds_the_path_only_when_the_robot_moves(fmu_path: Path,
-                                                            tmp_path: Path) -> None:
-    plots = ('[[plot]]\nvariables = ["phi"]\nright = ["x"]\n'
-             '[[plot]]\nvariables = ["phi_dot"]\nx = "phi"\n')
+def test_the_figure_adds_the_path_only_when_the_robot_moves(fmu_path: Path, tmp_path: Path) -> None:
+    plots = (
+        '[[plot]]\nvariables = ["phi"]\nright = ["x"]\n'
+        '[[plot]]\nvariables = ["phi_dot"]\nx = "phi"\n'
+    )
     moving = load_scenario(_scenario(tmp_path, plots))
     r = run_scenario(moving, fmu_path, tmp_path / "moving")
     assert moves_on_ground(r.result)
@@ -83,8 +91,10 @@ def test_the_figure_adds_the_path_only_when_the_robot_moves(fmu_path: Path,
     still = tmp_path / "still"
     still.mkdir()
     path = still / "rest.toml"
-    path.write_text('title = "at rest"\nstop_time = 0.1\nstep = 0.01\n'
-                    '[[plot]]\nvariables = ["phi"]\n', encoding="utf-8")
+    path.write_text(
+        'title = "at rest"\nstop_time = 0.1\nstep = 0.01\n[[plot]]\nvariables = ["phi"]\n',
+        encoding="utf-8",
+    )
     r = run_scenario(load_scenario(path), fmu_path, still)
     assert not moves_on_ground(r.result)
     assert _png_height(r.png) == pytest.approx((TITLE_HEIGHT + PANEL_HEIGHT) * DPI, abs=2)
@@ -115,8 +125,10 @@ def test_wilson_interval() -> None:
     # Symmetric about 1/2 at half, and narrower with more runs.
     low, high = Bin(0.0, 1.0, 0.5, 50, 100).interval(z)
     assert low + high == pytest.approx(1.0)
-    assert high - low < Bin(0.0, 1.0, 0.5, 5, 10).interval(z)[1] - \
-        Bin(0.0, 1.0, 0.5, 5, 10).interval(z)[0]
+    assert (
+        high - low
+        < Bin(0.0, 1.0, 0.5, 5, 10).interval(z)[1] - Bin(0.0, 1.0, 0.5, 5, 10).interval(z)[0]
+    )
 
 
 def _fake_result(spec: str, failed: int = 5) -> SweepResult:
@@ -126,8 +138,11 @@ def _fake_result(spec: str, failed: int = 5) -> SweepResult:
     for run, case in enumerate(sweep.cases()):
         values = dict(case.values)
         recovered = float(values["phi"] < 0.5)
-        metrics = {"recovered": recovered, "fallen": 1.0 - recovered,
-                   "settling_time": 2.0 + values["phi"] if recovered else math.nan}
+        metrics = {
+            "recovered": recovered,
+            "fallen": 1.0 - recovered,
+            "settling_time": 2.0 + values["phi"] if recovered else math.nan,
+        }
         metrics = {m: metrics.get(m, 1.0) for m in sweep.metrics}
         if run == failed:
             rows.append(RunRow(run, values, {}, "error", "the FMU refused"))

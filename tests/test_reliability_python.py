@@ -55,9 +55,14 @@ def _child() -> None:
             out.flush()
             continue
         h = objects[request["id"]]
-        args = [objects[a["handle"]] if isinstance(a, dict) and "handle" in a
-                else base64.b64decode(a["bytes"]) if isinstance(a, dict) else a
-                for a in request["args"]]
+        args = [
+            objects[a["handle"]]
+            if isinstance(a, dict) and "handle" in a
+            else base64.b64decode(a["bytes"])
+            if isinstance(a, dict)
+            else a
+            for a in request["args"]
+        ]
         seen = len(h.messages)
         result: Any = None
         try:
@@ -76,8 +81,7 @@ def _child() -> None:
             result = list(value)
         if request["method"] == "freeInstance":
             del objects[request["id"]]
-        out.write(json.dumps({"status": status, "result": result,
-                              "log": h.messages[seen:]}) + "\n")
+        out.write(json.dumps({"status": status, "result": result, "log": h.messages[seen:]}) + "\n")
         out.flush()
 
 
@@ -88,8 +92,9 @@ class Remote:
     """A child process hosting FMU instances; every call is limited to ``CALL_LIMIT`` seconds."""
 
     def __init__(self) -> None:
-        self.proc = subprocess.Popen([sys.executable, __file__], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, __file__], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+        )
 
     def _ask(self, request: dict[str, Any]) -> dict[str, Any]:
         assert self.proc.stdin is not None and self.proc.stdout is not None
@@ -119,8 +124,9 @@ class Instance:
         self.log: list[tuple[int, str]] = []
 
     def call(self, method: str, *args: Any) -> tuple[int, Any]:
-        answer = self.remote._ask({"op": "call", "id": self.id, "method": method,
-                                   "args": list(args)})
+        answer = self.remote._ask(
+            {"op": "call", "id": self.id, "method": method, "args": list(args)}
+        )
         self.log += [tuple(m) for m in answer["log"]]  # type: ignore[misc]
         return answer["status"], answer["result"]
 
@@ -159,14 +165,17 @@ def _all_finite(values: list[float]) -> bool:
 # -- hangs: huge but finite values, tiny tolerances ------------------------------------------------
 
 
-@pytest.mark.parametrize(("values", "culprit"), [
-    ({"m_B": 1e200, "phi": 0.1}, "m_B"),
-    ({"d": 1e200, "phi": 0.1}, "d"),
-    ({"psi_dot": 1e150, "phi": 0.1}, "psi_dot"),
-    ({"phi_dot": 1e308}, "phi_dot"),
-    ({"tau_L": 1e308, "phi": 0.1}, "tau_L"),
-    ({"R": 1e-300, "tau_L": 1.0}, "R"),
-])
+@pytest.mark.parametrize(
+    ("values", "culprit"),
+    [
+        ({"m_B": 1e200, "phi": 0.1}, "m_B"),
+        ({"d": 1e200, "phi": 0.1}, "d"),
+        ({"psi_dot": 1e150, "phi": 0.1}, "psi_dot"),
+        ({"phi_dot": 1e308}, "phi_dot"),
+        ({"tau_L": 1e308, "phi": 0.1}, "tau_L"),
+        ({"R": 1e-300, "tau_L": 1.0}, "R"),
+    ],
+)
 def test_overflowing_values_fail_the_step_naming_the_variable(
     remote: Remote, unzipped: Path, values: dict[str, float], culprit: str
 ) -> None:
@@ -196,9 +205,7 @@ def test_a_tiny_tolerance_is_raised_to_the_minimum(
     fmu.call("freeInstance")
 
 
-def test_a_hopeless_step_size_fails_quickly_naming_the_step(
-    remote: Remote, unzipped: Path
-) -> None:
+def test_a_hopeless_step_size_fails_quickly_naming_the_step(remote: Remote, unzipped: Path) -> None:
     # Legal values, but a yaw of 1e10 rad/s with a forward speed needs ~1e11 steps for 1 s.
     fmu = _fresh(remote, unzipped)
     fmu.start(psi_dot=1e10, x_dot=1.0)
@@ -306,11 +313,14 @@ def test_controller_state_round_trips_in_step_mode(
     # A plant's state and crafted bytes are refused, naming why; the outputs stay.
     plant, plant_state = _plant_state(remote, unzipped)
     before = b.real(COMMANDS)
-    for data, reason in ((json.dumps(plant_state).encode(), "format"),
-                         (b'{"_phase": 99}', "format"), (b'{"do_step": null}', "format"),
-                         (b"\xff\xfe", "does not decode"), (blob["bytes"][:10].encode(),
-                                                            "does not decode"),
-                         (_deep(100_000).encode(), "does not decode")):
+    for data, reason in (
+        (json.dumps(plant_state).encode(), "format"),
+        (b'{"_phase": 99}', "format"),
+        (b'{"do_step": null}', "format"),
+        (b"\xff\xfe", "does not decode"),
+        (blob["bytes"][:10].encode(), "does not decode"),
+        (_deep(100_000).encode(), "does not decode"),
+    ):
         _restore_bytes(b, data)
         assert reason in b.errors()[-1], (data[:40], b.errors()[-1])
         assert b.real(COMMANDS) == before
@@ -346,12 +356,25 @@ def test_last_successful_time_after_a_failed_step(remote: Remote, unzipped: Path
 
 # -- property tests: crafted states field by field, huge values, tiny tolerances ---------------
 
-huge = st.one_of(st.floats(1e100, 1.7e308), st.floats(-1.7e308, -1e100),
-                 st.floats(5e-324, 1e-100))
+huge = st.one_of(st.floats(1e100, 1.7e308), st.floats(-1.7e308, -1e100), st.floats(5e-324, 1e-100))
 junk = st.one_of(huge, st.sampled_from([math.nan, math.inf, "1.0", None, True, [], {}, -1, 7]))
 FIELDS = ["phase", "failure", "time", "tolerance", "y", "rhs_inputs", "values"]
-SOLVER_FIELDS = ["rtol", "atol", "h_max", "h", "t", "y", "steps", "rejected", "event_time",
-                 "err_prev", "just_rejected", "current_key", "k", "segment"]
+SOLVER_FIELDS = [
+    "rtol",
+    "atol",
+    "h_max",
+    "h",
+    "t",
+    "y",
+    "steps",
+    "rejected",
+    "event_time",
+    "err_prev",
+    "just_rejected",
+    "current_key",
+    "k",
+    "segment",
+]
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
@@ -379,9 +402,13 @@ def test_any_field_of_a_plant_state_with_junk_is_refused_or_harmless(
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck))
-@given(name=st.sampled_from([v.name for v in VARIABLES if v.type == "Real"
-                             and v.initial != "calculated"]),
-       value=huge, tolerance=st.one_of(st.none(), st.floats(5e-324, 1e-10)))
+@given(
+    name=st.sampled_from(
+        [v.name for v in VARIABLES if v.type == "Real" and v.initial != "calculated"]
+    ),
+    value=huge,
+    tolerance=st.one_of(st.none(), st.floats(5e-324, 1e-10)),
+)
 def test_huge_values_and_tiny_tolerances_never_hang_or_give_nan(
     remote: Remote, unzipped: Path, name: str, value: float, tolerance: float | None
 ) -> None:
@@ -397,8 +424,11 @@ def test_huge_values_and_tiny_tolerances_never_hang_or_give_nan(
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
-@given(gains=st.lists(st.one_of(huge, st.floats(-1e3, 1e3)), min_size=6, max_size=6),
-       phi=st.floats(-1.5, 1.5), rate=st.floats(-1e3, 1e3))
+@given(
+    gains=st.lists(st.one_of(huge, st.floats(-1e3, 1e3)), min_size=6, max_size=6),
+    phi=st.floats(-1.5, 1.5),
+    rate=st.floats(-1e3, 1e3),
+)
 def test_controller_outputs_are_finite_or_the_step_fails(
     remote: Remote, controller_unzipped: Path, gains: list[float], phi: float, rate: float
 ) -> None:

@@ -60,14 +60,20 @@ def test_the_paper_test_is_its_tilt_at_rest_with_no_torque_and_table1() -> None:
     assert paper_test((), TABLE1.replace(m_B=1.0), {}, zero_torque=False).note is None
 
 
-@pytest.mark.parametrize("p, state, zero_torque, named", [
-    (TABLE1, {"phi": 0.05}, True, "phi0 = +0.05 rad"),
-    (TABLE1.replace(m_B=20.0), AT_REST, True, "a robot other than Table 1 (m_B)"),
-    (TABLE1, {**AT_REST, "x_dot": 0.1}, True, "x_dot = 0.1"),
-    (TABLE1, AT_REST, False, "torque inputs"),
-])
+@pytest.mark.parametrize(
+    "p, state, zero_torque, named",
+    [
+        (TABLE1, {"phi": 0.05}, True, "phi0 = +0.05 rad"),
+        (TABLE1.replace(m_B=20.0), AT_REST, True, "a robot other than Table 1 (m_B)"),
+        (TABLE1, {**AT_REST, "x_dot": 0.1}, True, "x_dot = 0.1"),
+        (TABLE1, AT_REST, False, "torque inputs"),
+    ],
+)
 def test_another_test_is_not_compared_and_the_note_says_why(
-    p: Parameters, state: dict[str, float], zero_torque: bool, named: str,
+    p: Parameters,
+    state: dict[str, float],
+    zero_torque: bool,
+    named: str,
 ) -> None:
     test = paper_test(("Kane",), p, state, zero_torque)
     assert test.reported == ()
@@ -95,8 +101,11 @@ def test_a_copy_of_a_shipped_scenario_with_another_tilt_loads(tmp_path: Path) ->
 
 
 def test_no_shipped_file_sets_a_name_so_a_copy_takes_its_own(tmp_path: Path) -> None:
-    shipped = [*SCENARIO_DIR.glob("*.toml"), *CLOSED_LOOP_DIR.glob("*.toml"),
-               *(SCENARIO_DIR / "sweeps").glob("*.toml")]
+    shipped = [
+        *SCENARIO_DIR.glob("*.toml"),
+        *CLOSED_LOOP_DIR.glob("*.toml"),
+        *(SCENARIO_DIR / "sweeps").glob("*.toml"),
+    ]
     assert len(shipped) >= 12
     for path in shipped:
         assert "\nname = " not in "\n" + path.read_text(), path
@@ -108,10 +117,13 @@ def test_no_shipped_file_sets_a_name_so_a_copy_takes_its_own(tmp_path: Path) -> 
     assert load_closed_loop(closed / "my_recovery.toml").name == "my_recovery"
 
 
-@pytest.mark.parametrize("loader, error", [(load_scenario, ScenarioError),
-                                           (load_closed_loop, ClosedLoopScenarioError)])
+@pytest.mark.parametrize(
+    "loader, error", [(load_scenario, ScenarioError), (load_closed_loop, ClosedLoopScenarioError)]
+)
 def test_a_copy_without_its_parameter_file_names_the_key_and_the_path(
-    tmp_path: Path, loader: Callable[[Path], object], error: type[Exception],
+    tmp_path: Path,
+    loader: Callable[[Path], object],
+    error: type[Exception],
 ) -> None:
     source = TILT if loader is load_scenario else CLOSED_LOOP_DIR / "balance_recovery.toml"
     copy = tmp_path / "elsewhere" / "copy.toml"
@@ -138,11 +150,14 @@ def test_a_copied_sweep_spec_names_its_scenario_key_and_the_resolved_path(tmp_pa
     assert load_sweep(spec).name == "my_sweep"
 
 
-@pytest.mark.parametrize("title, message", [
-    ("phi0 = {tilt}", "unknown field(s) ['tilt']"),
-    ("phi0 = {phi", "a literal brace is written"),
-    ("phi0 = {phi:q}", "cannot format it"),
-])
+@pytest.mark.parametrize(
+    "title, message",
+    [
+        ("phi0 = {tilt}", "unknown field(s) ['tilt']"),
+        ("phi0 = {phi", "a literal brace is written"),
+        ("phi0 = {phi:q}", "cannot format it"),
+    ],
+)
 def test_a_bad_title_field_is_rejected(tmp_path: Path, title: str, message: str) -> None:
     path = tmp_path / "s.toml"
     path.write_text(f'title = "{title}"\nstop_time = 1.0\nstep = 0.01\n')
@@ -156,11 +171,13 @@ def test_a_bad_title_field_is_rejected(tmp_path: Path, title: str, message: str)
 
 
 def test_a_copy_with_another_tilt_runs_under_its_own_name_without_the_paper(
-    fmu_path: Path, tmp_path: Path,
+    fmu_path: Path,
+    tmp_path: Path,
 ) -> None:
     out = tmp_path / "out"
-    r = run_scenario(load_scenario(copy_tilt(tmp_path, "my_tilt", phi="0.05")), fmu=fmu_path,
-                     out_dir=out)
+    r = run_scenario(
+        load_scenario(copy_tilt(tmp_path, "my_tilt", phi="0.05")), fmu=fmu_path, out_dir=out
+    )
     assert sorted(p.name for p in out.iterdir()) == ["my_tilt.csv", "my_tilt.json", "my_tilt.png"]
     assert r.paper == () and r.fall is not None  # it falls, and nothing is claimed about it
     lines = r.summary().splitlines()
@@ -171,7 +188,8 @@ def test_a_copy_with_another_tilt_runs_under_its_own_name_without_the_paper(
 
 
 def test_params_that_change_the_robot_skip_the_paper_and_show_in_title_and_record(
-    fmu_path: Path, tmp_path: Path,
+    fmu_path: Path,
+    tmp_path: Path,
 ) -> None:
     ssv = tmp_path / "heavier.ssv"
     write_ssv(ssv, {"m_B": 20.0})
@@ -186,8 +204,12 @@ def test_params_that_change_the_robot_skip_the_paper_and_show_in_title_and_recor
     assert r.json is not None
     record = json.loads(r.json.read_text())
     assert record["title"] == r.scenario.title
-    assert record["values"]["m_B"] == {"value": 20.0, "unit": "kg", "source": "--params",
-                                       "fmu_default": 15.0}
+    assert record["values"]["m_B"] == {
+        "value": 20.0,
+        "unit": "kg",
+        "source": "--params",
+        "fmu_default": 15.0,
+    }
     assert record["values"]["phi"]["source"] == "[start]"
     assert record["values"]["d"]["source"] == "parameters"
     assert record["start_values"] == {k: float(v) for k, v in r.starts.items()}
@@ -202,8 +224,11 @@ def test_params_that_change_the_robot_skip_the_paper_and_show_in_title_and_recor
 def test_params_that_change_the_tilt_change_the_title(fmu_path: Path, tmp_path: Path) -> None:
     params = ParameterFile(tmp_path / "tilt.ssv", {"phi": 0.02})
     r = run_scenario(load_scenario(TILT), fmu=fmu_path, out_dir=tmp_path / "out", params=params)
-    assert r.scenario.title.startswith("Tilt test: phi0 = +0.02 rad") and "1e-4" not in \
-        r.scenario.title and "--params" not in r.scenario.title  # shown in the title already
+    assert (
+        r.scenario.title.startswith("Tilt test: phi0 = +0.02 rad")
+        and "1e-4" not in r.scenario.title
+        and "--params" not in r.scenario.title
+    )  # shown in the title already
     assert r.paper == () and "phi0 = +0.02 rad" in r.summary()
 
 
@@ -213,8 +238,7 @@ def test_a_name_that_is_not_the_stem_is_shown(fmu_path: Path, tmp_path: Path) ->
     scenario = dataclasses.replace(load_scenario(path), stop_time=0.1)
     r = run_scenario(scenario, fmu=fmu_path, out_dir=tmp_path / "out")
     assert r.csv.name == "positive_tilt.csv"
-    assert "name = 'positive_tilt' in my_copy.toml: the outputs are positive_tilt.*" in \
-        r.summary()
+    assert "name = 'positive_tilt' in my_copy.toml: the outputs are positive_tilt.*" in r.summary()
 
 
 def test_warnings_of_parameter_files_reach_the_summary(fmu_path: Path, tmp_path: Path) -> None:
@@ -224,35 +248,51 @@ def test_warnings_of_parameter_files_reach_the_summary(fmu_path: Path, tmp_path:
     scenario = dataclasses.replace(load_scenario(copy), stop_time=0.1)
     given = tmp_path / "input.ssv"
     write_ssv(given, {"tau_L": 1.0})
-    r = run_scenario(scenario, fmu=fmu_path, out_dir=tmp_path / "out",
-                     params=read_parameter_file(given))
+    r = run_scenario(
+        scenario, fmu=fmu_path, out_dir=tmp_path / "out", params=read_parameter_file(given)
+    )
     lines = r.summary().splitlines()
-    assert f"  warning: {ssv.resolve()}: parameter 'm_B': value 15.0 has no unit; read as " \
-           "15.0 kg (m_B's unit). Add unit=\"kg\" to say so, or give the unit it is in (g)" \
-           in lines
-    assert any(line.startswith(f"  warning: {given}: parameter 'tau_L': tau_L is an input")
-               for line in lines)
+    assert (
+        f"  warning: {ssv.resolve()}: parameter 'm_B': value 15.0 has no unit; read as "
+        '15.0 kg (m_B\'s unit). Add unit="kg" to say so, or give the unit it is in (g)' in lines
+    )
+    assert any(
+        line.startswith(f"  warning: {given}: parameter 'tau_L': tau_L is an input")
+        for line in lines
+    )
     assert np.all(r.result["tau_L"] == 0.0)  # the scenario's [inputs], as the warning says
 
 
 def test_a_paper_model_with_table1_numbers_is_skipped_for_another_robot(
-    fmu_path: Path, tmp_path: Path,
+    fmu_path: Path,
+    tmp_path: Path,
 ) -> None:
-    scenario = dataclasses.replace(load_scenario(SCENARIO_DIR / "kane_vs_lagrange.toml"),
-                                   stop_time=0.2, hypotheses=(),
-                                   compare=("paper_autonomous", "lagrange"))
+    scenario = dataclasses.replace(
+        load_scenario(SCENARIO_DIR / "kane_vs_lagrange.toml"),
+        stop_time=0.2,
+        hypotheses=(),
+        compare=("paper_autonomous", "lagrange"),
+    )
     r = run_scenario(scenario, fmu=fmu_path, out_dir=tmp_path / "out", params={"d": 0.3})
     assert [c.name for c in r.comparisons] == ["lagrange"]
     assert "compare: paper_autonomous not run" in r.summary() and "(d)" in r.summary()
 
 
 def test_a_closed_loop_run_records_what_it_used(
-    fmu_path: Path, controller_fmu: Path, tmp_path: Path,
+    fmu_path: Path,
+    controller_fmu: Path,
+    tmp_path: Path,
 ) -> None:
-    scenario = dataclasses.replace(load_closed_loop(CLOSED_LOOP_DIR / "balance_recovery.toml"),
-                                   stop_time=0.5)
-    r = run_closed_loop(scenario, plant=fmu_path, controller=controller_fmu,
-                        out_dir=tmp_path / "out", params={"phi": 0.05, "m_B": 18.0})
+    scenario = dataclasses.replace(
+        load_closed_loop(CLOSED_LOOP_DIR / "balance_recovery.toml"), stop_time=0.5
+    )
+    r = run_closed_loop(
+        scenario,
+        plant=fmu_path,
+        controller=controller_fmu,
+        out_dir=tmp_path / "out",
+        params={"phi": 0.05, "m_B": 18.0},
+    )
     assert r.scenario.title.startswith("Balance recovery: phi0 = 0.05 rad")
     assert r.scenario.title.endswith("(--params: m_B = 18 kg)")
     assert float(r.result["phi"][0]) == 0.05
@@ -262,9 +302,16 @@ def test_a_closed_loop_run_records_what_it_used(
     record = json.loads(r.json.read_text())
     assert record["values"]["m_B"]["source"] == "--params"
     assert record["controller"]["gains"] == pytest.approx(r.design.gains)
-    assert record["fmus"]["controller"]["sha256"] == \
-        hashlib.sha256(controller_fmu.read_bytes()).hexdigest()
+    assert (
+        record["fmus"]["controller"]["sha256"]
+        == hashlib.sha256(controller_fmu.read_bytes()).hexdigest()
+    )
     with pytest.raises(ClosedLoopScenarioError, match="'tau_L' is not a parameter or state"):
-        run_closed_loop(scenario, plant=fmu_path, controller=controller_fmu,
-                        out_dir=tmp_path / "refused", params={"tau_L": 1.0})
+        run_closed_loop(
+            scenario,
+            plant=fmu_path,
+            controller=controller_fmu,
+            out_dir=tmp_path / "refused",
+            params={"tau_L": 1.0},
+        )
     assert not (tmp_path / "refused").exists()

@@ -40,8 +40,7 @@ TABLE1_SSV = SCENARIO_DIR / "params" / "table1.ssv"
 def shipped(fmu_path: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, ScenarioResult]:
     out = tmp_path_factory.mktemp("out")
     return {
-        f.stem: run_scenario(load_scenario(f), fmu=fmu_path, out_dir=out)
-        for f in scenario_files()
+        f.stem: run_scenario(load_scenario(f), fmu=fmu_path, out_dir=out) for f in scenario_files()
     }
 
 
@@ -139,15 +138,19 @@ def test_kane_vs_lagrange_supports_its_note(shipped: dict[str, ScenarioResult]) 
     # Exactly hypothesis 1 (the encoder reading) reproduces Kane's figures, exactly hypothesis 12
     # (m_W = 16.2 kg) the Lagrange ones.
     reproducing = {
-        model: [i for i, h in enumerate(r.hypotheses, start=1)
-                if any(c.reproduces and c.reported.model == model for c in h.paper)]
+        model: [
+            i
+            for i, h in enumerate(r.hypotheses, start=1)
+            if any(c.reproduces and c.reported.model == model for c in h.paper)
+        ]
         for model in ("Kane", "Lagrange")
     }
     assert reproducing == {"Kane": [1], "Lagrange": [12]}
     encoder, wheel = r.hypotheses[0], r.hypotheses[11]
     assert encoder.hypothesis is not None and encoder.hypothesis.distance == "encoder"
-    assert encoder.distance == pytest.approx(momentum_law_x(1e-4) - TABLE1.R * math.pi / 2,
-                                             abs=1e-9)
+    assert encoder.distance == pytest.approx(
+        momentum_law_x(1e-4) - TABLE1.R * math.pi / 2, abs=1e-9
+    )
     assert round(abs(encoder.distance), 2) == 0.36
     assert wheel.hypothesis is not None and wheel.hypothesis.params == {"m_W": 16.2}
     # In the planar test m_W enters only through m_B + 3 m_W: about four times Table 1's.
@@ -165,11 +168,28 @@ def test_ssv_params_equal_start_values_given_directly(fmu_path: Path, tmp_path: 
     scenario = load_scenario(SCENARIO_DIR / "positive_tilt.toml")
 
     via_api = run_scenario(scenario, fmu=fmu_path, out_dir=tmp_path / "api", params=read_ssv(ssv))
-    assert cli.main(["simulate", str(SCENARIO_DIR / "positive_tilt.toml"), "--fmu", str(fmu_path),
-                     "--params", str(ssv), "--out", str(tmp_path / "cli")]) == 0
+    assert (
+        cli.main(
+            [
+                "simulate",
+                str(SCENARIO_DIR / "positive_tilt.toml"),
+                "--fmu",
+                str(fmu_path),
+                "--params",
+                str(ssv),
+                "--out",
+                str(tmp_path / "cli"),
+            ]
+        )
+        == 0
+    )
     via_cli = read_csv(tmp_path / "cli" / "positive_tilt.csv")
-    direct = simulate_fmu(str(fmu_path), start_values={**read_ssv(TABLE1_SSV), **values},
-                          stop_time=scenario.stop_time, output_interval=scenario.step)
+    direct = simulate_fmu(
+        str(fmu_path),
+        start_values={**read_ssv(TABLE1_SSV), **values},
+        stop_time=scenario.stop_time,
+        output_interval=scenario.step,
+    )
     assert via_api.starts["phi"] == 0.02  # the run-time file wins over the scenario's [start]
     for name in direct.dtype.names:
         expected = direct[name].astype(float)
@@ -177,17 +197,22 @@ def test_ssv_params_equal_start_values_given_directly(fmu_path: Path, tmp_path: 
         np.testing.assert_array_equal(via_cli[name], expected, err_msg=name)
     assert via_api.fall is not None
     k = Coefficients.of(TABLE1.replace(m_B=20.0, d=0.25, I_3=1.4))
-    assert via_api.fall.state["x"] == pytest.approx(-k.m_d / k.m_t * (1 - math.sin(0.02)),
-                                                    abs=1e-9)
+    assert via_api.fall.state["x"] == pytest.approx(-k.m_d / k.m_t * (1 - math.sin(0.02)), abs=1e-9)
 
 
-@pytest.mark.parametrize("content, message", [
-    ("<ssv:ParameterSet", "not well-formed XML"),
-    (None, "did you mean m_B"),
-])
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("<ssv:ParameterSet", "not well-formed XML"),
+        (None, "did you mean m_B"),
+    ],
+)
 def test_cli_simulate_with_a_bad_ssv_fails_and_writes_nothing(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str], fmu_path: Path,
-    content: str | None, message: str,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    fmu_path: Path,
+    content: str | None,
+    message: str,
 ) -> None:
     bad = tmp_path / "bad.ssv"
     if content is None:
@@ -196,8 +221,18 @@ def test_cli_simulate_with_a_bad_ssv_fails_and_writes_nothing(
     else:
         bad.write_text(content)
     out = tmp_path / "out"
-    status = cli.main(["simulate", str(SCENARIO_DIR / "positive_tilt.toml"), "--fmu",
-                       str(fmu_path), "--params", str(bad), "--out", str(out)])
+    status = cli.main(
+        [
+            "simulate",
+            str(SCENARIO_DIR / "positive_tilt.toml"),
+            "--fmu",
+            str(fmu_path),
+            "--params",
+            str(bad),
+            "--out",
+            str(out),
+        ]
+    )
     assert status != 0
     err = capsys.readouterr().err
     assert str(bad) in err and message in err
@@ -222,14 +257,18 @@ def test_run_all_reports_where_the_files_went(
     for name in ("negative_tilt", "positive_tilt"):
         shutil.copy(SCENARIO_DIR / f"{name}.toml", folder)
     out = tmp_path / "out"
-    assert cli.main(["run-all", "--fmu", str(fmu_path), "--out", str(out),
-                     "--scenarios", str(folder)]) == 0
+    assert (
+        cli.main(["run-all", "--fmu", str(fmu_path), "--out", str(out), "--scenarios", str(folder)])
+        == 0
+    )
     text = capsys.readouterr().out
     assert text.index("positive_tilt:") < text.index("negative_tilt:")  # the paper's order
     assert f"plots and CSV files are in {out.resolve()}/" in text
     assert sorted(p.name for p in out.iterdir()) == [
-        f"{name}.{suffix}" for name in ("negative_tilt", "positive_tilt")
-        for suffix in ("csv", "json", "png")]
+        f"{name}.{suffix}"
+        for name in ("negative_tilt", "positive_tilt")
+        for suffix in ("csv", "json", "png")
+    ]
 
 
 def test_cli_ssv_write_and_build_delegate(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -248,7 +287,10 @@ def test_inputs_reach_the_fmu_held_over_each_step(fmu_path: Path) -> None:
     exactly the value the schedule says (it reports the torque it was last given)."""
     pulse = Pulse(start=0.0305, duration=0.07, amplitude=0.2, offset=0.1)
     scenario = Scenario(
-        name="shapes", title="shapes", stop_time=0.2, step=0.01,
+        name="shapes",
+        title="shapes",
+        stop_time=0.2,
+        step=0.01,
         inputs={
             "tau_L": pulse,
             "tau_R": Sine(amplitude=0.3, frequency=7.0, phase=1.0, offset=-0.1, start=0.05),
@@ -258,9 +300,13 @@ def test_inputs_reach_the_fmu_held_over_each_step(fmu_path: Path) -> None:
     edges = {pulse.start, pulse.start + pulse.duration}  # off the grid: two extra points
     assert edges <= set(schedule.points) and len(schedule.points) == 21 + 2
     assert 5 * 0.01 in schedule.events  # the sine switches on with a jump (phase 1 rad)
-    result = simulate_fmu(str(fmu_path), stop_time=scenario.stop_time,
-                          output_interval=scenario.step, input=schedule.fmpy_input(),
-                          output=["tau_L", "tau_R"])
+    result = simulate_fmu(
+        str(fmu_path),
+        stop_time=scenario.stop_time,
+        output_interval=scenario.step,
+        input=schedule.fmpy_input(),
+        output=["tau_L", "tau_R"],
+    )
     np.testing.assert_array_equal(result["time"], schedule.points)
     for name in ("tau_L", "tau_R"):
         np.testing.assert_array_equal(result[name][1:], schedule.values[name][:-1], err_msg=name)
@@ -272,8 +318,9 @@ def test_shapes_sample_right_continuously_on_the_grid() -> None:
     step = Step(start=0.3, height=2.0, offset=-1.0)
     ramp = Ramp(start=0.1, duration=0.2, height=1.0)
     sine = Sine(amplitude=1.0, frequency=1.0)
-    scenario = Scenario(name="s", title="s", stop_time=1.0, step=0.1,
-                        inputs={"tau_L": step, "tau_R": ramp})
+    scenario = Scenario(
+        name="s", title="s", stop_time=1.0, step=0.1, inputs={"tau_L": step, "tau_R": ramp}
+    )
     schedule = input_schedule(scenario)
     # 3 * 0.1 is 0.30000000000000004: the edge at 0.3 is that grid point, not a sliver step.
     assert len(schedule.points) == 11 and schedule.events == {3 * 0.1}
@@ -291,20 +338,24 @@ def _write(tmp_path: Path, text: str) -> Path:
     return path
 
 
-@pytest.mark.parametrize("text, message", [
-    ("colour = 1\n", "unknown key(s) ['colour']"),
-    ("[start]\nphii = 0.1\n", "'phii' takes no start value"),
-    ("[start]\nphi = 2.0\n", "out of range"),
-    ("[start]\ntau_L = 1.0\n", "torques go in [inputs]"),
-    ('[[plot]]\nvariables = ["x", "phi"]\n', "one panel, one unit"),
-    ('[inputs]\ntau_L = { shape = "pulse", start = 0.1 }\n', "missing duration, amplitude"),
-    ('[inputs]\ntau_L = { shape = "saw" }\n', "shape 'saw' is not one of"),
-    ("[inputs]\ntable = [[0.1, 1.0, 1.0]]\n", "times must start at 0"),
-    ('paper = ["Simulink"]\n', "paper: unknown ['Simulink']; valid: Kane, Lagrange"),
-    ('compare = ["simulink"]\n', "unknown ['simulink']"),
-])
-def test_bad_scenarios_are_rejected_with_the_reason(tmp_path: Path, text: str,
-                                                    message: str) -> None:
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("colour = 1\n", "unknown key(s) ['colour']"),
+        ("[start]\nphii = 0.1\n", "'phii' takes no start value"),
+        ("[start]\nphi = 2.0\n", "out of range"),
+        ("[start]\ntau_L = 1.0\n", "torques go in [inputs]"),
+        ('[[plot]]\nvariables = ["x", "phi"]\n', "one panel, one unit"),
+        ('[inputs]\ntau_L = { shape = "pulse", start = 0.1 }\n', "missing duration, amplitude"),
+        ('[inputs]\ntau_L = { shape = "saw" }\n', "shape 'saw' is not one of"),
+        ("[inputs]\ntable = [[0.1, 1.0, 1.0]]\n", "times must start at 0"),
+        ('paper = ["Simulink"]\n', "paper: unknown ['Simulink']; valid: Kane, Lagrange"),
+        ('compare = ["simulink"]\n', "unknown ['simulink']"),
+    ],
+)
+def test_bad_scenarios_are_rejected_with_the_reason(
+    tmp_path: Path, text: str, message: str
+) -> None:
     with pytest.raises(ScenarioError, match="invalid scenario") as error:
         load_scenario(_write(tmp_path, text))
     assert message in str(error.value)
@@ -333,8 +384,7 @@ def test_hypothesis_terms_are_checked_and_parsed_safely() -> None:
     from twip_fmu.model.physics import accelerations
 
     expected = accelerations(Coefficients.of(TABLE1), 0.3, 0.1, 0.2, -0.4, 0.5, 0.7)
-    np.testing.assert_allclose(acc(0.0, 0.3, (0.1, 0.2, -0.4), (0.5, 0.7)), expected,
-                               rtol=1e-13)
+    np.testing.assert_allclose(acc(0.0, 0.3, (0.1, 0.2, -0.4), (0.5, 0.7)), expected, rtol=1e-13)
 
 
 def test_a_bad_parameter_file_in_a_scenario_raises_ssv_error(tmp_path: Path) -> None:

@@ -42,8 +42,21 @@ _ECOS_CSV_NS = "http://github.com/Ecos-platform/libecos/resources/schema/CsvConf
 @pytest.fixture(scope="module")
 def host_loop(tmp_path_factory: pytest.TempPathFactory) -> Path:
     exe = tmp_path_factory.mktemp("host") / "host_loop"
-    subprocess.run(["gcc", "-std=c99", "-O2", "-I", str(C_DIR), "-o", str(exe),
-                    str(ROOT / "benchmarks" / "host_loop.c"), "-ldl"], check=True, timeout=120)
+    subprocess.run(
+        [
+            "gcc",
+            "-std=c99",
+            "-O2",
+            "-I",
+            str(C_DIR),
+            "-o",
+            str(exe),
+            str(ROOT / "benchmarks" / "host_loop.c"),
+            "-ldl",
+        ],
+        check=True,
+        timeout=120,
+    )
     return exe
 
 
@@ -52,18 +65,36 @@ def _unzip(fmu: Path, folder: Path) -> tuple[Path, str, str]:
     unzipped = Path(extract(str(fmu), str(folder)))
     md = read_model_description(str(unzipped))
     identifier = md.coSimulation.modelIdentifier
-    return (unzipped / "binaries" / "linux64" / f"{identifier}.so", md.guid,
-            (unzipped / "resources").as_uri())
+    return (
+        unzipped / "binaries" / "linux64" / f"{identifier}.so",
+        md.guid,
+        (unzipped / "resources").as_uri(),
+    )
 
 
-def _host(host_loop: Path, fmu: Path, folder: Path, steps: int, starts: dict[int, float],
-          outputs: list[int], env: dict[str, str] | None = None
-          ) -> subprocess.CompletedProcess[str]:
+def _host(
+    host_loop: Path,
+    fmu: Path,
+    folder: Path,
+    steps: int,
+    starts: dict[int, float],
+    outputs: list[int],
+    env: dict[str, str] | None = None,
+) -> subprocess.CompletedProcess[str]:
     binary, guid, resources = _unzip(fmu, folder)
-    command = ["env", "-i", *(f"{k}={v}" for k, v in (env or {}).items()), str(host_loop),
-               str(binary), guid, resources, str(steps), repr(STEP),
-               ",".join(f"{vr}={value!r}" for vr, value in starts.items()) or "-",
-               ",".join(str(vr) for vr in outputs)]
+    command = [
+        "env",
+        "-i",
+        *(f"{k}={v}" for k, v in (env or {}).items()),
+        str(host_loop),
+        str(binary),
+        guid,
+        resources,
+        str(steps),
+        repr(STEP),
+        ",".join(f"{vr}={value!r}" for vr, value in starts.items()) or "-",
+        ",".join(str(vr) for vr in outputs),
+    ]
     return subprocess.run(command, capture_output=True, text=True, timeout=120, check=False)
 
 
@@ -73,8 +104,7 @@ def _final(done: subprocess.CompletedProcess[str]) -> dict[int, float]:
     return {int(k): float(v) for k, v in (item.split("=") for item in line.split()[1:])}
 
 
-def test_the_python_fmus_carry_the_shim_and_validate(fmu_path: Path,
-                                                     controller_fmu: Path) -> None:
+def test_the_python_fmus_carry_the_shim_and_validate(fmu_path: Path, controller_fmu: Path) -> None:
     from fmpy.validation import validate_fmu
 
     for fmu, identifier in ((fmu_path, "TWIP"), (controller_fmu, "TWIP_LQR")):
@@ -86,26 +116,39 @@ def test_the_python_fmus_carry_the_shim_and_validate(fmu_path: Path,
         assert b"TWIP_FMU_LIBPYTHON" in shim  # the shim, not pythonfmu's binary
 
 
-def test_plant_in_an_env_i_c_host_gives_fmpys_numbers(fmu_path: Path, host_loop: Path,
-                                                      tmp_path: Path) -> None:
+def test_plant_in_an_env_i_c_host_gives_fmpys_numbers(
+    fmu_path: Path, host_loop: Path, tmp_path: Path
+) -> None:
     run = Run(0.4, STEP, starts={"phi": 0.1, "psi_dot": 0.3})
     expected = run_fmpy(fmu_path, run)
     outputs = [VALUE_REFERENCE[n] for n in REAL_OUTPUTS]
-    final = _final(_host(host_loop, fmu_path, tmp_path, run.steps,
-                         {VALUE_REFERENCE[n]: v for n, v in run.starts.items()}, outputs))
+    final = _final(
+        _host(
+            host_loop,
+            fmu_path,
+            tmp_path,
+            run.steps,
+            {VALUE_REFERENCE[n]: v for n, v in run.starts.items()},
+            outputs,
+        )
+    )
     assert final == {VALUE_REFERENCE[n]: float(expected[n][-1]) for n in REAL_OUTPUTS}
 
 
-def test_controller_in_an_env_i_c_host_gives_fmpys_numbers(controller_fmu: Path,
-                                                           host_loop: Path,
-                                                           tmp_path: Path) -> None:
+def test_controller_in_an_env_i_c_host_gives_fmpys_numbers(
+    controller_fmu: Path, host_loop: Path, tmp_path: Path
+) -> None:
     vr = CONTROLLER_VALUE_REFERENCE
     starts = {vr["phi"]: 0.05, vr["phi_dot"]: -0.2, vr["x"]: 0.3}
     outputs = [vr[n] for n in COMMANDS]
     md = read_model_description(str(controller_fmu))
     unzipped = extract(str(controller_fmu), str(tmp_path / "fmpy"))
-    slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
-                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName="lqr")
+    slave = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=unzipped,
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName="lqr",
+    )
     slave.instantiate()
     slave.setupExperiment(startTime=0.0)
     slave.enterInitializationMode()
@@ -121,30 +164,47 @@ def test_controller_in_an_env_i_c_host_gives_fmpys_numbers(controller_fmu: Path,
     assert abs(final[vr["tau_L"]]) > 0.1  # a real command, not the start value
 
 
-def test_an_unusable_python_fails_instantiate_with_a_message(fmu_path: Path, host_loop: Path,
-                                                             tmp_path: Path) -> None:
+def test_an_unusable_python_fails_instantiate_with_a_message(
+    fmu_path: Path, host_loop: Path, tmp_path: Path
+) -> None:
     outputs = [VALUE_REFERENCE["phi"]]
-    missing = _host(host_loop, fmu_path, tmp_path / "a", 1, {}, outputs,
-                    {"TWIP_FMU_LIBPYTHON": str(tmp_path / "libpython3.11.so.1.0")})
+    missing = _host(
+        host_loop,
+        fmu_path,
+        tmp_path / "a",
+        1,
+        {},
+        outputs,
+        {"TWIP_FMU_LIBPYTHON": str(tmp_path / "libpython3.11.so.1.0")},
+    )
     assert missing.returncode == 1  # host_loop's exit for a NULL instance: no crash
     assert "TWIP_FMU_LIBPYTHON=" in missing.stderr and "cannot be loaded" in missing.stderr
     assert "fmi2Instantiate failed" in missing.stderr
     # A library that is not a Python at all.
-    libm = subprocess.run(["gcc", "-print-file-name=libm.so.6"], capture_output=True, text=True,
-                          check=True).stdout.strip()
-    not_python = _host(host_loop, fmu_path, tmp_path / "b", 1, {}, outputs,
-                       {"TWIP_FMU_LIBPYTHON": libm})
+    libm = subprocess.run(
+        ["gcc", "-print-file-name=libm.so.6"], capture_output=True, text=True, check=True
+    ).stdout.strip()
+    not_python = _host(
+        host_loop, fmu_path, tmp_path / "b", 1, {}, outputs, {"TWIP_FMU_LIBPYTHON": libm}
+    )
     assert not_python.returncode == 1
     assert "needs Python >= 3.11" in not_python.stderr
 
 
 def test_last_successful_time_after_a_discard_and_a_restored_state(
-        controller_fmu: Path, tmp_path: Path) -> None:
+    controller_fmu: Path, tmp_path: Path
+) -> None:
     md = read_model_description(str(controller_fmu))
     unzipped = extract(str(controller_fmu), str(tmp_path))
-    a, b = (FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
-                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-            for name in ("a", "b"))
+    a, b = (
+        FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=unzipped,
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=name,
+        )
+        for name in ("a", "b")
+    )
     for slave in (a, b):
         slave.instantiate()
         slave.setupExperiment(startTime=0.0)
@@ -174,14 +234,19 @@ def test_last_successful_time_after_a_discard_and_a_restored_state(
 
 
 def test_ecos_runner_runs_the_python_closed_loop_without_preloading(
-        fmu_path: Path, controller_fmu: Path, tmp_path: Path) -> None:
+    fmu_path: Path, controller_fmu: Path, tmp_path: Path
+) -> None:
     import xml.etree.ElementTree as ET
 
     stop = 0.5
-    write_ssv(tmp_path / "tilt.ssv", {**read_ssv(ROOT / "scenarios" / "params" / "table1.ssv"),
-                                      "phi": 0.1}, name="tilt")
-    ssp = build_closed_loop_ssp(fmu_path, controller_fmu, tmp_path / "loop.ssp",
-                                tmp_path / "tilt.ssv")
+    write_ssv(
+        tmp_path / "tilt.ssv",
+        {**read_ssv(ROOT / "scenarios" / "params" / "table1.ssv"), "phi": 0.1},
+        name="tilt",
+    )
+    ssp = build_closed_loop_ssp(
+        fmu_path, controller_fmu, tmp_path / "loop.ssp", tmp_path / "tilt.ssv"
+    )
     root = ET.Element(f"{{{_ECOS_CSV_NS}}}CsvConfig")
     components = ET.SubElement(root, f"{{{_ECOS_CSV_NS}}}components")
     for component, names in ((COMPONENT, MEASURED), (CONTROLLER_COMPONENT, COMMANDS)):
@@ -190,10 +255,31 @@ def test_ecos_runner_runs_the_python_closed_loop_without_preloading(
             ET.SubElement(element, f"{{{_ECOS_CSV_NS}}}variable", {"name": name})
     ET.ElementTree(root).write(tmp_path / "csv.xml", encoding="UTF-8", xml_declaration=True)
     done = subprocess.run(
-        ["env", "-i", f"TMPDIR={tmp_path}", str(ecos_executable()), "simulate", "--path",
-         str(ssp), "--stepSize", repr(STEP), "--stopTime", repr(stop + STEP / 2),
-         "--parameterSet", "tilt", "--csvConfig", str(tmp_path / "csv.xml"), "--logLevel",
-         "warn"], cwd=tmp_path, capture_output=True, text=True, timeout=300, check=False)
+        [
+            "env",
+            "-i",
+            f"TMPDIR={tmp_path}",
+            str(ecos_executable()),
+            "simulate",
+            "--path",
+            str(ssp),
+            "--stepSize",
+            repr(STEP),
+            "--stopTime",
+            repr(stop + STEP / 2),
+            "--parameterSet",
+            "tilt",
+            "--csvConfig",
+            str(tmp_path / "csv.xml"),
+            "--logLevel",
+            "warn",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert done.returncode == 0, done.stdout + done.stderr
     with (tmp_path / "loop.csv").open(newline="") as file:
         table = list(csv.reader(file, skipinitialspace=True))
@@ -205,5 +291,4 @@ def test_ecos_runner_runs_the_python_closed_loop_without_preloading(
     for component, names in ((COMPONENT, MEASURED), (CONTROLLER_COMPONENT, COMMANDS)):
         for name in names:
             host = np.array([float(row[columns[f"{component}::{name}"]]) for row in rows])
-            np.testing.assert_array_equal(host, printed_like_ecos(reference[name]),
-                                          err_msg=name)
+            np.testing.assert_array_equal(host, printed_like_ecos(reference[name]), err_msg=name)

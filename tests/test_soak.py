@@ -36,8 +36,9 @@ def run_case(unzipped: str, phi0: float, n: int = 400) -> list[list[float]]:
     from fmpy.fmi2 import FMU2Slave
 
     md = read_model_description(unzipped)
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier="TWIP",
-                    instanceName=f"case{phi0}")
+    fmu = FMU2Slave(
+        guid=md.guid, unzipDirectory=unzipped, modelIdentifier="TWIP", instanceName=f"case{phi0}"
+    )
     fmu.instantiate()
     fmu.setReal([VR["phi"]], [phi0])
     fmu.setupExperiment(startTime=0.0)

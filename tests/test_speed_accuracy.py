@@ -52,8 +52,9 @@ def torques(k: int, step: float) -> tuple[float, float]:
     return 0.05 * math.sin(7.0 * t), 0.08 * math.sin(5.0 * t + 1.0)
 
 
-def held_reference(y0: State, step: float, n: int,
-                   torque_of: Callable[[int, float], tuple[float, float]]) -> np.ndarray:
+def held_reference(
+    y0: State, step: float, n: int, torque_of: Callable[[int, float], tuple[float, float]]
+) -> np.ndarray:
     """States at the communication points of a zero-order-hold run, one tight scipy DOP853
     integration per interval (the torques jump between intervals, never inside one)."""
     rows = [np.array(y0)]
@@ -101,8 +102,12 @@ def _counting(f: Callable[[State], State], counter: list[int]) -> Callable[[Stat
 
 
 state_values = st.tuples(
-    st.floats(-1.0, 1.0), st.floats(-3.0, 3.0), st.floats(-0.4, 0.4),  # x, psi, phi
-    st.floats(-1.0, 1.0), st.floats(-2.0, 2.0), st.floats(-2.0, 2.0),  # speeds
+    st.floats(-1.0, 1.0),
+    st.floats(-3.0, 3.0),
+    st.floats(-0.4, 0.4),  # x, psi, phi
+    st.floats(-1.0, 1.0),
+    st.floats(-2.0, 2.0),
+    st.floats(-2.0, 2.0),  # speeds
 )
 
 
@@ -151,8 +156,12 @@ def test_fall_inside_a_driven_step_is_located_as_with_dop853() -> None:
     with time_limit(30):
         for i in range(round(5.0 / step)):
             # Equal torques, but a new object each step: the solver lands as if they changed.
-            solver.advance(held_derivatives(k, *tau), i * step, (i + 1) * step,  # type: ignore[arg-type]
-                           fall)  # type: ignore[arg-type]
+            solver.advance(
+                held_derivatives(k, *tau),
+                i * step,
+                (i + 1) * step,  # type: ignore[arg-type]
+                fall,
+            )  # type: ignore[arg-type]
             if solver.event_time is not None:
                 break
     assert solver.event_time is not None
@@ -169,8 +178,11 @@ def test_a_yaw_too_fast_for_the_low_order_estimate_is_still_integrated_accuratel
     solver.start(0.0, initial_state(psi_dot=rate, x_dot=speed))
     with time_limit(60):
         for i in range(5):
-            y = solver.advance(held_derivatives(k, 0.0, 0.0), i * step,  # type: ignore[arg-type]
-                               (i + 1) * step)
+            y = solver.advance(
+                held_derivatives(k, 0.0, 0.0),
+                i * step,  # type: ignore[arg-type]
+                (i + 1) * step,
+            )
     t = 5 * step
     exact = (speed / rate * math.sin(rate * t), speed / rate * (1.0 - math.cos(rate * t)))
     for got, want in zip(y[6:], exact, strict=True):

@@ -108,8 +108,14 @@ def test_write_then_read_round_trips_exactly(tmp_path: Path, values: dict[str, f
 
 
 def test_round_trip_of_awkward_floats(tmp_path: Path) -> None:
-    values = {"m_B": 0.1 + 0.2, "d": 1 / 3, "I_1": 5e-324, "tau_R": -1.7976931348623157e308,
-              "phi": math.pi / 2, "g": 0.0}
+    values = {
+        "m_B": 0.1 + 0.2,
+        "d": 1 / 3,
+        "I_1": 5e-324,
+        "tau_R": -1.7976931348623157e308,
+        "phi": math.pi / 2,
+        "g": 0.0,
+    }
     path = tmp_path / "awkward.ssv"
     write_ssv(path, values)
     assert read_ssv(path) == values
@@ -238,8 +244,10 @@ def test_every_unit_less_value_is_warned_about(tmp_path: Path) -> None:
     text = ssv_text("".join(real(n, repr(float(BY_NAME[n].start))) for n in names))
     warnings = read_parameter_file(write(tmp_path, text)).warnings
     assert [w.split("'")[1] for w in warnings] == names
-    assert all(f"read as {float(BY_NAME[n].start)!r} {BY_NAME[n].unit}" in w
-               for n, w in zip(names, warnings, strict=True))
+    assert all(
+        f"read as {float(BY_NAME[n].start)!r} {BY_NAME[n].unit}" in w
+        for n, w in zip(names, warnings, strict=True)
+    )
 
 
 @pytest.mark.parametrize("name", [v.name for v in INPUTS])
@@ -268,7 +276,9 @@ def test_units_defined_in_the_file_convert(tmp_path: Path) -> None:
         + unit_def("deg", rad="1", factor="0.0174532925199433")
     )
     parameters = (
-        real("m_B", "50", "lb") + real("R", "4", "in") + real("d", "11.2", "cm_over_mark")
+        real("m_B", "50", "lb")
+        + real("R", "4", "in")
+        + real("d", "11.2", "cm_over_mark")
         + real("phi", "10", "deg")
     )
     values = read_ssv(write(tmp_path, ssv_text(parameters, units)))
@@ -319,8 +329,11 @@ def test_wrong_root_element(tmp_path: Path) -> None:
     ("root", "shown"),
     [
         ('<ParameterSet version="1.0" name="t">', "(no namespace)"),
-        ('<ParameterSet xmlns="http://ssp-standard.org/SSP2/SystemStructureParameterValues" '
-         'version="1.0" name="t">', "http://ssp-standard.org/SSP2/"),
+        (
+            '<ParameterSet xmlns="http://ssp-standard.org/SSP2/SystemStructureParameterValues" '
+            'version="1.0" name="t">',
+            "http://ssp-standard.org/SSP2/",
+        ),
     ],
 )
 def test_wrong_namespace(tmp_path: Path, root: str, shown: str) -> None:
@@ -340,8 +353,15 @@ def test_wrong_version_and_missing_name(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("wrong", "suggested"),
-    [("m_b", "m_B"), ("mb", "m_B"), ("M_W", "m_W"), ("I1", "I_1"), ("phi0", "phi"),
-     ("tauL", "tau_L"), ("xx", "x or X")],
+    [
+        ("m_b", "m_B"),
+        ("mb", "m_B"),
+        ("M_W", "m_W"),
+        ("I1", "I_1"),
+        ("phi0", "phi"),
+        ("tauL", "tau_L"),
+        ("xx", "x or X"),
+    ],
 )
 def test_unknown_name_suggests_the_closest(tmp_path: Path, wrong: str, suggested: str) -> None:
     path = write(tmp_path, ssv_text(real("d", "0.2") + real(wrong, "1")))
@@ -380,16 +400,19 @@ def test_non_finite_value(tmp_path: Path, text: str) -> None:
 @pytest.mark.parametrize("text", ["1e400", "-1e309", "1" + "0" * 400, "1e99999999999999999999"])
 def test_a_value_that_overflows_says_so(tmp_path: Path, text: str) -> None:
     problem = only_problem(write(tmp_path, ssv_text(real("d", text, "m"))))
-    assert problem == (f"parameter 'd': value {text!r} is not a finite number (it overflows "
-                       "double precision: |value| > 1.8e308); valid: 0 < d m")
+    assert problem == (
+        f"parameter 'd': value {text!r} is not a finite number (it overflows "
+        "double precision: |value| > 1.8e308); valid: 0 < d m"
+    )
 
 
 @pytest.mark.parametrize("name", ["d", "phi"])  # 0 is invalid for d, valid for phi
 @pytest.mark.parametrize("text", ["1e-99999999999999999999", "-1e-400", "0.000001e-330"])
 def test_a_value_that_underflows_to_zero_says_so(tmp_path: Path, name: str, text: str) -> None:
     problem = only_problem(write(tmp_path, ssv_text(real(name, text))))
-    assert problem.startswith(f"parameter {name!r}: value {text!r} underflows to 0 in double "
-                              "precision")
+    assert problem.startswith(
+        f"parameter {name!r}: value {text!r} underflows to 0 in double precision"
+    )
 
 
 @pytest.mark.parametrize("text", ["0e-99999999999999999999", "-0.0E+99999999999999999999"])
@@ -399,10 +422,12 @@ def test_zero_with_any_exponent_is_zero(tmp_path: Path, text: str) -> None:
     assert values == {"phi": 0.0} and math.copysign(1.0, values["phi"]) == sign
 
 
-@pytest.mark.parametrize(("text", "unit", "how"), [("1e308", "km", "overflows"),
-                                                  ("1e-322", "g", "underflows to 0")])
-def test_overflow_and_underflow_in_the_unit_conversion(tmp_path: Path, text: str, unit: str,
-                                                       how: str) -> None:
+@pytest.mark.parametrize(
+    ("text", "unit", "how"), [("1e308", "km", "overflows"), ("1e-322", "g", "underflows to 0")]
+)
+def test_overflow_and_underflow_in_the_unit_conversion(
+    tmp_path: Path, text: str, unit: str, how: str
+) -> None:
     name = "R" if unit == "km" else "m_W"
     problem = only_problem(write(tmp_path, ssv_text(real(name, text, unit))))
     assert f"value {text} {unit} {how} in double precision when converted" in problem
@@ -437,8 +462,7 @@ def test_many_problems_are_counted_not_all_listed(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("name", "value"),
-    [("m_B", "0"), ("m_B", "-1"), ("I_3", "-0.0"), ("g", "-9.81"), ("phi", "1.6"),
-     ("phi", "-2")],
+    [("m_B", "0"), ("m_B", "-1"), ("I_3", "-0.0"), ("g", "-9.81"), ("phi", "1.6"), ("phi", "-2")],
 )
 def test_value_out_of_range(tmp_path: Path, name: str, value: str) -> None:
     problem = only_problem(write(tmp_path, ssv_text(real(name, value))))
@@ -466,14 +490,19 @@ def test_duplicate_parameter(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     "element",
-    ['<ssv:Integer value="15"/>', '<ssv:Boolean value="true"/>', '<ssv:String value="15"/>',
-     '<ssv:Enumeration value="heavy"/>', '<ssv:Binary value="0F"/>'],
+    [
+        '<ssv:Integer value="15"/>',
+        '<ssv:Boolean value="true"/>',
+        '<ssv:String value="15"/>',
+        '<ssv:Enumeration value="heavy"/>',
+        '<ssv:Binary value="0F"/>',
+    ],
 )
 def test_non_real_type_for_a_real_variable(tmp_path: Path, element: str) -> None:
     text = ssv_text(f'<ssv:Parameter name="m_B">{element}</ssv:Parameter>')
     kind = element.split()[0][1:]
     assert only_problem(write(tmp_path, text)) == (
-        f'parameter \'m_B\': {kind} given, but m_B is a Real variable; use '
+        f"parameter 'm_B': {kind} given, but m_B is a Real variable; use "
         '<ssv:Real value="..." unit="kg"/>'
     )
 
@@ -533,9 +562,12 @@ def test_misspelt_unit_attribute_is_not_ignored(tmp_path: Path) -> None:
 
 def test_malformed_unit_definitions(tmp_path: Path) -> None:
     units = (
-        unit_def("half", m="1.5") + unit_def("zero", m="1", factor="0")
-        + unit_def("typo", m="1", factr="0.001") + unit_def("nanunit", m="1", factor="NaN")
-        + unit_def("twice", m="1") + unit_def("twice", m="1")
+        unit_def("half", m="1.5")
+        + unit_def("zero", m="1", factor="0")
+        + unit_def("typo", m="1", factr="0.001")
+        + unit_def("nanunit", m="1", factor="NaN")
+        + unit_def("twice", m="1")
+        + unit_def("twice", m="1")
         + '<ssc:Unit name="bare"/>'
     )
     problems = problems_of(write(tmp_path, ssv_text(real("d", "0.2"), units)))
@@ -599,7 +631,11 @@ def test_every_problem_is_listed_and_nothing_returned(tmp_path: Path) -> None:
     error = info.value
     assert str(error).startswith(f"{path}: 6 problems in SSP parameter file:\n  - ")
     assert [p.split(":")[0] for p in error.problems] == [
-        "parameter 'mb'", "parameter 'd'", "parameter 'R'", "parameter 'm_B'", "parameter 'L'",
+        "parameter 'mb'",
+        "parameter 'd'",
+        "parameter 'R'",
+        "parameter 'm_B'",
+        "parameter 'L'",
         "parameter 'I_2'",
     ]
     assert "did you mean m_B" in error.problems[0]
@@ -645,7 +681,8 @@ def test_external_entity_is_not_resolved(tmp_path: Path, open_recorder: _OpenRec
     secret.write_text(token)
     for target in (secret.as_uri(), "file:///etc/passwd"):
         text = _doctype(f'<!ENTITY xxe SYSTEM "{target}">') + ssv_text(
-            real("m_B", "&xxe;")).removeprefix(HEADER)
+            real("m_B", "&xxe;")
+        ).removeprefix(HEADER)
         path = write(tmp_path, text, name="xxe.ssv")
         open_recorder.watched |= {str(secret), "/etc/passwd"}
         with pytest.raises(SsvError) as info:
@@ -694,7 +731,10 @@ def test_write_rejects_invalid_values_and_writes_nothing(tmp_path: Path) -> None
     with pytest.raises(SsvError) as info:
         write_ssv(path, {"m_B": -1.0, "wheelbase": 0.4, "phi": math.nan, "E": 1.0, "d": 0.2})
     assert [p.split(":")[0] for p in info.value.problems] == [
-        "parameter 'm_B'", "parameter 'wheelbase'", "parameter 'phi'", "parameter 'E'",
+        "parameter 'm_B'",
+        "parameter 'wheelbase'",
+        "parameter 'phi'",
+        "parameter 'E'",
     ]
     assert "0 < m_B kg" in info.value.problems[0]
     assert not path.exists()

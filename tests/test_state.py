@@ -8,8 +8,10 @@ from pathlib import Path
 import pytest
 from harness import FMI2_DISCARD, VR, Harness
 
-OUTPUTS = [VR[n] for n in ("x", "psi", "phi", "x_dot", "psi_dot", "phi_dot", "X", "Y",
-                           "theta_L", "theta_R", "E")]
+OUTPUTS = [
+    VR[n]
+    for n in ("x", "psi", "phi", "x_dot", "psi_dot", "phi_dot", "X", "Y", "theta_L", "theta_R", "E")
+]
 STEP = 1e-3
 
 

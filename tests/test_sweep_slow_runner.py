@@ -12,8 +12,7 @@ from twip_fmu.sweep.metrics import RunOutput
 from twip_fmu.sweep.runs import RUNNERS, RunPlan, open_loop
 
 
-def slow_after_two(plant: FmuInstance, plan: RunPlan,
-                   starts: Mapping[str, float]) -> RunOutput:
+def slow_after_two(plant: FmuInstance, plan: RunPlan, starts: Mapping[str, float]) -> RunOutput:
     if starts["m_B"] not in (10.0, 20.0):
         time.sleep(60.0)
     return open_loop(plant, plan, starts)

@@ -19,10 +19,12 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
 
-def _run(argv: list[str], cwd: Path, timeout: float,
-         env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
-    done = subprocess.run(argv, cwd=cwd, capture_output=True, text=True, timeout=timeout,
-                          env=env, check=False)
+def _run(
+    argv: list[str], cwd: Path, timeout: float, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess[str]:
+    done = subprocess.run(
+        argv, cwd=cwd, capture_output=True, text=True, timeout=timeout, env=env, check=False
+    )
     assert done.returncode == 0, f"{argv}\n{done.stdout[-3000:]}\n{done.stderr[-3000:]}"
     return done
 
@@ -32,18 +34,36 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dic
     """(the wheel, the venv's ``twip-fmu``, an environment that cannot see the checkout)."""
     base = tmp_path_factory.mktemp("wheel")
     wheels = base / "wheels"
-    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-w",
-          str(wheels), str(ROOT)], cwd=base, timeout=300)
+    _run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-w",
+            str(wheels),
+            str(ROOT),
+        ],
+        cwd=base,
+        timeout=300,
+    )
     (wheel,) = wheels.glob("twip_fmu-*.whl")
     venv = base / "venv"
     _run([sys.executable, "-m", "venv", str(venv)], cwd=base, timeout=120)
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")}
+    env = {
+        k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME", "VIRTUAL_ENV")
+    }
     env["PYTHONNOUSERSITE"] = "1"
     env["PATH"] = f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}"
     env["MPLBACKEND"] = "agg"
-    _run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", str(wheel)],
-         cwd=base, timeout=1200, env=env)
+    _run(
+        [str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", str(wheel)],
+        cwd=base,
+        timeout=1200,
+        env=env,
+    )
     return wheel, venv / "bin" / "twip-fmu", env
 
 
@@ -52,24 +72,32 @@ def test_wheel_holds_every_subpackage_and_the_shipped_files(
 ) -> None:
     wheel, _, _ = installed
     names = set(zipfile.ZipFile(wheel).namelist())
-    source = {p.parent.relative_to(ROOT).as_posix() for p in (ROOT / "twip_fmu").rglob("*.py")
-              if "__pycache__" not in p.parts}
+    source = {
+        p.parent.relative_to(ROOT).as_posix()
+        for p in (ROOT / "twip_fmu").rglob("*.py")
+        if "__pycache__" not in p.parts
+    }
     shipped = {Path(n).parent.as_posix() for n in names if n.endswith(".py")}
     assert source <= shipped, sorted(source - shipped)
-    examples = {p.relative_to(ROOT / "scenarios").as_posix()
-                for p in (ROOT / "scenarios").rglob("*") if p.suffix in (".toml", ".ssv")}
+    examples = {
+        p.relative_to(ROOT / "scenarios").as_posix()
+        for p in (ROOT / "scenarios").rglob("*")
+        if p.suffix in (".toml", ".ssv")
+    }
     assert {f"twip_fmu/examples/{e}" for e in examples} <= names
     assert "twip_fmu/manual/importing.md" in names
     assert not any(n.startswith(("tests/", "docs/", "scenarios/")) for n in names)
 
 
 def test_installed_command_builds_every_fmu_and_runs_scenarios_and_a_sweep(
-    installed: tuple[Path, Path, dict[str, str]], tmp_path: Path,
+    installed: tuple[Path, Path, dict[str, str]],
+    tmp_path: Path,
 ) -> None:
     _, twip_fmu, env = installed
     python = twip_fmu.parent / "python"
-    where = _run([str(python), "-c", "import twip_fmu; print(twip_fmu.__file__)"], tmp_path,
-                 60, env).stdout.strip()
+    where = _run(
+        [str(python), "-c", "import twip_fmu; print(twip_fmu.__file__)"], tmp_path, 60, env
+    ).stdout.strip()
     assert Path(where).is_relative_to(twip_fmu.parents[1]) and not Path(where).is_relative_to(ROOT)
 
     def cli(*args: str, timeout: float = 300) -> str:
@@ -79,8 +107,7 @@ def test_installed_command_builds_every_fmu_and_runs_scenarios_and_a_sweep(
     cli("build", "--native", "--no-win64", "-o", "dist/TWIP_native.fmu", timeout=600)
     cli("build-controller", "-o", "dist/TWIP_LQR.fmu")
     cli("ssp", "--controller", "dist/TWIP_LQR.fmu", "-o", "dist/TWIP_closed_loop.ssp")
-    for fmu in ("TWIP.fmu", "TWIP.ssp", "TWIP_native.fmu", "TWIP_LQR.fmu",
-                "TWIP_closed_loop.ssp"):
+    for fmu in ("TWIP.fmu", "TWIP.ssp", "TWIP_native.fmu", "TWIP_LQR.fmu", "TWIP_closed_loop.ssp"):
         assert zipfile.is_zipfile(tmp_path / "dist" / fmu), fmu
     with zipfile.ZipFile(tmp_path / "dist" / "TWIP.fmu") as fmu_zip:
         page = fmu_zip.read("documentation/index.html").decode()
@@ -95,8 +122,18 @@ def test_installed_command_builds_every_fmu_and_runs_scenarios_and_a_sweep(
     cli("examples", "ex")
     (tmp_path / "ex" / "sweeps" / "small.toml").write_text(
         'name = "small"\ntitle = "two masses"\nscenario = "../positive_tilt.toml"\n'
-        'metrics = ["fall_time"]\n\n[grid]\nm_B = [10.0, 20.0]\n', encoding="utf-8")
-    out = cli("sweep", "ex/sweeps/small.toml", "--workers", "1", "--no-progress", "--out",
-              "out/sweeps", timeout=600)
+        'metrics = ["fall_time"]\n\n[grid]\nm_B = [10.0, 20.0]\n',
+        encoding="utf-8",
+    )
+    out = cli(
+        "sweep",
+        "ex/sweeps/small.toml",
+        "--workers",
+        "1",
+        "--no-progress",
+        "--out",
+        "out/sweeps",
+        timeout=600,
+    )
     table = (tmp_path / "out" / "sweeps" / "small.csv").read_text(encoding="utf-8").splitlines()
     assert len(table) == 3 and "fall_time" in table[0], out

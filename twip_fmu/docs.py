@@ -51,18 +51,31 @@ def scenario_columns_markdown() -> str:
     table in the order ``scenario.result_table`` writes them."""
     from twip_fmu.model.variables import BY_NAME, INPUT_NAMES, OUTPUT_NAMES
 
-    rows = [("`time`", "s", "the communication point: k step, and the time of every jump of "
-             "an input between two of them")]
+    rows = [
+        (
+            "`time`",
+            "s",
+            "the communication point: k step, and the time of every jump of "
+            "an input between two of them",
+        )
+    ]
     for name in INPUT_NAMES:
-        rows.append((f"`{name}`", BY_NAME[name].unit or "",
-                     f"{BY_NAME[name].description}: the value the scenario applies from this "
-                     "row's time until the next row (the FMU holds it over the step)"))
+        rows.append(
+            (
+                f"`{name}`",
+                BY_NAME[name].unit or "",
+                f"{BY_NAME[name].description}: the value the scenario applies from this "
+                "row's time until the next row (the FMU holds it over the step)",
+            )
+        )
     for name in OUTPUT_NAMES:
         v = BY_NAME[name]
         text = _boolean(v.description) if v.type == "Boolean" else v.description
         rows.append((f"`{name}`", v.unit or "", f"{text}, at this row's time"))
-    return ("Every output the scenario records (its `outputs`, default all, and those its plots "
-            "and summary read), in this order:\n\n" + _table(("column", "unit", "meaning"), rows))
+    return (
+        "Every output the scenario records (its `outputs`, default all, and those its plots "
+        "and summary read), in this order:\n\n" + _table(("column", "unit", "meaning"), rows)
+    )
 
 
 def closed_loop_columns_markdown() -> str:
@@ -79,17 +92,23 @@ def closed_loop_columns_markdown() -> str:
 
     meaning: dict[str, str] = {}
     for name in REFERENCES:
-        meaning[name] = (f"{CONTROLLER_BY_NAME[name].description}: the master's signal at this "
-                         "row's time, given to the controller for the step that follows")
+        meaning[name] = (
+            f"{CONTROLLER_BY_NAME[name].description}: the master's signal at this "
+            "row's time, given to the controller for the step that follows"
+        )
     for name in COMMANDS:
-        meaning[name] = ("the controller's command for the step from this row's time, before the "
-                         f"disturbance (the plant receives `{name} + d_{name}`), "
-                         "|value| <= tau_max; held over the step")
+        meaning[name] = (
+            "the controller's command for the step from this row's time, before the "
+            f"disturbance (the plant receives `{name} + d_{name}`), "
+            "|value| <= tau_max; held over the step"
+        )
     meaning["saturated"] = _boolean("whether that command was limited by tau_max")
     for name in DISTURBED:
-        meaning[f"d_{name}"] = ("the disturbance torque the master adds to the controller's "
-                                f"command `{name}` at the plant, held over the step from this "
-                                "row's time; 0 without a `[disturbance]`")
+        meaning[f"d_{name}"] = (
+            "the disturbance torque the master adds to the controller's "
+            f"command `{name}` at the plant, held over the step from this "
+            "row's time; 0 without a `[disturbance]`"
+        )
     for name in MEASURED:
         meaning[name] = f"{BY_NAME[name].description} (the plant's output at this row's time)"
     for name in COLUMNS:
@@ -108,12 +127,23 @@ def sweep_columns_markdown() -> str:
     from twip_fmu.sweep.metrics import METRICS
 
     head = [
-        ("`run`", "", "the run's number, in the order of the spec's cases (grid points, then the "
-         "draws of each)"),
-        ("one per swept name", "its own", "the value of that parameter, start value or "
-         "`tau_max` in this run, in the variable table's unit"),
-        ("one per metric", "below", "the metric's value; empty: a failed run, or the metric does "
-         "not apply (below)"),
+        (
+            "`run`",
+            "",
+            "the run's number, in the order of the spec's cases (grid points, then the "
+            "draws of each)",
+        ),
+        (
+            "one per swept name",
+            "its own",
+            "the value of that parameter, start value or "
+            "`tau_max` in this run, in the variable table's unit",
+        ),
+        (
+            "one per metric",
+            "below",
+            "the metric's value; empty: a failed run, or the metric does not apply (below)",
+        ),
         ("`status`", "", "`ok`, or `error`: the run failed and has no metrics"),
         ("`error`", "", "why the run failed (the FMU's message, a timeout); empty for ok"),
     ]
@@ -129,10 +159,14 @@ def sweep_columns_markdown() -> str:
         empty = "" if m.yes_no or m.missing == "no value" else m.missing
         metrics.append((f"`{m.name}`", kind, m.description, empty))
     for prefix, text in families.items():
-        metrics.append((f"`{prefix}<v>`", "v's", f"{text}, for every Real input and output v "
-                        "of the plant", ""))
-    return (_table(("column", "unit", "meaning"), head) + "\n\nThe metrics:\n\n"
-            + _table(("metric", "unit", "meaning", "an empty cell means"), metrics))
+        metrics.append(
+            (f"`{prefix}<v>`", "v's", f"{text}, for every Real input and output v of the plant", "")
+        )
+    return (
+        _table(("column", "unit", "meaning"), head)
+        + "\n\nThe metrics:\n\n"
+        + _table(("metric", "unit", "meaning", "an empty cell means"), metrics)
+    )
 
 
 def render_page(text: str, blocks: dict[str, str]) -> str:

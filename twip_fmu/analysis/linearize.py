@@ -92,12 +92,13 @@ class StateSpace:
 
     def text(self) -> str:
         """The matrices with named rows and columns, and the eigenvalues of ``A``."""
-        lines = [f"{self.name}: states ({', '.join(self.states)}), "
-                 f"inputs ({', '.join(self.inputs)}); C = I, D = 0"]
+        lines = [
+            f"{self.name}: states ({', '.join(self.states)}), "
+            f"inputs ({', '.join(self.inputs)}); C = I, D = 0"
+        ]
         width = max(len(s) for s in self.states) + 2
         for label, matrix, columns in (("A", self.A, self.states), ("B", self.B, self.inputs)):
-            lines.append(f"  {label}:" + " " * width +
-                         "".join(f"{c:>13}" for c in columns))
+            lines.append(f"  {label}:" + " " * width + "".join(f"{c:>13}" for c in columns))
             for row, values in zip(self.states, matrix, strict=True):
                 lines.append(f"    {row:<{width}}" + "".join(f"{v:13.6g}" for v in values))
         lines.append("  eigenvalues of A: " + ", ".join(_complex(e) for e in self.eigenvalues()))
@@ -130,10 +131,11 @@ class Linearization:
     def to_dict(self) -> dict[str, Any]:
         return {
             "equilibrium": "upright at rest: phi = 0, x_dot = psi_dot = phi_dot = 0, "
-                           "tau_L = tau_R = 0; x and psi arbitrary",
+            "tau_L = tau_R = 0; x and psi arbitrary",
             "units": "SI: m, rad, s, N.m",
-            "parameters": {f.name: getattr(self.parameters, f.name)
-                           for f in fields(self.parameters)},
+            "parameters": {
+                f.name: getattr(self.parameters, f.name) for f in fields(self.parameters)
+            },
             "input_transform": {
                 "description": "(tau_L, tau_R) = T (tau_sum, tau_diff)",
                 "T": INPUT_TRANSFORM.tolist(),
@@ -144,8 +146,9 @@ class Linearization:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Linearization:
         systems = data["systems"]
-        full, pitch, yaw = (StateSpace.from_dict(name, systems[name])
-                            for name in ("full", "pitch", "yaw"))
+        full, pitch, yaw = (
+            StateSpace.from_dict(name, systems[name]) for name in ("full", "pitch", "yaw")
+        )
         return cls(Parameters(**data["parameters"]), full, pitch, yaw)
 
     def save(self, path: Path | str) -> Path:
@@ -163,8 +166,12 @@ class Linearization:
             }
             for s in self.systems():
                 arrays.update({f"{s.name}_{k}": getattr(s, k) for k in "ABCD"})
-                arrays.update({f"{s.name}_{k}": np.array(getattr(s, k))
-                               for k in ("states", "inputs", "outputs")})
+                arrays.update(
+                    {
+                        f"{s.name}_{k}": np.array(getattr(s, k))
+                        for k in ("states", "inputs", "outputs")
+                    }
+                )
             np.savez(path, **arrays)  # type: ignore[arg-type]
         else:
             raise ValueError(f"{path}: unknown format; use one of {', '.join(FORMATS)}")
@@ -177,8 +184,15 @@ class Linearization:
             return cls.from_dict(json.loads(path.read_text(encoding="utf-8")))
         if path.suffix == ".npz":
             with np.load(path) as z:
-                params = Parameters(**dict(zip(z["parameter_names"].tolist(),
-                                               z["parameter_values"].tolist(), strict=True)))
+                params = Parameters(
+                    **dict(
+                        zip(
+                            z["parameter_names"].tolist(),
+                            z["parameter_values"].tolist(),
+                            strict=True,
+                        )
+                    )
+                )
                 full, pitch, yaw = (
                     StateSpace.from_dict(name, {key: z[f"{name}_{key}"] for key in _KEYS})
                     for name in ("full", "pitch", "yaw")
@@ -187,8 +201,9 @@ class Linearization:
         raise ValueError(f"{path}: unknown format; use one of {', '.join(FORMATS)}")
 
     def text(self) -> str:
-        p = ", ".join(f"{f.name} = {getattr(self.parameters, f.name):g}"
-                      for f in fields(self.parameters))
+        p = ", ".join(
+            f"{f.name} = {getattr(self.parameters, f.name):g}" for f in fields(self.parameters)
+        )
         head = [
             "Linearisation about the upright equilibrium (phi = 0, at rest, no torque), "
             "from the Kane derivation",
@@ -236,8 +251,9 @@ def _numeric() -> Callable[..., list[Any]]:
     return sp.lambdify(dv.PARAMETER_SYMBOLS, [A, B], modules="numpy")
 
 
-def _subsystem(name: str, full: StateSpace, states: Sequence[str], b: np.ndarray,
-               input_name: str) -> StateSpace:
+def _subsystem(
+    name: str, full: StateSpace, states: Sequence[str], b: np.ndarray, input_name: str
+) -> StateSpace:
     index = [FULL_STATES.index(s) for s in states]
     n = len(states)
     return StateSpace(
@@ -255,8 +271,9 @@ def _subsystem(name: str, full: StateSpace, states: Sequence[str], b: np.ndarray
 def linearize(params: Parameters = TABLE1) -> Linearization:
     """The full, pitch and yaw linear models about the upright equilibrium for ``params``."""
     A, B = (np.array(m, dtype=float) for m in _numeric()(*astuple(params)))
-    full = StateSpace("full", A, B, np.eye(6), np.zeros((6, 2)),
-                      FULL_STATES, FULL_INPUTS, FULL_STATES)
+    full = StateSpace(
+        "full", A, B, np.eye(6), np.zeros((6, 2)), FULL_STATES, FULL_INPUTS, FULL_STATES
+    )
     pitch = _subsystem("pitch", full, PITCH_STATES, INPUT_TRANSFORM[:, 0], PITCH_INPUT)
     yaw = _subsystem("yaw", full, YAW_STATES, INPUT_TRANSFORM[:, 1], YAW_INPUT)
     return Linearization(params, full, pitch, yaw)
@@ -278,12 +295,20 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(
         "linearize",
         description="Linearise the Kane-derived equations about the upright equilibrium and "
-                    "print A, B (C = I, D = 0) of the full, pitch and yaw models.",
+        "print A, B (C = I, D = 0) of the full, pitch and yaw models.",
     )
-    parser.add_argument("--params", type=Path, metavar="FILE.ssv",
-                        help="SSP parameter set (default: the paper's Table 1)")
-    parser.add_argument("--out", type=Path, metavar="FILE",
-                        help="also write the models: .json or .npz by the suffix")
+    parser.add_argument(
+        "--params",
+        type=Path,
+        metavar="FILE.ssv",
+        help="SSP parameter set (default: the paper's Table 1)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        metavar="FILE",
+        help="also write the models: .json or .npz by the suffix",
+    )
     parser.set_defaults(run=run)
     return parser
 
@@ -294,8 +319,9 @@ def run(args: argparse.Namespace) -> int:
     from twip_fmu.io.ssv import SsvError, read_params_option
 
     if args.out is not None and args.out.suffix not in FORMATS:
-        print(f"twip-fmu: error: --out {args.out}: use a {' or '.join(FORMATS)} file",
-              file=sys.stderr)
+        print(
+            f"twip-fmu: error: --out {args.out}: use a {' or '.join(FORMATS)} file", file=sys.stderr
+        )
         return 2
     params = TABLE1
     if args.params is not None:

@@ -73,8 +73,16 @@ def integrate(
 
     fall.terminal = True  # type: ignore[attr-defined]
     fall.direction = 1  # type: ignore[attr-defined]
-    sol = solve_ivp(rhs, (0.0, t_end), list(y0), method="DOP853", rtol=rtol, atol=atol,
-                    events=fall, dense_output=True)
+    sol = solve_ivp(
+        rhs,
+        (0.0, t_end),
+        list(y0),
+        method="DOP853",
+        rtol=rtol,
+        atol=atol,
+        events=fall,
+        dense_output=True,
+    )
     if sol.status < 0:
         raise RuntimeError(f"reference integration failed: {sol.message}")
     t_fall = float(sol.t_events[0][0]) if len(sol.t_events[0]) else None
@@ -85,8 +93,9 @@ def physics_accelerations(params: Parameters = TABLE1) -> Accelerations:
     """``physics.derivatives`` as an ``Accelerations`` model."""
     k = Coefficients.of(params)
 
-    def acc(psi: float, phi: float, u: tuple[float, float, float],
-            tau: tuple[float, float]) -> tuple[float, float, float]:
+    def acc(
+        psi: float, phi: float, u: tuple[float, float, float], tau: tuple[float, float]
+    ) -> tuple[float, float, float]:
         d = derivatives(k, (0.0, psi, phi, *u, 0.0, 0.0), *tau)
         return d[3], d[4], d[5]
 

@@ -34,16 +34,22 @@ def controller_variable_table_markdown(design: LqrDesign | None = None) -> str:
     ]
     for vr, v in enumerate(CONTROLLER_VARIABLES):
         start = starts.get(v.name, v.start)
-        shown = ("(calculated)" if v.initial == "calculated" else
-                 str(bool(start)).lower() if v.type == "Boolean" else f"{start:.6g}")
+        shown = (
+            "(calculated)"
+            if v.initial == "calculated"
+            else str(bool(start)).lower()
+            if v.type == "Boolean"
+            else f"{start:.6g}"
+        )
         rng = v.valid_range() if (v.min is not None or v.max is not None) else ""
         cells = (f"`{v.name}`", v.causality, v.unit or "", shown, rng, v.description)
         lines.append(f"| {vr} | " + " | ".join(c.replace("|", "\\|") for c in cells) + " |")
     return "\n".join(lines)
 
 
-def build_controller_fmu(output: Path | str = DEFAULT_CONTROLLER_FMU,
-                         design: LqrDesign | None = None) -> Path:
+def build_controller_fmu(
+    output: Path | str = DEFAULT_CONTROLLER_FMU, design: LqrDesign | None = None
+) -> Path:
     """Build the controller FMU with ``design``'s gains, limit and mode as its start values
     (default: ``design_lqr()``, position tracking for Table 1)."""
     from twip_fmu.build.fmu import build_fmu
@@ -71,19 +77,42 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(
         "build-controller",
         description="Design the LQR balancing controller for a parameter set, print the design "
-                    "and build the controller FMU with its gains as start values.",
+        "and build the controller FMU with its gains as start values.",
     )
-    parser.add_argument("-o", "--out", type=Path, default=DEFAULT_CONTROLLER_FMU,
-                        metavar="FILE.fmu", help=f"FMU to write (default {DEFAULT_CONTROLLER_FMU})")
+    parser.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        default=DEFAULT_CONTROLLER_FMU,
+        metavar="FILE.fmu",
+        help=f"FMU to write (default {DEFAULT_CONTROLLER_FMU})",
+    )
     parser.add_argument("--output", type=Path, dest="out", help=argparse.SUPPRESS)
-    parser.add_argument("--params", type=Path, metavar="FILE.ssv",
-                        help="design for this SSP parameter set (default: Table 1)")
-    parser.add_argument("--mode", choices=MODES, default="position",
-                        help="track a position (x_ref) or a speed (v_ref); default position")
-    parser.add_argument("--tau-max", type=float, default=DEFAULT_TAU_MAX, metavar="N.m",
-                        help=f"torque limit of each wheel (default {DEFAULT_TAU_MAX:g})")
-    parser.add_argument("--json", type=Path, metavar="FILE",
-                        help="also write the design (gains, poles, weights) as JSON")
+    parser.add_argument(
+        "--params",
+        type=Path,
+        metavar="FILE.ssv",
+        help="design for this SSP parameter set (default: Table 1)",
+    )
+    parser.add_argument(
+        "--mode",
+        choices=MODES,
+        default="position",
+        help="track a position (x_ref) or a speed (v_ref); default position",
+    )
+    parser.add_argument(
+        "--tau-max",
+        type=float,
+        default=DEFAULT_TAU_MAX,
+        metavar="N.m",
+        help=f"torque limit of each wheel (default {DEFAULT_TAU_MAX:g})",
+    )
+    parser.add_argument(
+        "--json",
+        type=Path,
+        metavar="FILE",
+        help="also write the design (gains, poles, weights) as JSON",
+    )
     parser.set_defaults(run=run)
     return parser
 
@@ -108,16 +137,16 @@ def run(args: argparse.Namespace) -> int:
     except IsADirectoryError:
         return fail(f"--params {args.params}: is a folder; give a .ssv file")
     except OSError as error:
-        return fail(f"--params {args.params}: cannot read it ({error.strerror}); give an "
-                    "existing .ssv file")
+        return fail(
+            f"--params {args.params}: cannot read it ({error.strerror}); give an existing .ssv file"
+        )
     try:
         design = design_lqr(params, mode=args.mode, tau_max=args.tau_max)
         # The FMU's own checks on its start values (the gains' and tau_max's ranges), before
         # anything is printed or written.
         _check_start_values(design)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as error:
-        return fail(f"no controller for --tau-max {args.tau_max:g} and this parameter set: "
-                    f"{error}")
+        return fail(f"no controller for --tau-max {args.tau_max:g} and this parameter set: {error}")
     print(design.describe())
     try:
         if args.json is not None:
@@ -138,9 +167,10 @@ def run(args: argparse.Namespace) -> int:
 def _check_start_values(design: LqrDesign) -> None:
     """A ValueError naming every start value of ``design`` the controller FMU would refuse."""
     by_name = {v.name: v for v in CONTROLLER_VARIABLES}
-    problems = [why for name, value in design.fmu_start_values().items()
-                if (why := by_name[name].check(float(value))) is not None]
+    problems = [
+        why
+        for name, value in design.fmu_start_values().items()
+        if (why := by_name[name].check(float(value))) is not None
+    ]
     if problems:
         raise ValueError("; ".join(problems))
-
-

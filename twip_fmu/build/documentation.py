@@ -55,8 +55,14 @@ def variable_table_markdown() -> str:
     ]
     for vr, v in enumerate(VARIABLES):
         rng = v.valid_range() if (v.min is not None or v.max is not None) else ""
-        cells = (f"`{v.name}`", v.causality, v.unit or "", _start(v.start, v.initial), rng,
-                 v.description)
+        cells = (
+            f"`{v.name}`",
+            v.causality,
+            v.unit or "",
+            _start(v.start, v.initial),
+            rng,
+            v.description,
+        )
         rows.append(f"| {vr} | " + " | ".join(_cell(c) for c in cells) + " |")
     return "\n".join(rows)
 
@@ -72,7 +78,7 @@ def importing_markdown() -> str:
     while (start := rest.find("<!--")) != -1:
         kept.append(rest[:start])
         end = rest.find("-->", start)
-        rest = rest[end + 3:] if end != -1 else ""
+        rest = rest[end + 3 :] if end != -1 else ""
     kept.append(rest)
     return "".join(kept).strip() + "\n"
 
@@ -82,7 +88,8 @@ def render_page(title: str, markdown_text: str) -> str:
     import markdown
 
     body = markdown.markdown(
-        markdown_text, extensions=["tables", "fenced_code", "toc", "sane_lists"],
+        markdown_text,
+        extensions=["tables", "fenced_code", "toc", "sane_lists"],
         output_format="html",
     )
     return f"""<!DOCTYPE html>
@@ -173,10 +180,16 @@ def native_documentation_html(model_identifier: str) -> str:
     rows = [
         "| vr | name | causality | unit | description |",
         "|---:|---|---|---|---|",
-        *(f"| {vr} | `{v.name}` | {v.causality} | {_cell(v.unit or '')} | {_cell(v.description)} |"
-          for vr, v in enumerate(VARIABLES)),
-        *(f"| {DERIVATIVE_VR[d.name]} | `{d.name}` | local | {_cell(d.unit)} | "
-          f"{_cell(d.description)} |" for d in DERIVATIVES),
+        *(
+            f"| {vr} | `{v.name}` | {v.causality} | {_cell(v.unit or '')} "
+            f"| {_cell(v.description)} |"
+            for vr, v in enumerate(VARIABLES)
+        ),
+        *(
+            f"| {DERIVATIVE_VR[d.name]} | `{d.name}` | local | {_cell(d.unit)} | "
+            f"{_cell(d.description)} |"
+            for d in DERIVATIVES
+        ),
     ]
     text = _NATIVE.format(table="\n".join(rows)) + "\n" + _demote(importing_markdown())
     return render_page(model_identifier, text)
@@ -218,8 +231,9 @@ def controller_documentation_html(design: LqrDesign) -> str:
     gains are its start values), its variables and how to import it."""
     from twip_fmu.build.controller import controller_variable_table_markdown
 
-    text = _CONTROLLER.format(design=design.describe(),
-                              table=controller_variable_table_markdown(design))
+    text = _CONTROLLER.format(
+        design=design.describe(), table=controller_variable_table_markdown(design)
+    )
     return render_page("TWIP LQR controller FMU", text + "\n" + _demote(importing_markdown()))
 
 

@@ -46,6 +46,8 @@ from {package}.{module} import {slave_class}  # noqa: F401
 
 ctypes.pythonapi.Py_IncRef(ctypes.py_object(globals()))
 """
+
+
 def bundled_files() -> list[Path]:
     """The source files the Python FMUs bundle, in a fixed order."""
     return sorted(f for pkg in BUNDLED_PACKAGES for f in (PACKAGE_DIR / pkg).glob("*.py"))
@@ -159,9 +161,7 @@ def _rewrite_model_description(
         theirs = ET.fromstring(src.read("modelDescription.xml"))
         co_sim = theirs.find("CoSimulation")
         assert co_sim is not None
-        categories = {
-            c.get("name", ""): c.get("description", "") for c in theirs.iter("Category")
-        }
+        categories = {c.get("name", ""): c.get("description", "") for c in theirs.iter("Category")}
         root = build_model_description(
             model_name=co_sim.get("modelIdentifier", MODEL_NAME),
             guid=theirs.get("guid", ""),
@@ -209,11 +209,21 @@ def check_output_file(path: Path, what: str = "FMU") -> str | None:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``build_fmu.py`` (``twip-fmu build`` declares the same ones)."""
-    parser.add_argument("-o", "--out", type=Path, default=None, metavar="FILE.fmu",
-                        help=f"FMU to write (default {DEFAULT_OUTPUT})")
+    parser.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        default=None,
+        metavar="FILE.fmu",
+        help=f"FMU to write (default {DEFAULT_OUTPUT})",
+    )
     parser.add_argument("--output", type=Path, dest="out", help=argparse.SUPPRESS)
-    parser.add_argument("--params", type=Path, metavar="FILE.ssv",
-                        help="SSP parameter set whose values become the FMU's start values")
+    parser.add_argument(
+        "--params",
+        type=Path,
+        metavar="FILE.ssv",
+        help="SSP parameter set whose values become the FMU's start values",
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -242,8 +252,10 @@ def run(args: argparse.Namespace) -> int:
         except IsADirectoryError:
             return fail(f"--params {args.params}: is a folder; give a .ssv file")
         except OSError as error:
-            return fail(f"--params {args.params}: cannot read it ({error.strerror}); give an "
-                        "existing .ssv file")
+            return fail(
+                f"--params {args.params}: cannot read it ({error.strerror}); give an "
+                "existing .ssv file"
+            )
     output = Path(args.out) if args.out is not None else DEFAULT_OUTPUT
     ssp_output = output.with_suffix(".ssp")
     for target, what in ((output, "FMU"), (ssp_output, "SSP package")):

@@ -70,8 +70,10 @@ def shim_problem() -> str | None:
     if shutil.which("gcc") is None:
         return "gcc is not installed"
     if this_python() is None:
-        return (f"this Python ({sys.executable}) has no shared libpython (build it with "
-                "--enable-shared)")
+        return (
+            f"this Python ({sys.executable}) has no shared libpython (build it with "
+            "--enable-shared)"
+        )
     return None
 
 
@@ -84,6 +86,7 @@ def _c_string(text: str) -> str:
 def compile_shim(output: Path, python: PythonRecord) -> Path:
     """Compile the shim for ``python`` into ``output``; warnings are errors."""
     output.parent.mkdir(parents=True, exist_ok=True)
+
     def number(version: tuple[int, int]) -> str:
         return str(100 * version[0] + version[1])
 
@@ -94,9 +97,21 @@ def compile_shim(output: Path, python: PythonRecord) -> Path:
         "SHIM_VERSION": number(python.version),
         "SHIM_MIN_VERSION": number(MIN_VERSION),
     }
-    command = ["gcc", *CFLAGS, "-fPIC", "-fvisibility=hidden", "-shared", "-I", str(C_DIR),
-               *(f"-D{name}={value}" for name, value in defines.items()),
-               "-o", str(output), str(C_DIR / SHIM_SOURCE), "-ldl", "-lm"]
+    command = [
+        "gcc",
+        *CFLAGS,
+        "-fPIC",
+        "-fvisibility=hidden",
+        "-shared",
+        "-I",
+        str(C_DIR),
+        *(f"-D{name}={value}" for name, value in defines.items()),
+        "-o",
+        str(output),
+        str(C_DIR / SHIM_SOURCE),
+        "-ldl",
+        "-lm",
+    ]
     done = subprocess.run(command, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise RuntimeError(f"{' '.join(command)} failed:\n{done.stdout}{done.stderr}")

@@ -106,70 +106,104 @@ def _q(namespace: str, local: str) -> str:
 
 
 def _connector(connectors: ET.Element, var: Variable) -> None:
-    connector = ET.SubElement(connectors, _q(SSD_NS, "Connector"), {
-        "name": var.name,
-        "kind": _KIND[var.causality],
-        "description": var.description,
-    })
+    connector = ET.SubElement(
+        connectors,
+        _q(SSD_NS, "Connector"),
+        {
+            "name": var.name,
+            "kind": _KIND[var.causality],
+            "description": var.description,
+        },
+    )
     ET.SubElement(connector, _q(SSC_NS, var.type), {"unit": var.unit} if var.unit else {})
 
 
 def _root(name: str) -> ET.Element:
-    return ET.Element(_q(SSD_NS, "SystemStructureDescription"), {
-        "version": SSP_VERSION,
-        "name": name,
-        "generationTool": f"twip-fmu {__version__}",
-    })
+    return ET.Element(
+        _q(SSD_NS, "SystemStructureDescription"),
+        {
+            "version": SSP_VERSION,
+            "name": name,
+            "generationTool": f"twip-fmu {__version__}",
+        },
+    )
 
 
-def _component(elements: ET.Element, name: str, source: str, variables: Sequence[Variable],
-               parameter_set: str | None) -> None:
-    component = ET.SubElement(elements, _q(SSD_NS, "Component"), {
-        "name": name,
-        "type": "application/x-fmu-sharedlibrary",
-        "source": source,
-        "implementation": "CoSimulation",
-    })
+def _component(
+    elements: ET.Element,
+    name: str,
+    source: str,
+    variables: Sequence[Variable],
+    parameter_set: str | None,
+) -> None:
+    component = ET.SubElement(
+        elements,
+        _q(SSD_NS, "Component"),
+        {
+            "name": name,
+            "type": "application/x-fmu-sharedlibrary",
+            "source": source,
+            "implementation": "CoSimulation",
+        },
+    )
     # TElement's sequence: Connectors before ParameterBindings.
     connectors = ET.SubElement(component, _q(SSD_NS, "Connectors"))
     for var in variables:
         _connector(connectors, var)
     if parameter_set is not None:
         bindings = ET.SubElement(component, _q(SSD_NS, "ParameterBindings"))
-        ET.SubElement(bindings, _q(SSD_NS, "ParameterBinding"), {
-            "type": "application/x-ssp-parameter-set",
-            "source": parameter_set,
-        })
+        ET.SubElement(
+            bindings,
+            _q(SSD_NS, "ParameterBinding"),
+            {
+                "type": "application/x-ssp-parameter-set",
+                "source": parameter_set,
+            },
+        )
 
 
-def _units_and_experiment(root: ET.Element, variables: Sequence[Variable],
-                          experiment: Experiment) -> None:
+def _units_and_experiment(
+    root: ET.Element, variables: Sequence[Variable], experiment: Experiment
+) -> None:
     """``ssd:Units`` for every unit of ``variables``, then ``ssd:DefaultExperiment``."""
     units = ET.SubElement(root, _q(SSD_NS, "Units"))
     for name in dict.fromkeys(v.unit for v in variables if v.unit):
         unit = ET.SubElement(units, _q(SSC_NS, "Unit"), {"name": name})
-        ET.SubElement(unit, _q(SSC_NS, "BaseUnit"),
-                      {base: str(power) for base, power in BASE_UNITS[name].items()})
+        ET.SubElement(
+            unit,
+            _q(SSC_NS, "BaseUnit"),
+            {base: str(power) for base, power in BASE_UNITS[name].items()},
+        )
 
-    default = ET.SubElement(root, _q(SSD_NS, "DefaultExperiment"), {
-        "startTime": repr(experiment.start_time),
-        "stopTime": repr(experiment.stop_time),
-    })
+    default = ET.SubElement(
+        root,
+        _q(SSD_NS, "DefaultExperiment"),
+        {
+            "startTime": repr(experiment.start_time),
+            "stopTime": repr(experiment.stop_time),
+        },
+    )
     annotations = ET.SubElement(default, _q(SSD_NS, "Annotations"))
-    annotation = ET.SubElement(annotations, _q(SSC_NS, "Annotation"),
-                               {"type": "com.opensimulationplatform"})
+    annotation = ET.SubElement(
+        annotations, _q(SSC_NS, "Annotation"), {"type": "com.opensimulationplatform"}
+    )
     algorithm = ET.SubElement(annotation, _q(OSP_NS, "Algorithm"))
-    ET.SubElement(algorithm, _q(OSP_NS, "FixedStepAlgorithm"),
-                  {"baseStepSize": repr(experiment.step_size)})
+    ET.SubElement(
+        algorithm, _q(OSP_NS, "FixedStepAlgorithm"), {"baseStepSize": repr(experiment.step_size)}
+    )
 
 
 def system_structure(parameter_set: str, experiment: Experiment | None = None) -> ET.Element:
     """The ``ssd:SystemStructureDescription`` element, binding ``resources/<parameter_set>.ssv``."""
     root = _root("TWIP")
-    system = ET.SubElement(root, _q(SSD_NS, "System"), {
-        "name": "TWIP",
-        "description": "Two-wheeled inverted pendulum robot: wheel torques in, states out",
-    })
+    system = ET.SubElement(
+        root,
+        _q(SSD_NS, "System"),
+        {
+            "name": "TWIP",
+            "description": "Two-wheeled inverted pendulum robot: wheel torques in, states out",
+        },
+    )
     elements = ET.SubElement(system, _q(SSD_NS, "Elements"))
     _component(elements, COMPONENT, FMU_RESOURCE, VARIABLES, f"resources/{parameter_set}.ssv")
     _units_and_experiment(root, VARIABLES, experiment or Experiment())
@@ -182,29 +216,43 @@ def controller_set_resource(parameter_set: str) -> str:
     return f"resources/{CONTROLLER_COMPONENT}/{parameter_set}.ssv"
 
 
-def closed_loop_structure(parameter_set: str, experiment: Experiment,
-                          controller_set: bool = False) -> ET.Element:
+def closed_loop_structure(
+    parameter_set: str, experiment: Experiment, controller_set: bool = False
+) -> ET.Element:
     """The closed loop's ``ssd:SystemStructureDescription``: plant bound to
     ``resources/<parameter_set>.ssv``, the controller to
     :func:`controller_set_resource` if ``controller_set``, and :data:`CLOSED_LOOP_CONNECTIONS`."""
     root = _root("TWIP_closed_loop")
-    system = ET.SubElement(root, _q(SSD_NS, "System"), {
-        "name": "TWIP_closed_loop",
-        "description": "The TWIP plant balanced by the LQR controller: states to the "
-                       "controller, wheel torques back to the plant",
-    })
+    system = ET.SubElement(
+        root,
+        _q(SSD_NS, "System"),
+        {
+            "name": "TWIP_closed_loop",
+            "description": "The TWIP plant balanced by the LQR controller: states to the "
+            "controller, wheel torques back to the plant",
+        },
+    )
     elements = ET.SubElement(system, _q(SSD_NS, "Elements"))
     _component(elements, COMPONENT, FMU_RESOURCE, VARIABLES, f"resources/{parameter_set}.ssv")
-    _component(elements, CONTROLLER_COMPONENT, CONTROLLER_RESOURCE, CONTROLLER_VARIABLES,
-               controller_set_resource(parameter_set) if controller_set else None)
+    _component(
+        elements,
+        CONTROLLER_COMPONENT,
+        CONTROLLER_RESOURCE,
+        CONTROLLER_VARIABLES,
+        controller_set_resource(parameter_set) if controller_set else None,
+    )
     connections = ET.SubElement(system, _q(SSD_NS, "Connections"))
     for start_element, start_connector, end_element, end_connector in CLOSED_LOOP_CONNECTIONS:
-        ET.SubElement(connections, _q(SSD_NS, "Connection"), {
-            "startElement": start_element,
-            "startConnector": start_connector,
-            "endElement": end_element,
-            "endConnector": end_connector,
-        })
+        ET.SubElement(
+            connections,
+            _q(SSD_NS, "Connection"),
+            {
+                "startElement": start_element,
+                "startConnector": start_connector,
+                "endElement": end_element,
+                "endConnector": end_connector,
+            },
+        )
     _units_and_experiment(root, (*VARIABLES, *CONTROLLER_VARIABLES), experiment)
     return root
 
@@ -226,8 +274,10 @@ def _parameter_set(ssv: Path | None, folder: Path) -> tuple[str, Path]:
     else:
         name = Path(ssv).stem
         values = read_ssv(ssv)
-        comment = (f"{Path(ssv).name} in the FMU's units (libcosim and Ecos ignore unit "
-                   "attributes), bound to the TWIP component by SystemStructure.ssd.")
+        comment = (
+            f"{Path(ssv).name} in the FMU's units (libcosim and Ecos ignore unit "
+            "attributes), bound to the TWIP component by SystemStructure.ssd."
+        )
     path = folder / f"{name}.ssv"
     write_ssv(path, values, name=name, comment=comment)
     return name, path
@@ -280,19 +330,28 @@ def _controller_set(values: Mapping[str, float | bool], name: str, path: Path) -
     for key, value in values.items():
         var = settable.get(key)
         if var is None:
-            problems.append(f"{key!r} is not a parameter of the controller; valid: "
-                            f"{', '.join(settable)}")
+            problems.append(
+                f"{key!r} is not a parameter of the controller; valid: {', '.join(settable)}"
+            )
         elif var.type == "Boolean" and value not in (0, 1):  # True == 1, False == 0
             problems.append(f"{key} = {value!r} is not a Boolean (true/false, 1/0)")
         elif var.type == "Real" and (problem := var.check(float(value))) is not None:
             problems.append(problem)
     if problems:
         raise ValueError("controller parameters: " + "; ".join(problems))
-    root = ET.Element(_q(SSV_NS, "ParameterSet"), {
-        "version": SSV_VERSION, "name": name, "generationTool": f"twip-fmu {__version__}",
-    })
-    root.append(ET.Comment(" The LQR controller's parameters, bound to the lqr component by "
-                           "SystemStructure.ssd. "))
+    root = ET.Element(
+        _q(SSV_NS, "ParameterSet"),
+        {
+            "version": SSV_VERSION,
+            "name": name,
+            "generationTool": f"twip-fmu {__version__}",
+        },
+    )
+    root.append(
+        ET.Comment(
+            " The LQR controller's parameters, bound to the lqr component by SystemStructure.ssd. "
+        )
+    )
     parameters = ET.SubElement(root, _q(SSV_NS, "Parameters"))
     used: list[str] = []
     for var in settable.values():  # table order: the same values give the same file
@@ -301,8 +360,7 @@ def _controller_set(values: Mapping[str, float | bool], name: str, path: Path) -
         value = values[var.name]
         parameter = ET.SubElement(parameters, _q(SSV_NS, "Parameter"), {"name": var.name})
         if var.type == "Boolean":
-            ET.SubElement(parameter, _q(SSV_NS, "Boolean"),
-                          {"value": "true" if value else "false"})
+            ET.SubElement(parameter, _q(SSV_NS, "Boolean"), {"value": "true" if value else "false"})
             continue
         attributes = {"value": repr(float(value))}
         if var.unit:
@@ -314,8 +372,9 @@ def _controller_set(values: Mapping[str, float | bool], name: str, path: Path) -
         units = ET.SubElement(root, _q(SSV_NS, "Units"))
         for unit_name in dict.fromkeys(used):
             unit = ET.SubElement(units, _q(SSC_NS, "Unit"), {"name": unit_name})
-            ET.SubElement(unit, _q(SSC_NS, "BaseUnit"),
-                          {b: str(e) for b, e in BASE_UNITS[unit_name].items()})
+            ET.SubElement(
+                unit, _q(SSC_NS, "BaseUnit"), {b: str(e) for b, e in BASE_UNITS[unit_name].items()}
+            )
     path.write_bytes(_to_bytes(root))
 
 
@@ -350,8 +409,7 @@ def build_closed_loop_ssp(
                 package.writestr(SSD_FILE, _to_bytes(ssd))
                 # The FMUs are zips already; deflating them again gains nothing.
                 package.write(plant_fmu, FMU_RESOURCE, compress_type=zipfile.ZIP_STORED)
-                package.write(controller_fmu, CONTROLLER_RESOURCE,
-                              compress_type=zipfile.ZIP_STORED)
+                package.write(controller_fmu, CONTROLLER_RESOURCE, compress_type=zipfile.ZIP_STORED)
                 package.write(ssv_file, f"resources/{ssv_file.name}")
                 if controller_parameters is not None:
                     package.write(controller_file, controller_set_resource(name))
@@ -363,25 +421,43 @@ def build_closed_loop_ssp(
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of ``twip-fmu ssp`` (and of ``python -m twip_fmu.build.ssp``)."""
-    parser.add_argument("--fmu", type=Path, default=DEFAULT_FMU,
-                        help=f"the plant FMU to package (default {DEFAULT_FMU})")
-    parser.add_argument("--controller", type=Path, metavar="FMU",
-                        help="package the closed loop with this controller FMU (the one "
-                             "`twip-fmu build-controller` writes); its gains are its start "
-                             "values")
-    parser.add_argument("-o", "--out", type=Path, metavar="FILE.ssp",
-                        help=f"SSP file to write (default {DEFAULT_OUTPUT}, with --controller "
-                             f"{DEFAULT_CLOSED_LOOP_OUTPUT})")
+    parser.add_argument(
+        "--fmu",
+        type=Path,
+        default=DEFAULT_FMU,
+        help=f"the plant FMU to package (default {DEFAULT_FMU})",
+    )
+    parser.add_argument(
+        "--controller",
+        type=Path,
+        metavar="FMU",
+        help="package the closed loop with this controller FMU (the one "
+        "`twip-fmu build-controller` writes); its gains are its start "
+        "values",
+    )
+    parser.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        metavar="FILE.ssp",
+        help=f"SSP file to write (default {DEFAULT_OUTPUT}, with --controller "
+        f"{DEFAULT_CLOSED_LOOP_OUTPUT})",
+    )
     parser.add_argument("--output", type=Path, dest="out", help=argparse.SUPPRESS)
-    parser.add_argument("--params", type=Path, metavar="FILE.ssv",
-                        help="parameter set to bind to the plant (default: Table 1)")
+    parser.add_argument(
+        "--params",
+        type=Path,
+        metavar="FILE.ssv",
+        help="parameter set to bind to the plant (default: Table 1)",
+    )
     parser.set_defaults(run=run)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m twip_fmu.build.ssp",
-        description="Write the plant's SSP 1.0 package, or with --controller the closed loop's.")
+        description="Write the plant's SSP 1.0 package, or with --controller the closed loop's.",
+    )
     add_arguments(parser)
     return run(parser.parse_args(argv))
 
@@ -390,21 +466,22 @@ def run(args: argparse.Namespace) -> int:
     """Write the SSP package from parsed options; a user error prints one message, returns 2."""
     from twip_fmu.io.console import fail
 
-    for fmu, how in ((args.fmu, "twip-fmu build"),
-                     (args.controller, "twip-fmu build-controller")):
+    for fmu, how in ((args.fmu, "twip-fmu build"), (args.controller, "twip-fmu build-controller")):
         if fmu is not None and not fmu.is_file():
             return fail(f"{fmu}: no such FMU; build it first with `{how} -o {fmu}`")
     try:
         if args.controller is None:
             path = build_ssp(args.fmu, args.out or DEFAULT_OUTPUT, args.params)
         else:
-            path = build_closed_loop_ssp(args.fmu, args.controller,
-                                         args.out or DEFAULT_CLOSED_LOOP_OUTPUT, args.params)
+            path = build_closed_loop_ssp(
+                args.fmu, args.controller, args.out or DEFAULT_CLOSED_LOOP_OUTPUT, args.params
+            )
     except SsvError as error:
         return fail(str(error))
     except OSError as error:
-        return fail(f"{error.filename}: {error.strerror}; give readable inputs and a writable "
-                    "output file")
+        return fail(
+            f"{error.filename}: {error.strerror}; give readable inputs and a writable output file"
+        )
     print(f"wrote {path}")
     return 0
 

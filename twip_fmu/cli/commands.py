@@ -26,9 +26,12 @@ def _params_option(parser: argparse.ArgumentParser, what: str) -> None:
 
 def report_option(parser: argparse.ArgumentParser) -> None:
     """``--report``: after the run, the HTML page over the output folder."""
-    parser.add_argument("--report", action="store_true",
-                        help="after the run, write OUT/index.html over the output folder "
-                             "(as `twip-fmu report OUT`)")
+    parser.add_argument(
+        "--report",
+        action="store_true",
+        help="after the run, write OUT/index.html over the output folder "
+        "(as `twip-fmu report OUT`)",
+    )
 
 
 def write_report(out_dir: Path) -> int:
@@ -49,24 +52,40 @@ def write_report(out_dir: Path) -> int:
 
 def add_build(subparsers: Any) -> None:
     parser = _parser(
-        subparsers, "build",
+        subparsers,
+        "build",
         "Build the plant FMU. By default the Python (pythonfmu) FMU dist/TWIP.fmu and beside it "
         "the SSP package dist/TWIP.ssp; with --native the C FMU dist/TWIP_native.fmu "
         "(Co-Simulation and Model Exchange, linux64 and, with MinGW, win64 binaries, C sources), "
-        "which needs no Python in the host.")
-    parser.add_argument("-o", "--out", type=Path, default=None, metavar="FILE.fmu",
-                        help="FMU to write (default dist/TWIP.fmu, with --native "
-                             "dist/TWIP_native.fmu)")
+        "which needs no Python in the host.",
+    )
+    parser.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        default=None,
+        metavar="FILE.fmu",
+        help="FMU to write (default dist/TWIP.fmu, with --native dist/TWIP_native.fmu)",
+    )
     parser.add_argument("--output", type=Path, dest="out", help=argparse.SUPPRESS)
     _params_option(parser, "SSP parameter set whose values become the FMU's start values")
     native = parser.add_argument_group("the native FMU")
     native.add_argument("--native", action="store_true", help="build the C FMU instead")
-    native.add_argument("--no-win64", action="store_true",
-                        help="do not cross-compile the Windows DLL even if MinGW is installed")
-    native.add_argument("--floor", action="store_true",
-                        help="build the do-nothing floor of the benchmarks instead")
-    native.add_argument("--fmi", type=int, choices=(2, 3), default=2,
-                        help="FMI version of the C FMU (3: dist/TWIP_fmi3.fmu; default 2)")
+    native.add_argument(
+        "--no-win64",
+        action="store_true",
+        help="do not cross-compile the Windows DLL even if MinGW is installed",
+    )
+    native.add_argument(
+        "--floor", action="store_true", help="build the do-nothing floor of the benchmarks instead"
+    )
+    native.add_argument(
+        "--fmi",
+        type=int,
+        choices=(2, 3),
+        default=2,
+        help="FMI version of the C FMU (3: dist/TWIP_fmi3.fmu; default 2)",
+    )
     parser.set_defaults(run=_run_build)
 
 
@@ -75,8 +94,11 @@ def _run_build(args: argparse.Namespace) -> int:
     if args.params is not None:
         forwarded += ["--params", str(args.params)]
     if not args.native:
-        for flag, given in (("--no-win64", args.no_win64), ("--floor", args.floor),
-                            ("--fmi", args.fmi != 2)):
+        for flag, given in (
+            ("--no-win64", args.no_win64),
+            ("--floor", args.floor),
+            ("--fmi", args.fmi != 2),
+        ):
             if given:
                 return fail(f"{flag} is an option of the native FMU; add --native")
         from twip_fmu.build import fmu
@@ -84,17 +106,25 @@ def _run_build(args: argparse.Namespace) -> int:
         return fmu.main(forwarded)
     from twip_fmu.build.native import build
 
-    return build.main(forwarded + ["--no-win64"] * args.no_win64 + ["--floor"] * args.floor
-                      + ["--fmi", str(args.fmi)])
+    return build.main(
+        forwarded
+        + ["--no-win64"] * args.no_win64
+        + ["--floor"] * args.floor
+        + ["--fmi", str(args.fmi)]
+    )
 
 
 def add_ssp(subparsers: Any) -> None:
     from twip_fmu.build.ssp import add_arguments
 
-    add_arguments(_parser(
-        subparsers, "ssp",
-        "Write the plant's SSP 1.0 package (the FMU with a parameter set bound), or with "
-        "--controller the closed loop's (plant and LQR controller wired)."))
+    add_arguments(
+        _parser(
+            subparsers,
+            "ssp",
+            "Write the plant's SSP 1.0 package (the FMU with a parameter set bound), or with "
+            "--controller the closed loop's (plant and LQR controller wired).",
+        )
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -104,18 +134,25 @@ def add_ssp(subparsers: Any) -> None:
 def _run_options(parser: argparse.ArgumentParser) -> None:
     from twip_fmu.simulate.scenario import DEFAULT_FMU, DEFAULT_OUT
 
-    parser.add_argument("--fmu", type=Path, default=DEFAULT_FMU,
-                        help=f"FMU to run (default {DEFAULT_FMU})")
+    parser.add_argument(
+        "--fmu", type=Path, default=DEFAULT_FMU, help=f"FMU to run (default {DEFAULT_FMU})"
+    )
     _params_option(parser, "SSP parameter set applied as start values, over the scenario's")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
-                        help=f"folder for the CSV and PNG files (default {DEFAULT_OUT}/)")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_OUT,
+        help=f"folder for the CSV and PNG files (default {DEFAULT_OUT}/)",
+    )
 
 
 def add_simulate(subparsers: Any) -> None:
     parser = _parser(
-        subparsers, "simulate",
+        subparsers,
+        "simulate",
         "Run one scenario file (TOML: start values, input signals, stop time, plots) on the "
-        "plant FMU with fmpy; write <out>/<name>.csv and .png and print a summary.")
+        "plant FMU with fmpy; write <out>/<name>.csv and .png and print a summary.",
+    )
     parser.add_argument("scenario", type=Path, metavar="SCENARIO.toml")
     _run_options(parser)
     parser.add_argument("--show", action="store_true", help="also open the plot in a window")
@@ -124,12 +161,19 @@ def add_simulate(subparsers: Any) -> None:
 
 def add_run_all(subparsers: Any) -> None:
     parser = _parser(
-        subparsers, "run-all",
+        subparsers,
+        "run-all",
         "Run every scenario file (*.toml) of a folder, by default the examples shipped with "
-        "the package (`twip-fmu examples DIR` copies them out for editing).")
+        "the package (`twip-fmu examples DIR` copies them out for editing).",
+    )
     _run_options(parser)
-    parser.add_argument("--scenarios", type=Path, default=None, metavar="DIR",
-                        help="folder of scenario files (default: the shipped examples)")
+    parser.add_argument(
+        "--scenarios",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="folder of scenario files (default: the shipped examples)",
+    )
     parser.set_defaults(run=_run_scenarios)
 
 
@@ -146,8 +190,9 @@ def _run_scenarios(args: argparse.Namespace) -> int:
     else:
         folder = args.scenarios if args.scenarios is not None else examples_dir()
         if not folder.is_dir():
-            return fail(f"--scenarios {folder}: not a folder; give a folder of scenario files "
-                        "(*.toml)")
+            return fail(
+                f"--scenarios {folder}: not a folder; give a folder of scenario files (*.toml)"
+            )
         files = scenario_files(folder)
         if not files:
             return fail(f"no scenario files (*.toml) in {folder}")
@@ -165,8 +210,9 @@ def _run_scenarios(args: argparse.Namespace) -> int:
     results = []
     for scenario in scenarios:
         try:
-            result = run_scenario(scenario, fmu=args.fmu, out_dir=args.out, params=params,
-                                  show=show)
+            result = run_scenario(
+                scenario, fmu=args.fmu, out_dir=args.out, params=params, show=show
+            )
         except (ScenarioError, ScenarioRunError) as error:
             return fail(f"{scenario.source}: {error}")
         except OSError as error:
@@ -197,15 +243,22 @@ _TABLE1_COMMENT = (
 
 def add_ssv_write(subparsers: Any) -> None:
     parser = _parser(
-        subparsers, "ssv-write",
+        subparsers,
+        "ssv-write",
         "Write an SSP 1.0 parameter file (.ssv) in the FMU's units: the paper's Table 1, "
         "overridden by the values of --params BASE.ssv, then by each --set NAME=VALUE. Every "
-        "value is checked against the FMU's variable table before anything is written.")
+        "value is checked against the FMU's variable table before anything is written.",
+    )
     parser.add_argument("output", type=Path, metavar="OUT.ssv")
     _params_option(parser, "start from this parameter file's values instead of Table 1's")
-    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                        help="a parameter or initial state in the FMU's unit (repeat it), e.g. "
-                             "--set m_B=20 --set phi=0.05")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a parameter or initial state in the FMU's unit (repeat it), e.g. "
+        "--set m_B=20 --set phi=0.05",
+    )
     parser.add_argument("--name", help="name of the parameter set (default: the file's stem)")
     parser.set_defaults(run=_run_ssv_write)
 
@@ -234,27 +287,38 @@ def _run_ssv_write(args: argparse.Namespace) -> int:
         try:
             value = float(text)
         except ValueError:
-            problems.append(f"--set {item!r}: {text.strip()!r} is not a number "
-                            f"(in {variable.unit or 'no unit'})")
+            problems.append(
+                f"--set {item!r}: {text.strip()!r} is not a number "
+                f"(in {variable.unit or 'no unit'})"
+            )
             continue
         if (why := variable.check(value)) is not None:
             problems.append(f"--set {item!r}: {why}")
         values[name] = value
     if problems:
         return fail("; ".join(problems))
-    comment = _TABLE1_COMMENT if not args.set and args.params is None else (
-        "Written by twip-fmu ssv-write: Table 1 (Muhammad et al., CIMSim 2011)"
-        + (f", then {args.params.name}" if args.params is not None else "")
-        + (", then " + ", ".join(args.set) if args.set else "") + "; values in the FMU's units.")
-    name = args.name if args.name is not None else (
-        "table1" if comment is _TABLE1_COMMENT else None)
+    comment = (
+        _TABLE1_COMMENT
+        if not args.set and args.params is None
+        else (
+            "Written by twip-fmu ssv-write: Table 1 (Muhammad et al., CIMSim 2011)"
+            + (f", then {args.params.name}" if args.params is not None else "")
+            + (", then " + ", ".join(args.set) if args.set else "")
+            + "; values in the FMU's units."
+        )
+    )
+    name = (
+        args.name if args.name is not None else ("table1" if comment is _TABLE1_COMMENT else None)
+    )
     try:
         write_ssv(args.output, values, name=name, comment=comment)
     except SsvError as error:
         return fail(str(error))
     except OSError as error:
-        return fail(f"{args.output}: cannot write it ({error.strerror}); give a file path in a "
-                    "folder you can write to")
+        return fail(
+            f"{args.output}: cannot write it ({error.strerror}); give a file path in a "
+            "folder you can write to"
+        )
     print(f"wrote {args.output}")
     return 0
 
@@ -265,24 +329,33 @@ def _run_ssv_write(args: argparse.Namespace) -> int:
 
 def add_examples(subparsers: Any) -> None:
     parser = _parser(
-        subparsers, "examples",
+        subparsers,
+        "examples",
         "Copy the scenarios shipped with the package (open-loop *.toml, closed_loop/, sweeps/, "
         "params/) into a folder, to edit and run them: `twip-fmu simulate DIR/positive_tilt.toml`"
-        ", `twip-fmu sweep DIR/sweeps/fall_time_grid.toml`. Their relative paths stay valid.")
-    parser.add_argument("folder", type=Path, metavar="DIR",
-                        help="folder to create (or an empty one)")
+        ", `twip-fmu sweep DIR/sweeps/fall_time_grid.toml`. Their relative paths stay valid.",
+    )
+    parser.add_argument(
+        "folder", type=Path, metavar="DIR", help="folder to create (or an empty one)"
+    )
     parser.set_defaults(run=_run_examples)
 
 
 def _run_examples(args: argparse.Namespace) -> int:
     target: Path = args.folder
     if target.exists() and (not target.is_dir() or any(target.iterdir())):
-        return fail(f"{target}: exists and is not an empty folder; give a new folder, so that "
-                    "no file of yours is overwritten")
+        return fail(
+            f"{target}: exists and is not an empty folder; give a new folder, so that "
+            "no file of yours is overwritten"
+        )
     source = examples_dir()
     try:
-        shutil.copytree(source, target, dirs_exist_ok=True,
-                        ignore=shutil.ignore_patterns("__pycache__", "__init__.py"))
+        shutil.copytree(
+            source,
+            target,
+            dirs_exist_ok=True,
+            ignore=shutil.ignore_patterns("__pycache__", "__init__.py"),
+        )
     except OSError as error:
         return fail(f"{target}: cannot write it ({error.strerror}); give a writable folder")
     count = sum(1 for f in target.rglob("*") if f.is_file())
@@ -298,9 +371,11 @@ def add_animate(subparsers: Any) -> None:
     from twip_fmu.report import animate
 
     parser = _parser(
-        subparsers, "animate",
+        subparsers,
+        "animate",
         "Animate a result CSV (a scenario's or a closed loop's): the robot from the side and "
-        "its path from above, as a GIF, an MP4 (needs ffmpeg) or one PNG frame.")
+        "its path from above, as a GIF, an MP4 (needs ffmpeg) or one PNG frame.",
+    )
     animate.add_arguments(parser)
     parser.set_defaults(run=animate.run)
 
@@ -309,8 +384,10 @@ def add_report(subparsers: Any) -> None:
     from twip_fmu.report import page
 
     parser = _parser(
-        subparsers, "report",
+        subparsers,
+        "report",
         "Write one self-contained HTML page over an output folder (results, figures, "
-        "animations, interactive charts, sweeps), by default OUT/index.html.")
+        "animations, interactive charts, sweeps), by default OUT/index.html.",
+    )
     page.add_arguments(parser)
     parser.set_defaults(run=page.run)

@@ -42,30 +42,61 @@ class _Command:
 
 _CLI = "twip_fmu.cli.commands"
 COMMANDS: tuple[_Command, ...] = (
-    _Command("build", "build the plant FMU (Python, or the C FMU with --native) and its SSP "
-             "package", f"{_CLI}:add_build"),
-    _Command("build-controller", "design the LQR controller and build its FMU",
-             "twip_fmu.build.controller:add_parser"),
-    _Command("ssp", "package FMUs as SSP 1.0: the plant with a parameter set, or the closed loop",
-             f"{_CLI}:add_ssp"),
+    _Command(
+        "build",
+        "build the plant FMU (Python, or the C FMU with --native) and its SSP package",
+        f"{_CLI}:add_build",
+    ),
+    _Command(
+        "build-controller",
+        "design the LQR controller and build its FMU",
+        "twip_fmu.build.controller:add_parser",
+    ),
+    _Command(
+        "ssp",
+        "package FMUs as SSP 1.0: the plant with a parameter set, or the closed loop",
+        f"{_CLI}:add_ssp",
+    ),
     _Command("simulate", "run one scenario file on the plant FMU", f"{_CLI}:add_simulate"),
-    _Command("run-all", "run every scenario file of a folder (default: the shipped examples)",
-             f"{_CLI}:add_run_all"),
-    _Command("closed-loop", "co-simulate the plant and controller FMUs on closed-loop scenarios",
-             "twip_fmu.simulate.closed_loop:add_parser"),
-    _Command("recovery-limit", "the largest initial tilt the LQR design recovers from",
-             "twip_fmu.simulate.closed_loop:add_parser"),
-    _Command("sweep", "run a parameter sweep or Monte Carlo spec on Dask",
-             "twip_fmu.sweep.cli:add_parser"),
-    _Command("linearize", "print (and write) the linear model about the upright equilibrium",
-             "twip_fmu.analysis.linearize:add_parser"),
-    _Command("ssv-write", "write an SSP parameter file (.ssv) from Table 1, a file and --set "
-             "values", f"{_CLI}:add_ssv_write"),
-    _Command("examples", "copy the shipped scenarios, sweeps and parameter files to a folder",
-             f"{_CLI}:add_examples"),
+    _Command(
+        "run-all",
+        "run every scenario file of a folder (default: the shipped examples)",
+        f"{_CLI}:add_run_all",
+    ),
+    _Command(
+        "closed-loop",
+        "co-simulate the plant and controller FMUs on closed-loop scenarios",
+        "twip_fmu.simulate.closed_loop:add_parser",
+    ),
+    _Command(
+        "recovery-limit",
+        "the largest initial tilt the LQR design recovers from",
+        "twip_fmu.simulate.closed_loop:add_parser",
+    ),
+    _Command(
+        "sweep",
+        "run a parameter sweep or Monte Carlo spec on Dask",
+        "twip_fmu.sweep.cli:add_parser",
+    ),
+    _Command(
+        "linearize",
+        "print (and write) the linear model about the upright equilibrium",
+        "twip_fmu.analysis.linearize:add_parser",
+    ),
+    _Command(
+        "ssv-write",
+        "write an SSP parameter file (.ssv) from Table 1, a file and --set values",
+        f"{_CLI}:add_ssv_write",
+    ),
+    _Command(
+        "examples",
+        "copy the shipped scenarios, sweeps and parameter files to a folder",
+        f"{_CLI}:add_examples",
+    ),
     _Command("animate", "animate a result CSV (GIF, MP4 or a PNG still)", f"{_CLI}:add_animate"),
-    _Command("report", "write one self-contained HTML page over an output folder",
-             f"{_CLI}:add_report"),
+    _Command(
+        "report", "write one self-contained HTML page over an output folder", f"{_CLI}:add_report"
+    ),
 )
 
 
@@ -79,7 +110,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="twip-fmu",
         description="Build the TWIP FMUs (Python, native C, LQR controller, SSP packages), run "
-                    "scenarios, closed loops and sweeps on them, write SSP parameter files.",
+        "scenarios, closed loops and sweeps on them, write SSP parameter files.",
         epilog="`twip-fmu COMMAND --help` lists a command's options.",
     )
     parser.add_argument("--version", action="version", version=f"twip-fmu {__version__}")

@@ -87,8 +87,10 @@ class Weights:
             if not (math.isfinite(value) and (value > 0 if positive else value >= 0)):
                 problems.append(f"{f.name} = {value!r}")
         if problems:
-            raise ValueError("LQR weights must be finite, >= 0 for the states and > 0 for the "
-                             "inputs: " + ", ".join(problems))
+            raise ValueError(
+                "LQR weights must be finite, >= 0 for the states and > 0 for the "
+                "inputs: " + ", ".join(problems)
+            )
 
 
 def _lqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
@@ -132,8 +134,7 @@ class LqrDesign:
 
     def fmu_start_values(self) -> dict[str, float]:
         """Start values of the controller FMU that make it run this design."""
-        return {**self.gains, "tau_max": self.tau_max,
-                "track_speed": float(self.mode == "speed")}
+        return {**self.gains, "tau_max": self.tau_max, "track_speed": float(self.mode == "speed")}
 
     def pitch_poles(self) -> np.ndarray:
         return _sorted(np.linalg.eigvals(self._pitch_closed_loop()))
@@ -172,10 +173,15 @@ class LqrDesign:
         z = np.linalg.eigvals(loop)
         return z[np.argsort(-np.abs(z))]
 
-    def predict(self, *, step: float, stop_time: float,
-                initial: Mapping[str, float] | None = None,
-                references: Mapping[str, Signal] | None = None,
-                disturbance: Mapping[str, Signal] | None = None) -> np.ndarray:
+    def predict(
+        self,
+        *,
+        step: float,
+        stop_time: float,
+        initial: Mapping[str, float] | None = None,
+        references: Mapping[str, Signal] | None = None,
+        disturbance: Mapping[str, Signal] | None = None,
+    ) -> np.ndarray:
         """The closed loop on the linear plant, sampled like the co-simulation (module
         docstring): a structured array with ``time`` and ``LOOP_COLUMNS``."""
         from twip_fmu.fmu.controller import Law, wheel_torques
@@ -186,8 +192,9 @@ class LqrDesign:
         y = np.array([float((initial or {}).get(s, 0.0)) for s in FULL_STATES])
         refs = [_signal(references, name) for name in REFERENCES]
         dist = [_signal(disturbance, name) for name in ("tau_L", "tau_R")]
-        out = np.zeros(n + 1, dtype=[("time", np.float64)] + [(c, np.float64)
-                                                             for c in LOOP_COLUMNS])
+        out = np.zeros(
+            n + 1, dtype=[("time", np.float64)] + [(c, np.float64) for c in LOOP_COLUMNS]
+        )
         r = [f(0.0) for f in refs]
         command = wheel_torques(law, y.tolist(), r)
         for k in range(n + 1):
@@ -201,15 +208,17 @@ class LqrDesign:
             command = next_command
         return out
 
-    def predicted_settling_time(self, phi0: float, step: float = 1e-3,
-                                horizon: float = 10.0) -> float | None:
+    def predicted_settling_time(
+        self, phi0: float, step: float = 1e-3, horizon: float = 10.0
+    ) -> float | None:
         """Settling time (|phi| < ``PHI_SETTLED`` from then on) of ``predict`` from ``phi0``,
         at rest, references zero."""
         out = self.predict(step=step, stop_time=horizon, initial={"phi": phi0})
         return settling_time(out["time"], out["phi"])
 
-    def settling_envelope(self, phi0: float, step: float = 1e-3,
-                          horizon: float = 20.0) -> float | None:
+    def settling_envelope(
+        self, phi0: float, step: float = 1e-3, horizon: float = 20.0
+    ) -> float | None:
         """An upper bound of ``predicted_settling_time(phi0, step)`` from the sampled loop's
         modes alone: with ``phi_k = sum_i c_i z_i^k`` (``sampled_poles``, their modal amplitudes
         ``c_i`` for the initial state), ``|phi_k| <= sum_i |c_i| |z_i|^k``, which decreases
@@ -236,8 +245,11 @@ class LqrDesign:
             "weights": asdict(self.weights),
             "tau_max": self.tau_max,
             "gains": self.gains,
-            "K_full": {"rows": ["tau_L", "tau_R"], "columns": list(FULL_STATES),
-                       "values": self.K_full.tolist()},
+            "K_full": {
+                "rows": ["tau_L", "tau_R"],
+                "columns": list(FULL_STATES),
+                "values": self.K_full.tolist(),
+            },
             "poles": [[p.real, p.imag] for p in self.poles()],
             "open_loop_unstable_rate": self.model.unstable_rate,
         }
@@ -245,10 +257,12 @@ class LqrDesign:
     def describe(self, step: float = 1e-3, phi0: float = 0.1) -> str:
         """The design in Markdown: states, weights, gains, closed-loop poles, prediction."""
         w = self.weights
-        pitch_states = ("x - x_ref, " if self.mode == "position" else "") + \
-            "phi, x_dot - v_ref, phi_dot"
-        q_pitch = (f"x {w.x:g}, " if self.mode == "position" else "") + \
-            f"phi {w.phi:g}, x_dot {w.x_dot:g}, phi_dot {w.phi_dot:g}"
+        pitch_states = (
+            "x - x_ref, " if self.mode == "position" else ""
+        ) + "phi, x_dot - v_ref, phi_dot"
+        q_pitch = (
+            f"x {w.x:g}, " if self.mode == "position" else ""
+        ) + f"phi {w.phi:g}, x_dot {w.x_dot:g}, phi_dot {w.phi_dot:g}"
         z = self.sampled_poles(step)
         settle = self.predicted_settling_time(phi0, step)
         bound = self.settling_envelope(phi0, step)
@@ -263,23 +277,30 @@ class LqrDesign:
             "- gains: " + ", ".join(f"{k} = {v:.6g}" for k, v in self.gains.items()),
             "- per wheel, (tau_L, tau_R) = -K_full (x - x_ref, psi - psi_ref, phi, "
             "x_dot - v_ref, psi_dot, phi_dot):",
-            *(f"    {name}: [" + ", ".join(f"{v:.6g}" for v in row) + "]"
-              for name, row in zip(("tau_L", "tau_R"), self.K_full, strict=True)),
+            *(
+                f"    {name}: [" + ", ".join(f"{v:.6g}" for v in row) + "]"
+                for name, row in zip(("tau_L", "tau_R"), self.K_full, strict=True)
+            ),
             "- closed-loop poles, pitch: " + ", ".join(_complex(p) for p in self.pitch_poles()),
             "- closed-loop poles, yaw: " + ", ".join(_complex(p) for p in self.yaw_poles()),
             f"- sampled at {step:g} s with one step of delay: largest |z| = "
-            f"{np.max(np.abs(z)):.6f}; dominant s = ln(z)/h: " + ", ".join(
-                _complex(complex(np.log(p)) / step) for p in z[:4] if abs(p) > 0),
+            f"{np.max(np.abs(z)):.6f}; dominant s = ln(z)/h: "
+            + ", ".join(_complex(complex(np.log(p)) / step) for p in z[:4] if abs(p) > 0),
             f"- predicted (linear, sampled) settling from phi0 = {phi0:g} rad to "
-            f"|phi| < {PHI_SETTLED:g} rad: " +
-            ("no settling" if settle is None else f"{settle:.3f} s") +
-            ("" if bound is None else f"; bound from the sampled loop's modes: {bound:.3f} s"),
+            f"|phi| < {PHI_SETTLED:g} rad: "
+            + ("no settling" if settle is None else f"{settle:.3f} s")
+            + ("" if bound is None else f"; bound from the sampled loop's modes: {bound:.3f} s"),
         ]
         return "\n".join(lines)
 
 
-def design_lqr(params: Parameters = TABLE1, *, mode: Mode = "position",
-               weights: Weights | None = None, tau_max: float = DEFAULT_TAU_MAX) -> LqrDesign:
+def design_lqr(
+    params: Parameters = TABLE1,
+    *,
+    mode: Mode = "position",
+    weights: Weights | None = None,
+    tau_max: float = DEFAULT_TAU_MAX,
+) -> LqrDesign:
     """The LQR design of the module docstring for ``params``."""
     if mode not in MODES:
         raise ValueError(f"mode = {mode!r}; valid: {', '.join(MODES)}")
@@ -299,12 +320,12 @@ def design_lqr(params: Parameters = TABLE1, *, mode: Mode = "position",
         K_pitch = np.concatenate([[0.0], K.ravel()])
     Q_yaw = np.diag([weights.psi, weights.psi_dot])
     K_yaw, P_yaw = _lqr(yaw.A, yaw.B, Q_yaw, weights.tau_diff)
-    return LqrDesign(params, mode, weights, tau_max, model, K_pitch, K_yaw.ravel(),
-                     P_pitch, P_yaw)
+    return LqrDesign(params, mode, weights, tau_max, model, K_pitch, K_yaw.ravel(), P_pitch, P_yaw)
 
 
-def settling_time(time: np.ndarray, phi: np.ndarray, threshold: float = PHI_SETTLED,
-                  start: float = 0.0) -> float | None:
+def settling_time(
+    time: np.ndarray, phi: np.ndarray, threshold: float = PHI_SETTLED, start: float = 0.0
+) -> float | None:
     """Time after ``start`` from which ``|phi| < threshold`` at every later sample; ``None``
     if the last sample is not below it."""
     after = time >= start - 1e-12
@@ -320,8 +341,9 @@ def settling_time(time: np.ndarray, phi: np.ndarray, threshold: float = PHI_SETT
 def _steps(stop_time: float, step: float) -> int:
     n = round(stop_time / step)
     if not (step > 0 and n >= 1 and abs(n * step - stop_time) <= 1e-9 * stop_time):
-        raise ValueError(f"stop_time = {stop_time} must be a positive integer multiple of "
-                         f"step = {step}")
+        raise ValueError(
+            f"stop_time = {stop_time} must be a positive integer multiple of step = {step}"
+        )
     return n
 
 
@@ -341,5 +363,3 @@ def _complex(z: complex) -> str:
     if abs(z.imag) < 1e-9 * max(1.0, abs(z.real)):
         return f"{z.real:.4g}"
     return f"{z.real:.4g}{z.imag:+.4g}j"
-
-

@@ -89,12 +89,19 @@ def wheel_torques(
     x, psi, phi, x_dot, psi_dot, phi_dot = measured
     x_ref, v_ref, psi_ref = references
     position_error = 0.0 if law.track_speed else x - x_ref
-    tau_sum = -(law.K_x * position_error + law.K_phi * phi + law.K_x_dot * (x_dot - v_ref)
-                + law.K_phi_dot * phi_dot)
+    tau_sum = -(
+        law.K_x * position_error
+        + law.K_phi * phi
+        + law.K_x_dot * (x_dot - v_ref)
+        + law.K_phi_dot * phi_dot
+    )
     tau_diff = -(law.K_psi * (psi - psi_ref) + law.K_psi_dot * psi_dot)
     if not math.isfinite(tau_sum + tau_diff):
-        raise OverflowError(_overflow_message(law, [position_error, phi, x_dot - v_ref, phi_dot,
-                                                    psi - psi_ref, psi_dot]))
+        raise OverflowError(
+            _overflow_message(
+                law, [position_error, phi, x_dot - v_ref, phi_dot, psi - psi_ref, psi_dot]
+            )
+        )
     limit = 2.0 * law.tau_max
     saturated = False
     if abs(tau_sum) > limit:
@@ -110,12 +117,16 @@ def wheel_torques(
 
 
 def _overflow_message(law: Law, errors: Sequence[float]) -> str:
-    terms = [f"{name} * {error_name} = {getattr(law, name)!r} * {error!r}"
-             for name, error_name, error in zip(GAINS, _ERROR_NAMES, errors, strict=True)
-             if not math.isfinite(getattr(law, name) * error) or abs(getattr(law, name) * error)
-             > 1e300]
-    return ("the torque command overflows: " + (", ".join(terms) or "the sum of the terms")
-            + "; valid: gains whose products with the errors stay finite")
+    terms = [
+        f"{name} * {error_name} = {getattr(law, name)!r} * {error!r}"
+        for name, error_name, error in zip(GAINS, _ERROR_NAMES, errors, strict=True)
+        if not math.isfinite(getattr(law, name) * error) or abs(getattr(law, name) * error) > 1e300
+    ]
+    return (
+        "the torque command overflows: "
+        + (", ".join(terms) or "the sum of the terms")
+        + "; valid: gains whose products with the errors stay finite"
+    )
 
 
 _ERROR_NAMES = ("(x - x_ref)", "phi", "(x_dot - v_ref)", "phi_dot", "(psi - psi_ref)", "psi_dot")
@@ -125,6 +136,7 @@ _MEASURED_VR = tuple(_VR[n] for n in MEASURED)
 _REFERENCE_VR = tuple(_VR[n] for n in REFERENCES)
 _TAU_L, _TAU_R = (_VR[n] for n in COMMANDS)
 _SATURATED = _VR["saturated"]
+
 
 # The class name is the FMU's model identifier, hence not CapWords.
 class TWIP_LQR(TableSlave):
@@ -141,8 +153,7 @@ class TWIP_LQR(TableSlave):
 
     def _read_law(self) -> Law:
         values = self._values
-        return Law._make([*(float(values[vr]) for vr in _LAW_VR[:-1]),
-                          bool(values[_LAW_VR[-1]])])
+        return Law._make([*(float(values[vr]) for vr in _LAW_VR[:-1]), bool(values[_LAW_VR[-1]])])
 
     STATE_FORMAT = "twip-fmu-lqr-state-1"
 
@@ -170,15 +181,21 @@ class TWIP_LQR(TableSlave):
         return True
 
     def _parse_state_extra(
-        self, state: dict[str, Any], values: list[float | bool], phase: int,
-        failure: str | None, time: float,
+        self,
+        state: dict[str, Any],
+        values: list[float | bool],
+        phase: int,
+        failure: str | None,
+        time: float,
     ) -> Callable[[], None]:
         law = Law._make([*(float(values[vr]) for vr in _LAW_VR[:-1]), bool(values[_LAW_VR[-1]])])
         for vr in (_TAU_L, _TAU_R):
             if not abs(values[vr]) <= law.tau_max:
-                raise ValueError(f"values: {CONTROLLER_VARIABLES[vr].name} = {values[vr]!r}; "
-                                 f"valid: |{CONTROLLER_VARIABLES[vr].name}| <= tau_max = "
-                                 f"{law.tau_max!r}")
+                raise ValueError(
+                    f"values: {CONTROLLER_VARIABLES[vr].name} = {values[vr]!r}; "
+                    f"valid: |{CONTROLLER_VARIABLES[vr].name}| <= tau_max = "
+                    f"{law.tau_max!r}"
+                )
 
         def apply() -> None:
             self._law = law

@@ -79,10 +79,14 @@ from .table_slave import INSTANTIATED, STEPPING, TableSlave
 
 
 def _finite_list(value: object, name: str, length: int) -> list[float]:
-    if not (isinstance(value, list) and len(value) == length
-            and all(type(v) in (int, float) and math.isfinite(v) for v in value)):
+    if not (
+        isinstance(value, list)
+        and len(value) == length
+        and all(type(v) in (int, float) and math.isfinite(v) for v in value)
+    ):
         raise ValueError(f"{name} = {value!r:.80}; valid: a list of {length} finite numbers")
     return [float(v) for v in value]
+
 
 #: Relative and absolute tolerance of the internal solver when ``setupExperiment`` gives none.
 #: Chosen so that the paper's tilt test stays within 1e-8 (1 + |reference|) of a DOP853 reference
@@ -107,6 +111,7 @@ _STATE_FORMAT = "twip-fmu-state-1"
 EXTREME = 1e6
 _SOLVER_H_MAX = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE).h_max
 
+
 def _fall_event(y: Sequence[float]) -> float:
     return abs(y[_PHI]) - _HALF_PI
 
@@ -119,8 +124,9 @@ def _bind(k: Coefficients, tau_L: float, tau_R: float) -> Callable[[State], Stat
 
 def _parameters_of(values: Sequence[float | bool]) -> Parameters:
     """The physical parameters among the variables' values (indexed by value reference)."""
-    return Parameters(**{v.name: float(values[i]) for i, v in enumerate(VARIABLES)
-                         if v.causality == "parameter"})
+    return Parameters(
+        **{v.name: float(values[i]) for i, v in enumerate(VARIABLES) if v.causality == "parameter"}
+    )
 
 
 def _extreme(values: Sequence[float | bool], y: Sequence[float]) -> str:
@@ -139,8 +145,10 @@ def _extreme(values: Sequence[float | bool], y: Sequence[float]) -> str:
             if far >= EXTREME:
                 found.append((far, f"{var.name} = {value!r} {var.unit}"))
     if not found:
-        return (f"no parameter, torque or state is beyond {EXTREME:g} times its scale (Table 1 "
-                "for parameters, 1 in SI units otherwise)")
+        return (
+            f"no parameter, torque or state is beyond {EXTREME:g} times its scale (Table 1 "
+            "for parameters, 1 in SI units otherwise)"
+        )
     found.sort(key=lambda item: -item[0])
     return "caused by the extreme value(s) " + ", ".join(text for _, text in found[:4])
 
@@ -198,8 +206,12 @@ class TWIP(TableSlave):
         b = [sum([abs(c) for c in row]) for row in rows]
         p, k = self._params, self._k
         theta = (b[0] + p.L * b[1]) / p.R
-        e = 0.5 * (k.m_t * b[3] * b[3] + 2.0 * abs(k.m_d) * b[3] * b[5] + k.J_3 * b[5] * b[5]
-                   + (k.J_0 + abs(k.K)) * b[4] * b[4]) + abs(k.m_gd)
+        e = 0.5 * (
+            k.m_t * b[3] * b[3]
+            + 2.0 * abs(k.m_d) * b[3] * b[5]
+            + k.J_3 * b[5] * b[5]
+            + (k.J_0 + abs(k.K)) * b[4] * b[4]
+        ) + abs(k.m_gd)
         return theta + e + sum(b) < 1e300
 
     def get_real(self, vrs: Iterable[int]) -> list[float]:
@@ -207,8 +219,11 @@ class TWIP(TableSlave):
         if pending is not None:
             try:
                 if _STATE_SET.issuperset(vrs):  # only states: evaluate just those
-                    return _dop853.evaluate_some(pending[0], pending[1],  # type: ignore[no-any-return]
-                                                 [vr - _FIRST_STATE for vr in vrs])
+                    return _dop853.evaluate_some(
+                        pending[0],
+                        pending[1],  # type: ignore[no-any-return]
+                        [vr - _FIRST_STATE for vr in vrs],
+                    )
             except TypeError:
                 pass  # not a list of ints: the table's get_real says why
             self._materialize()
@@ -271,8 +286,10 @@ class TWIP(TableSlave):
         self._solver.start(self._time, y)
         problem = _model_problem(self._k, y, values[_TAU_L], values[_TAU_R])  # type: ignore[arg-type]
         if problem is not None or not self._publish(y):
-            self._reject(f"exitInitializationMode: {problem or 'the outputs overflow'} at "
-                         f"t = {self._time!r}, {_extreme(values, y)}")
+            self._reject(
+                f"exitInitializationMode: {problem or 'the outputs overflow'} at "
+                f"t = {self._time!r}, {_extreme(values, y)}"
+            )
 
     def _step(self, current_time: float, step_size: float) -> bool:
         values = self._values
@@ -295,17 +312,24 @@ class TWIP(TableSlave):
                     self._rhs, current_time, t_end, _fall_event
                 )
             except IntegrationError as error:
-                self._reject(f"doStep({current_time!r}, {step_size!r}) failed: {error.cause} at "
-                             f"t = {error.t!r} (tolerance = {self._tolerance!r}), "
-                             f"{_extreme(values, error.y)}")
+                self._reject(
+                    f"doStep({current_time!r}, {step_size!r}) failed: {error.cause} at "
+                    f"t = {error.t!r} (tolerance = {self._tolerance!r}), "
+                    f"{_extreme(values, error.y)}"
+                )
                 return False
             if solver.event_time is not None and solver.event_time <= t_end:
                 y = self._rest_on_ground(y)
-                self.log(f"the body reached the ground at t = {solver.event_time!r} s; "
-                         "the states stay there", Fmi2Status.ok)
+                self.log(
+                    f"the body reached the ground at t = {solver.event_time!r} s; "
+                    "the states stay there",
+                    Fmi2Status.ok,
+                )
             if not self._publish(y):
-                self._reject(f"doStep({current_time!r}, {step_size!r}) failed: the outputs "
-                             f"overflow at t = {t_end!r}, {_extreme(values, y)}")
+                self._reject(
+                    f"doStep({current_time!r}, {step_size!r}) failed: the outputs "
+                    f"overflow at t = {t_end!r}, {_extreme(values, y)}"
+                )
                 return False
         return True
 
@@ -324,24 +348,37 @@ class TWIP(TableSlave):
         }
 
     def _parse_state_extra(
-        self, state: dict[str, Any], values: list[float | bool], phase: int,
-        failure: str | None, time: float,
+        self,
+        state: dict[str, Any],
+        values: list[float | bool],
+        phase: int,
+        failure: str | None,
+        time: float,
     ) -> Callable[[], None]:
         tolerance = state["tolerance"]
-        if isinstance(tolerance, bool) or not isinstance(tolerance, (int, float)) or not (
-                MIN_TOLERANCE <= tolerance < 1.0):
-            raise ValueError(f"tolerance = {tolerance!r:.80}; valid: {MIN_TOLERANCE:g} <= "
-                             "tolerance < 1")
+        if (
+            isinstance(tolerance, bool)
+            or not isinstance(tolerance, (int, float))
+            or not (MIN_TOLERANCE <= tolerance < 1.0)
+        ):
+            raise ValueError(
+                f"tolerance = {tolerance!r:.80}; valid: {MIN_TOLERANCE:g} <= tolerance < 1"
+            )
         y = _finite_list(state["y"], "y", len(STATE_NAMES))
         problem = BY_NAME["phi"].check(y[_PHI])
         if problem is not None:
             raise ValueError(f"y: {problem}")
         pair = state["rhs_inputs"]
-        if not (isinstance(pair, list) and len(pair) == 2
-                and all(type(v) in (int, float) for v in pair)
-                and (all(math.isnan(v) for v in pair) or all(math.isfinite(v) for v in pair))):
-            raise ValueError(f"rhs_inputs = {pair!r:.80}; valid: two finite torques, or two NaN "
-                             "before the first step")
+        if not (
+            isinstance(pair, list)
+            and len(pair) == 2
+            and all(type(v) in (int, float) for v in pair)
+            and (all(math.isnan(v) for v in pair) or all(math.isfinite(v) for v in pair))
+        ):
+            raise ValueError(
+                f"rhs_inputs = {pair!r:.80}; valid: two finite torques, or two NaN "
+                "before the first step"
+            )
         rhs_inputs = (float(pair[0]), float(pair[1]))
         params = _parameters_of(values)
         k = Coefficients.of(params)
@@ -351,23 +388,37 @@ class TWIP(TableSlave):
         solver = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
         solver.restore(state["solver"], rhs)
         if len(solver.y) != len(STATE_NAMES) or solver.h_max != _SOLVER_H_MAX:
-            raise ValueError(f"solver: {len(solver.y)} states and h_max = {solver.h_max!r}; "
-                             f"valid: {len(STATE_NAMES)} states and h_max = {_SOLVER_H_MAX!r}")
+            raise ValueError(
+                f"solver: {len(solver.y)} states and h_max = {solver.h_max!r}; "
+                f"valid: {len(STATE_NAMES)} states and h_max = {_SOLVER_H_MAX!r}"
+            )
         if phase == STEPPING and failure is None:
             self._check_running_state(values, y, k, params, tolerance, time, solver)
         restored = (float(tolerance), params, k, solver, rhs_inputs, rhs, tuple(y))
 
         def apply() -> None:
-            (self._tolerance, self._params, self._k, self._solver, self._rhs_inputs, self._rhs,
-             self._y) = restored  # type: ignore[assignment]
+            (
+                self._tolerance,
+                self._params,
+                self._k,
+                self._solver,
+                self._rhs_inputs,
+                self._rhs,
+                self._y,
+            ) = restored  # type: ignore[assignment]
             self._pending = self._vetted = None
 
         return apply
 
     @staticmethod
     def _check_running_state(
-        values: list[float | bool], y: list[float], k: Coefficients, params: Parameters,
-        tolerance: float, time: float, solver: Dop853,
+        values: list[float | bool],
+        y: list[float],
+        k: Coefficients,
+        params: Parameters,
+        tolerance: float,
+        time: float,
+        solver: Dop853,
     ) -> None:
         """A healthy instance in step mode: its outputs are its states' and its solver is at
         the state's time with the state's tolerance."""
@@ -377,21 +428,27 @@ class TWIP(TableSlave):
         if [values[_THETA_L], values[_THETA_R], values[_E]] != [*theta, energy(k, y)]:  # type: ignore[arg-type]
             raise ValueError("values: theta_L, theta_R or E is not what the states give")
         if solver.rtol != tolerance or solver.atol != tolerance:
-            raise ValueError(f"solver: rtol = {solver.rtol!r}, atol = {solver.atol!r}; valid: "
-                             f"both equal to tolerance = {tolerance!r}")
+            raise ValueError(
+                f"solver: rtol = {solver.rtol!r}, atol = {solver.atol!r}; valid: "
+                f"both equal to tolerance = {tolerance!r}"
+            )
         slack = 1e-9 * max(1.0, abs(time))
         if solver.event_time is not None:
             if solver.event_time != solver.t or solver.t > time + slack:
-                raise ValueError(f"solver: event_time = {solver.event_time!r} with t = "
-                                 f"{solver.t!r}; valid: the fall, at t <= time = {time!r}")
+                raise ValueError(
+                    f"solver: event_time = {solver.event_time!r} with t = "
+                    f"{solver.t!r}; valid: the fall, at t <= time = {time!r}"
+                )
             return
         segment = solver._segment
         behind = solver.t < time - slack
         ahead = solver.t > time + slack and (segment is None or segment.t0 > time + slack)
         if behind or ahead:
-            raise ValueError(f"solver: t = {solver.t!r} with segment "
-                             f"{None if segment is None else segment[:2]!r}; valid: the solver "
-                             f"at time = {time!r} or a step past it that covers it")
+            raise ValueError(
+                f"solver: t = {solver.t!r} with segment "
+                f"{None if segment is None else segment[:2]!r}; valid: the solver "
+                f"at time = {time!r} or a step past it that covers it"
+            )
 
     def _rest_on_ground(self, y: State) -> State:
         self._values[_FALLEN] = True

@@ -97,8 +97,13 @@ class TableSlave(Fmi2Slave):
             self._failure = message
         self.log(message, Fmi2Status.error)
 
-    def log(self, msg: str, status: Fmi2Status = Fmi2Status.ok, category: str | None = None,
-            debug: object = None) -> None:
+    def log(
+        self,
+        msg: str,
+        status: Fmi2Status = Fmi2Status.ok,
+        category: str | None = None,
+        debug: object = None,
+    ) -> None:
         # FMI 2.0 defines the logger's message as a printf format string, and native hosts
         # (libcosim, Ecos) format it: a "%" from a value or a state would read stray arguments.
         super().log(msg.replace("%", "%%"), status, category)
@@ -140,8 +145,7 @@ class TableSlave(Fmi2Slave):
             if vr in self._boolean_vrs:
                 self._set(vr, bool(value), "setBoolean")
             else:
-                self._reject(f"setBoolean rejected: value reference {vr} is not a Boolean "
-                             "variable")
+                self._reject(f"setBoolean rejected: value reference {vr} is not a Boolean variable")
 
     def set_integer(self, vrs: Iterable[int], values: Iterable[int]) -> None:
         for vr in vrs:
@@ -158,25 +162,30 @@ class TableSlave(Fmi2Slave):
                 return [values[vr] for vr in vrs]  # type: ignore[misc]
         except TypeError:
             pass
-        self.log(f"getReal: value references {list(vrs)} include a non-Real variable",
-                 Fmi2Status.error)
+        self.log(
+            f"getReal: value references {list(vrs)} include a non-Real variable", Fmi2Status.error
+        )
         return [values[vr] if vr in self._real_vrs else 0.0 for vr in vrs]  # type: ignore[misc]
 
     def get_boolean(self, vrs: Iterable[int]) -> list[bool]:
         values = self._values
         if not self._boolean_vrs.issuperset(vrs):
-            self.log(f"getBoolean: value references {list(vrs)} include a non-Boolean variable",
-                     Fmi2Status.error)
+            self.log(
+                f"getBoolean: value references {list(vrs)} include a non-Boolean variable",
+                Fmi2Status.error,
+            )
         return [bool(values[vr]) if vr in self._boolean_vrs else False for vr in vrs]
 
     def get_integer(self, vrs: Iterable[int]) -> list[int]:
-        self.log(f"getInteger: value references {list(vrs)}: this FMU has no Integer",
-                 Fmi2Status.error)
+        self.log(
+            f"getInteger: value references {list(vrs)}: this FMU has no Integer", Fmi2Status.error
+        )
         return [0 for _ in vrs]
 
     def get_string(self, vrs: Iterable[int]) -> list[str]:
-        self.log(f"getString: value references {list(vrs)}: this FMU has no String",
-                 Fmi2Status.error)
+        self.log(
+            f"getString: value references {list(vrs)}: this FMU has no String", Fmi2Status.error
+        )
         return ["" for _ in vrs]
 
     # -- life cycle --------------------------------------------------------------------------
@@ -214,13 +223,19 @@ class TableSlave(Fmi2Slave):
         if self._phase != STEPPING or self._failure is not None:
             return self._refuse_step()
         if not 0.0 < step_size <= MAX_STEP_SIZE:  # NaN fails both comparisons
-            self.log(f"doStep rejected: communicationStepSize = {step_size!r}; valid: "
-                     f"0 < step size <= {MAX_STEP_SIZE:g} s", Fmi2Status.error)
+            self.log(
+                f"doStep rejected: communicationStepSize = {step_size!r}; valid: "
+                f"0 < step size <= {MAX_STEP_SIZE:g} s",
+                Fmi2Status.error,
+            )
             return False
         lag = current_time - self._time
         if not -self._time_slack <= lag <= self._time_slack:  # NaN fails too
-            self.log(f"doStep rejected: currentCommunicationPoint = {current_time!r}, but the "
-                     f"last step ended at {self._time!r}", Fmi2Status.error)
+            self.log(
+                f"doStep rejected: currentCommunicationPoint = {current_time!r}, but the "
+                f"last step ended at {self._time!r}",
+                Fmi2Status.error,
+            )
             return False
         if not self._step(current_time, step_size):
             return False
@@ -229,11 +244,16 @@ class TableSlave(Fmi2Slave):
 
     def _refuse_step(self) -> bool:
         if self._phase == TERMINATED:
-            self.log("doStep rejected: the instance is terminated (fmi2Reset starts it anew)",
-                     Fmi2Status.error)
+            self.log(
+                "doStep rejected: the instance is terminated (fmi2Reset starts it anew)",
+                Fmi2Status.error,
+            )
         elif self._phase != STEPPING:
-            self.log(f"doStep rejected: the instance is in {PHASE_NAME[self._phase]}, "
-                     "not in step mode (call exitInitializationMode first)", Fmi2Status.error)
+            self.log(
+                f"doStep rejected: the instance is in {PHASE_NAME[self._phase]}, "
+                "not in step mode (call exitInitializationMode first)",
+                Fmi2Status.error,
+            )
         else:
             self.log(f"doStep refused: an earlier call failed: {self._failure}", Fmi2Status.error)
         return False
@@ -245,8 +265,12 @@ class TableSlave(Fmi2Slave):
         return {}
 
     def _parse_state_extra(
-        self, state: dict[str, Any], values: list[float | bool], phase: int,
-        failure: str | None, time: float,
+        self,
+        state: dict[str, Any],
+        values: list[float | bool],
+        phase: int,
+        failure: str | None,
+        time: float,
     ) -> Callable[[], None]:
         """Check the subclass's fields of ``state`` (the common ones are already checked and
         given); raise ``ValueError`` naming a bad field, else return what applies them."""
@@ -255,9 +279,13 @@ class TableSlave(Fmi2Slave):
     def _get_fmu_state(self) -> dict[str, Any]:
         """A copy of everything a later step depends on, as plain JSON-able data, so that the
         serialization (JSON, floats written with repr) round-trips it bit for bit."""
-        state: dict[str, Any] = {"format": self.STATE_FORMAT, "values": list(self._values),
-                                 "phase": self._phase, "failure": self._failure,
-                                 "time": self._time}
+        state: dict[str, Any] = {
+            "format": self.STATE_FORMAT,
+            "values": list(self._values),
+            "phase": self._phase,
+            "failure": self._failure,
+            "time": self._time,
+        }
         state.update(self._state_extra())
         return state
 
@@ -280,19 +308,24 @@ class TableSlave(Fmi2Slave):
             raise ValueError(str(state["invalid"]))
         tag = state.get("format")
         if tag != self.STATE_FORMAT:
-            raise ValueError(f"format {tag!r:.80}, expected {self.STATE_FORMAT!r} (a state of "
-                             f"another FMU or layout is not a state of {self.modelName})")
+            raise ValueError(
+                f"format {tag!r:.80}, expected {self.STATE_FORMAT!r} (a state of "
+                f"another FMU or layout is not a state of {self.modelName})"
+            )
         expected = (*_COMMON_STATE_FIELDS, *self.STATE_FIELDS)
         missing = [f for f in expected if f not in state]
         unknown = sorted(str(f) for f in state if f not in expected)
         if missing or unknown:
-            raise ValueError(f"missing fields {missing}, unknown fields {unknown!s:.200}; "
-                             f"valid: exactly {list(expected)}")
+            raise ValueError(
+                f"missing fields {missing}, unknown fields {unknown!s:.200}; "
+                f"valid: exactly {list(expected)}"
+            )
         values = self._parse_values(state["values"])
         phase = state["phase"]
         if isinstance(phase, bool) or not isinstance(phase, int) or not 0 <= phase < 4:
-            raise ValueError(f"phase = {phase!r:.80}; valid: an integer 0..3 ("
-                             f"{', '.join(PHASE_NAME)})")
+            raise ValueError(
+                f"phase = {phase!r:.80}; valid: an integer 0..3 ({', '.join(PHASE_NAME)})"
+            )
         failure = state["failure"]
         if failure is not None and not isinstance(failure, str):
             raise ValueError(f"failure = {failure!r:.80}; valid: null or a message")
@@ -315,8 +348,9 @@ class TableSlave(Fmi2Slave):
         table = self.TABLE
         if not isinstance(values, list) or len(values) != len(table):
             size = len(values) if isinstance(values, list) else type(values).__name__
-            raise ValueError(f"values: {size} entries; valid: a list of {len(table)}, one per "
-                             "variable")
+            raise ValueError(
+                f"values: {size} entries; valid: a list of {len(table)}, one per variable"
+            )
         parsed: list[float | bool] = []
         for var, value in zip(table, values, strict=True):
             if var.type == "Boolean":
@@ -325,8 +359,9 @@ class TableSlave(Fmi2Slave):
                 parsed.append(value)
                 continue
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"values: {var.name} = {value!r:.80}; valid: a number, "
-                                 f"{var.valid_range()}")
+                raise ValueError(
+                    f"values: {var.name} = {value!r:.80}; valid: a number, {var.valid_range()}"
+                )
             problem = var.check(float(value))
             if problem is not None:
                 raise ValueError(f"values: {problem}")
@@ -344,10 +379,17 @@ class TableSlave(Fmi2Slave):
         try:
             state = json.loads(bytes(data).decode("utf-8"))
         except Exception as error:  # any failure to decode is the same refusal
-            return {"invalid": f"the serialized state does not decode "
-                               f"({type(error).__name__}: {error!s:.200})"}
-        return state if isinstance(state, dict) else {
-            "invalid": f"the serialized state is a JSON {type(state).__name__}, not an object"}
+            return {
+                "invalid": f"the serialized state does not decode "
+                f"({type(error).__name__}: {error!s:.200})"
+            }
+        return (
+            state
+            if isinstance(state, dict)
+            else {
+                "invalid": f"the serialized state is a JSON {type(state).__name__}, not an object"
+            }
+        )
 
     def _set_time(self, t: float) -> None:
         self._time = t

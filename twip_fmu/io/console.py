@@ -16,8 +16,9 @@ _interrupted = threading.Event()
 INTERRUPTED = 130
 
 
-def run_command(command: Callable[[Sequence[str] | None], int],
-                argv: Sequence[str] | None = None) -> int:
+def run_command(
+    command: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None = None
+) -> int:
     """``command(argv)`` with Ctrl-C turned into one line and exit status 130."""
     _interrupted.clear()
 
@@ -59,16 +60,21 @@ def display_problem() -> str | None:
     window and no word."""
     import os
 
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
-                                                 or os.environ.get("WAYLAND_DISPLAY")):
-        return ("no display (neither DISPLAY nor WAYLAND_DISPLAY is set); drop --show and open "
-                "the PNG the run writes")
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        return (
+            "no display (neither DISPLAY nor WAYLAND_DISPLAY is set); drop --show and open "
+            "the PNG the run writes"
+        )
     import matplotlib
     from matplotlib.backends import BackendFilter, backend_registry
 
     backend = matplotlib.get_backend()
     interactive = backend_registry.list_builtin(BackendFilter.INTERACTIVE)
     if backend.lower() not in {b.lower() for b in interactive}:
-        return (f"matplotlib's backend {backend!r} draws only to files; set MPLBACKEND to an "
-                "interactive one (TkAgg, QtAgg) or drop --show and open the PNG the run writes")
+        return (
+            f"matplotlib's backend {backend!r} draws only to files; set MPLBACKEND to an "
+            "interactive one (TkAgg, QtAgg) or drop --show and open the PNG the run writes"
+        )
     return None

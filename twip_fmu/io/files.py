@@ -33,8 +33,6 @@ class ScenarioRunError(RuntimeError):
     written then."""
 
 
-
-
 # ---------------------------------------------------------------------------------------------
 # Files: reading scenario files, checking and writing outputs (shared with twip_fmu.cosim)
 
@@ -57,16 +55,20 @@ def read_toml(path: Path, error: type[ValueError], what: str = "scenario") -> di
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise error(f"{path}: not UTF-8 text (byte {exc.start} is 0x{data[exc.start]:02x}); a "
-                    f"{what} file must be UTF-8 TOML") from None
+        raise error(
+            f"{path}: not UTF-8 text (byte {exc.start} is 0x{data[exc.start]:02x}); a "
+            f"{what} file must be UTF-8 TOML"
+        ) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise error(f"{path}: not valid TOML: {exc}") from None
     except RecursionError:
         # tomllib parses nested arrays and inline tables recursively.
-        raise error(f"{path}: arrays or tables nested too deeply to parse; a {what} needs at "
-                    "most a few levels") from None
+        raise error(
+            f"{path}: arrays or tables nested too deeply to parse; a {what} needs at "
+            "most a few levels"
+        ) from None
 
 
 def check_name(name: object) -> str:
@@ -94,19 +96,24 @@ def check_outputs(out_dir: Path | str, names: Iterable[str]) -> None:
     while not existing.exists() and existing != existing.parent:
         existing = existing.parent
     if existing.exists() and not existing.is_dir():
-        raise OutputError(f"output folder {out}: {existing} is a file, not a folder; give "
-                          "--out a folder (existing or to be created)")
+        raise OutputError(
+            f"output folder {out}: {existing} is a file, not a folder; give "
+            "--out a folder (existing or to be created)"
+        )
     try:
         probe = tempfile.mkdtemp(prefix=".twip_probe_", dir=existing)
         os.rmdir(probe)
     except OSError as exc:
-        raise OutputError(f"output folder {out}: cannot write in {existing} ({exc.strerror}); "
-                          "give --out a folder you can write to") from None
+        raise OutputError(
+            f"output folder {out}: cannot write in {existing} ({exc.strerror}); "
+            "give --out a folder you can write to"
+        ) from None
     for name in names:
         for target in (out / f"{name}.csv", out / f"{name}.png", out / f"{name}.json"):
             if target.is_dir():
-                raise OutputError(f"output file {target} is a folder; remove it or choose "
-                                  "another --out")
+                raise OutputError(
+                    f"output file {target} is a folder; remove it or choose another --out"
+                )
 
 
 @contextlib.contextmanager
@@ -118,8 +125,9 @@ def atomic_outputs(*targets: Path) -> Iterator[tuple[Path, ...]]:
     try:
         for target in targets:
             target.parent.mkdir(parents=True, exist_ok=True)
-            handle, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part",
-                                            dir=target.parent)
+            handle, name = tempfile.mkstemp(
+                prefix=f".{target.name}.", suffix=".part", dir=target.parent
+            )
             os.close(handle)
             temporaries.append(Path(name))
         yield tuple(temporaries)
@@ -133,6 +141,7 @@ def atomic_outputs(*targets: Path) -> Iterator[tuple[Path, ...]]:
 def extreme_values(values: Mapping[str, float], limit: int = 3) -> list[str]:
     """``name = value`` for the values of ``values`` largest against their variable's scale (its
     table start value, or 1 if that is 0): the likely cause when the FMU cannot compute a run."""
+
     def ratio(item: tuple[str, float]) -> float:
         variable = BY_NAME.get(item[0].rpartition(" ")[2])
         scale = abs(float(variable.start)) if variable is not None and variable.start else 1.0
@@ -140,8 +149,6 @@ def extreme_values(values: Mapping[str, float], limit: int = 3) -> list[str]:
 
     ranked = sorted(values.items(), key=ratio, reverse=True)
     return [f"{name} = {value!r}" for name, value in ranked[:limit] if ratio((name, value)) > 0]
-
-
 
 
 def relative_file(source: Path, value: object, key: str, what: str) -> Path:
@@ -169,12 +176,15 @@ def title_fields(title: str, valid: Iterable[str]) -> tuple[str, ...]:
     try:
         fields = [f for _, f, _, _ in string.Formatter().parse(title) if f is not None]
     except ValueError as error:
-        raise ValueError(f"title {title!r}: {error} (a literal brace is written {{{{ or }}}})") \
-            from None
+        raise ValueError(
+            f"title {title!r}: {error} (a literal brace is written {{{{ or }}}})"
+        ) from None
     unknown = [f for f in fields if f not in valid]
     if unknown:
-        raise ValueError(f"title: unknown field(s) {unknown} in {{...}}; valid: the start values "
-                         f"and parameters {', '.join(valid)}")
+        raise ValueError(
+            f"title: unknown field(s) {unknown} in {{...}}; valid: the start values "
+            f"and parameters {', '.join(valid)}"
+        )
     return tuple(dict.fromkeys(fields))
 
 
@@ -183,14 +193,19 @@ def format_title(title: str, values: Mapping[str, float]) -> str:
     try:
         return title.format_map(values)
     except (KeyError, ValueError, TypeError) as error:
-        raise ValueError(f"title {title!r}: cannot format it ({error}); a field is a name or "
-                         "name:format, e.g. {phi:+g}") from None
+        raise ValueError(
+            f"title {title!r}: cannot format it ({error}); a field is a name or "
+            "name:format, e.g. {phi:+g}"
+        ) from None
 
 
 def changed_values(values: Mapping[str, float], defaults: Mapping[str, float]) -> dict[str, float]:
     """The entries of ``values`` that differ from ``defaults`` (a missing default counts as 0)."""
-    return {k: v for k, v in values.items()
-            if not math.isclose(v, defaults.get(k, 0.0), rel_tol=1e-12, abs_tol=0.0)}
+    return {
+        k: v
+        for k, v in values.items()
+        if not math.isclose(v, defaults.get(k, 0.0), rel_tol=1e-12, abs_tol=0.0)
+    }
 
 
 def with_unit(name: str, value: float) -> str:
@@ -200,15 +215,22 @@ def with_unit(name: str, value: float) -> str:
     return f"{name} = {value:g}{unit}"
 
 
-def run_title(template: str, applied: Mapping[str, float], own: Mapping[str, float],
-              overrides: Mapping[str, float]) -> str:
+def run_title(
+    template: str,
+    applied: Mapping[str, float],
+    own: Mapping[str, float],
+    overrides: Mapping[str, float],
+) -> str:
     """A run's title: ``template`` with the run's values (``applied``) in its fields, and the
     values ``overrides`` (``--params``) changed from the file's ``own`` ones that the title does
     not show appended, so that a title never claims a value the run did not use."""
     shown = set(title_fields(template, applied))
     title = format_title(template, applied) if shown else template
-    changed = [with_unit(k, float(v)) for k, v in overrides.items()
-               if k in own and k not in shown and changed_values({k: float(v)}, own)]
+    changed = [
+        with_unit(k, float(v))
+        for k, v in overrides.items()
+        if k in own and k not in shown and changed_values({k: float(v)}, own)
+    ]
     return f"{title} (--params: {', '.join(changed)})" if changed else title
 
 
@@ -225,14 +247,17 @@ def applied_lines(applied: Mapping[str, float], fmu_defaults: Mapping[str, float
     return [f"  robot: {robot or 'Table 1'}", f"  start: {start or 'the FMU defaults'}"]
 
 
-def file_notes(name: str, source: Path | None, parameter_file: Path | None,
-               warnings: Iterable[str]) -> list[str]:
+def file_notes(
+    name: str, source: Path | None, parameter_file: Path | None, warnings: Iterable[str]
+) -> list[str]:
     """Notes on a scenario file for its summary: a ``name`` that is not the file's stem (a
     copy that kept it overwrites the original's outputs) and its parameter file's warnings."""
     notes = []
     if source is not None and name != source.stem:
-        notes.append(f"name = {name!r} in {source.name}: the outputs are {name}.*, not "
-                     f"{source.stem}.* (remove the name key to use the file's stem)")
+        notes.append(
+            f"name = {name!r} in {source.name}: the outputs are {name}.*, not "
+            f"{source.stem}.* (remove the name key to use the file's stem)"
+        )
     if parameter_file is not None:
         notes += [f"warning: {parameter_file}: {w}" for w in warnings]
     return notes
@@ -255,10 +280,17 @@ def fmu_identity(fmu: Path, md: Any) -> dict[str, Any]:
     return {
         "path": str(Path(fmu).resolve()),
         "sha256": digest.hexdigest(),
-        **{key: getattr(md, attribute, None) for key, attribute in (
-            ("model_name", "modelName"), ("fmi_version", "fmiVersion"), ("guid", "guid"),
-            ("version", "version"), ("generation_tool", "generationTool"),
-            ("generation_date", "generationDateAndTime"))},
+        **{
+            key: getattr(md, attribute, None)
+            for key, attribute in (
+                ("model_name", "modelName"),
+                ("fmi_version", "fmiVersion"),
+                ("guid", "guid"),
+                ("version", "version"),
+                ("generation_tool", "generationTool"),
+                ("generation_date", "generationDateAndTime"),
+            )
+        },
     }
 
 
@@ -291,8 +323,9 @@ def list_of(data: Mapping[str, Any], key: str) -> list[Any]:
     """``data[key]`` if it is an array (``[[key]]`` tables; default: empty); else a ValueError."""
     value = data.get(key, [])
     if not isinstance(value, list):
-        raise ValueError(f"{key} must be an array of tables ([[{key}]] sections), not "
-                         f"{type(value).__name__}")
+        raise ValueError(
+            f"{key} must be an array of tables ([[{key}]] sections), not {type(value).__name__}"
+        )
     return value
 
 
@@ -312,7 +345,3 @@ def check_keys(table: Mapping[str, object], valid: Iterable[str], where: str) ->
     unknown = sorted(set(table) - set(valid))
     if unknown:
         raise ValueError(f"{where}: unknown key(s) {unknown}; valid: {', '.join(sorted(valid))}")
-
-
-
-

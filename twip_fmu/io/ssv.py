@@ -72,9 +72,7 @@ MAX_REPORTED = 20
 
 #: Variables a parameter file may set, in table order.
 SETTABLE: dict[str, Variable] = {
-    v.name: v
-    for v in VARIABLES
-    if v.causality in ("parameter", "input") or v.initial == "exact"
+    v.name: v for v in VARIABLES if v.causality in ("parameter", "input") or v.initial == "exact"
 }
 
 #: Base units of ``ssc:BaseUnit``, in the schema's order (``rad`` is SSP's derived extra).
@@ -205,20 +203,27 @@ def read_parameter_file(path: str | Path) -> ParameterFile:
     with Path(path).open("rb") as file:
         data = file.read(MAX_SSV_BYTES + 1)
     if len(data) > MAX_SSV_BYTES:
-        raise SsvError(path, [
-            f"larger than {MAX_SSV_BYTES:,} bytes, the limit for a parameter file (one that sets "
-            "every variable of the FMU is about 3 KB)"
-        ])
+        raise SsvError(
+            path,
+            [
+                f"larger than {MAX_SSV_BYTES:,} bytes, the limit for a parameter file "
+                "(one that sets "
+                "every variable of the FMU is about 3 KB)"
+            ],
+        )
     try:
         # forbid_dtd rejects the DOCTYPE itself: no entity is ever declared, let alone expanded,
         # and no external DTD or entity is fetched.
         root = SafeET.fromstring(data, forbid_dtd=True)
     except defusedxml.DTDForbidden as exc:
-        raise SsvError(path, [
-            f"a document type declaration (<!DOCTYPE {exc.name} ...>) is not allowed: DTDs "
-            "enable entity-expansion and external-entity attacks, and SSP files need none; "
-            "remove it"
-        ]) from None
+        raise SsvError(
+            path,
+            [
+                f"a document type declaration (<!DOCTYPE {exc.name} ...>) is not allowed: DTDs "
+                "enable entity-expansion and external-entity attacks, and SSP files need none; "
+                "remove it"
+            ],
+        ) from None
     except defusedxml.DefusedXmlException as exc:
         # Defence in depth: without a DTD no entity or external reference can be declared.
         raise SsvError(path, [f"forbidden XML construct: {exc}"]) from None
@@ -251,7 +256,7 @@ class _Reader:
         version = root.get("version")
         if version != SSV_VERSION:
             got = "no version attribute" if version is None else f"version={version!r}"
-            self.problems.append(f"ssv:ParameterSet has {got}; valid: version=\"{SSV_VERSION}\"")
+            self.problems.append(f'ssv:ParameterSet has {got}; valid: version="{SSV_VERSION}"')
         if root.get("name") is None:
             self.problems.append("ssv:ParameterSet has no name attribute (required by SSP)")
 
@@ -378,8 +383,7 @@ class _Reader:
         kind = typed[0].tag.rpartition("}")[2]
         if kind != variable.type:
             self.problems.append(
-                f"{where}: ssv:{kind} given, but {name} is a {variable.type} variable; "
-                f"use {hint}"
+                f"{where}: ssv:{kind} given, but {name} is a {variable.type} variable; use {hint}"
             )
             return
         value = self.real(where, variable, typed[0], units)
@@ -435,11 +439,14 @@ class _Reader:
         if unit_name is None and variable.unit is not None:
             # SSP reads a unit-less value in the variable's unit; a value meant in another one
             # (20000 for 20 kg given in g) would otherwise pass silently if it is in range.
-            others = sorted(n for n, u in BUILTIN_UNITS.items()
-                            if u.exponents == target.exponents and n != variable.unit)
+            others = sorted(
+                n
+                for n, u in BUILTIN_UNITS.items()
+                if u.exponents == target.exponents and n != variable.unit
+            )
             self.warnings.append(
                 f"{where}: value {text} has no unit; read as {text} {variable.unit} "
-                f"({variable.name}'s unit). Add unit=\"{variable.unit}\" to say so, or give the "
+                f'({variable.name}\'s unit). Add unit="{variable.unit}" to say so, or give the '
                 f"unit it is in ({', '.join(others) or 'one defined in ssv:Units'})"
             )
         if unit_name is None or unit_name == variable.unit:
@@ -479,8 +486,7 @@ def _to_table_unit(text: str, unit: Unit) -> float:
     if float(text) == 0.0:
         # A zero with an exponent beyond Decimal's range ("0e-99999999999999999999") would be
         # NaN below; a zero needs no exact arithmetic.
-        return float(text) * float(unit.factor) + float(unit.offset) if unit.offset \
-            else float(text)
+        return float(text) * float(unit.factor) + float(unit.offset) if unit.offset else float(text)
     # Exact decimal arithmetic, rounded once: "106 mm" gives the same double as "0.106".
     with localcontext() as context:
         context.prec = 80
@@ -573,11 +579,14 @@ def write_ssv(
         raise SsvError(path, problems)
 
     path = Path(path)
-    root = ET.Element(_q(SSV_NS, "ParameterSet"), {
-        "version": SSV_VERSION,
-        "name": path.stem if name is None else name,
-        "generationTool": "twip-fmu",
-    })
+    root = ET.Element(
+        _q(SSV_NS, "ParameterSet"),
+        {
+            "version": SSV_VERSION,
+            "name": path.stem if name is None else name,
+            "generationTool": "twip-fmu",
+        },
+    )
     if comment is not None:
         # No breaks at hyphens: the wrapped text then reads back (whitespace-normalized) as is.
         lines = textwrap.wrap(comment, width=94, break_on_hyphens=False, break_long_words=False)
@@ -600,9 +609,11 @@ def write_ssv(
         for unit_name in used_units:
             unit = ET.SubElement(units, _q(SSC_NS, "Unit"), {"name": unit_name})
             exponents = BASE_UNITS[unit_name]
-            ET.SubElement(unit, _q(SSC_NS, "BaseUnit"), {
-                b: str(exponents[b]) for b in _BASE_NAMES if exponents.get(b)
-            })
+            ET.SubElement(
+                unit,
+                _q(SSC_NS, "BaseUnit"),
+                {b: str(exponents[b]) for b in _BASE_NAMES if exponents.get(b)},
+            )
     # The prefixes the standard uses; registering maps only these two URIs, for all writers.
     ET.register_namespace("ssv", SSV_NS)
     ET.register_namespace("ssc", SSC_NS)
@@ -628,11 +639,13 @@ def parameters_from_values(values: Mapping[str, float], base: Parameters = TABLE
     unknown = sorted(set(values) - set(BY_NAME))
     if unknown:
         raise KeyError(f"unknown variable(s) {unknown}; settable: {', '.join(SETTABLE)}")
-    return base.replace(**{
-        key: float(value)
-        for key, value in values.items()
-        if BY_NAME[key].causality == "parameter"
-    })
+    return base.replace(
+        **{
+            key: float(value)
+            for key, value in values.items()
+            if BY_NAME[key].causality == "parameter"
+        }
+    )
 
 
 def read_params_option(path: str | Path) -> dict[str, float]:

@@ -46,7 +46,10 @@ def _gain(name: str) -> Variable:
     command, error, unit = _GAIN_TEXT[name]
     term = f"{name} ({error})" if " - " in error else f"{name} {error}"
     return Variable(
-        name, "parameter", "fixed", 0.0,
+        name,
+        "parameter",
+        "fixed",
+        0.0,
         f"State-feedback gain [{unit}]: {command} = -(... + {term} + ...); the default is the "
         "build's LQR design",
         unit,
@@ -56,44 +59,87 @@ def _gain(name: str) -> Variable:
 def _measured(name: str) -> Variable:
     plant = BY_NAME[name]
     return Variable(
-        name, "input", "continuous", 0.0,
+        name,
+        "input",
+        "continuous",
+        0.0,
         f"Measured {name}, from the plant output of that name: {plant.description}",
-        plant.unit, min=plant.min, max=plant.max,
+        plant.unit,
+        min=plant.min,
+        max=plant.max,
     )
 
 
 CONTROLLER_VARIABLES: tuple[Variable, ...] = (
-    Variable("tau_max", "parameter", "fixed", DEFAULT_TAU_MAX,
-             "Torque limit of each wheel (> 0): the commands are saturated to +-tau_max; the yaw "
-             "part yields first, so balance keeps the torque it needs", "N.m",
-             min=0.0, min_exclusive=True),
-    Variable("track_speed", "parameter", "fixed", False,
-             "false: track the position x_ref (with v_ref as its rate, 0 for a set point); "
-             "true: track the speed v_ref, x and x_ref are ignored (use a speed design, K_x = 0)",
-             type="Boolean"),
+    Variable(
+        "tau_max",
+        "parameter",
+        "fixed",
+        DEFAULT_TAU_MAX,
+        "Torque limit of each wheel (> 0): the commands are saturated to +-tau_max; the yaw "
+        "part yields first, so balance keeps the torque it needs",
+        "N.m",
+        min=0.0,
+        min_exclusive=True,
+    ),
+    Variable(
+        "track_speed",
+        "parameter",
+        "fixed",
+        False,
+        "false: track the position x_ref (with v_ref as its rate, 0 for a set point); "
+        "true: track the speed v_ref, x and x_ref are ignored (use a speed design, K_x = 0)",
+        type="Boolean",
+    ),
     *(_gain(name) for name in GAINS),
     *(_measured(name) for name in MEASURED),
-    Variable("x_ref", "input", "continuous", 0.0,
-             "Position reference along the heading (used when track_speed is false)", "m"),
-    Variable("v_ref", "input", "continuous", 0.0,
-             "Forward speed reference: tracked when track_speed is true, else the rate of x_ref",
-             "m/s"),
-    Variable("psi_ref", "input", "continuous", 0.0,
-             "Yaw reference; > 0 is to the left", "rad"),
-    Variable("tau_L", "output", "discrete", 0.0,
-             "Torque command for the left wheel (connect to the plant's tau_L), "
-             "|tau_L| <= tau_max; held over each communication step", "N.m",
-             initial="calculated"),
-    Variable("tau_R", "output", "discrete", 0.0,
-             "Torque command for the right wheel (connect to the plant's tau_R), "
-             "|tau_R| <= tau_max; held over each communication step", "N.m",
-             initial="calculated"),
-    Variable("saturated", "output", "discrete", False,
-             "True when the last command was limited by tau_max", type="Boolean",
-             initial="calculated"),
+    Variable(
+        "x_ref",
+        "input",
+        "continuous",
+        0.0,
+        "Position reference along the heading (used when track_speed is false)",
+        "m",
+    ),
+    Variable(
+        "v_ref",
+        "input",
+        "continuous",
+        0.0,
+        "Forward speed reference: tracked when track_speed is true, else the rate of x_ref",
+        "m/s",
+    ),
+    Variable("psi_ref", "input", "continuous", 0.0, "Yaw reference; > 0 is to the left", "rad"),
+    Variable(
+        "tau_L",
+        "output",
+        "discrete",
+        0.0,
+        "Torque command for the left wheel (connect to the plant's tau_L), "
+        "|tau_L| <= tau_max; held over each communication step",
+        "N.m",
+        initial="calculated",
+    ),
+    Variable(
+        "tau_R",
+        "output",
+        "discrete",
+        0.0,
+        "Torque command for the right wheel (connect to the plant's tau_R), "
+        "|tau_R| <= tau_max; held over each communication step",
+        "N.m",
+        initial="calculated",
+    ),
+    Variable(
+        "saturated",
+        "output",
+        "discrete",
+        False,
+        "True when the last command was limited by tau_max",
+        type="Boolean",
+        initial="calculated",
+    ),
 )
 
 CONTROLLER_BY_NAME: dict[str, Variable] = {v.name: v for v in CONTROLLER_VARIABLES}
-CONTROLLER_VALUE_REFERENCE: dict[str, int] = {
-    v.name: i for i, v in enumerate(CONTROLLER_VARIABLES)
-}
+CONTROLLER_VALUE_REFERENCE: dict[str, int] = {v.name: i for i, v in enumerate(CONTROLLER_VARIABLES)}

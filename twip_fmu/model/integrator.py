@@ -91,8 +91,9 @@ class Dop853:
 
     def __init__(self, rtol: float, atol: float, h_max: float = 0.25) -> None:
         if not (MIN_TOLERANCE <= rtol < 1.0 and MIN_TOLERANCE <= atol < 1.0):
-            raise ValueError(f"tolerances must lie in [{MIN_TOLERANCE:g}, 1), got rtol={rtol!r}, "
-                             f"atol={atol!r}")
+            raise ValueError(
+                f"tolerances must lie in [{MIN_TOLERANCE:g}, 1), got rtol={rtol!r}, atol={atol!r}"
+            )
         if not 0.0 < h_max < math.inf:
             raise ValueError(f"h_max must be positive and finite, got {h_max!r}")
         self.rtol = rtol
@@ -129,13 +130,22 @@ class Dop853:
         """
         segment = self._segment
         return {
-            "rtol": self.rtol, "atol": self.atol, "h_max": self.h_max, "h": self.h,
-            "t": self.t, "y": list(self.y), "steps": self.steps, "rejected": self.rejected,
-            "event_time": self.event_time, "err_prev": self._err_prev,
-            "just_rejected": self._just_rejected, "current_key": self._key is not _NO_KEY,
+            "rtol": self.rtol,
+            "atol": self.atol,
+            "h_max": self.h_max,
+            "h": self.h,
+            "t": self.t,
+            "y": list(self.y),
+            "steps": self.steps,
+            "rejected": self.rejected,
+            "event_time": self.event_time,
+            "err_prev": self._err_prev,
+            "just_rejected": self._just_rejected,
+            "current_key": self._key is not _NO_KEY,
             "k": None if self._k is None else list(self._k),
-            "segment": None if segment is None else
-            [segment.t0, segment.h, [list(row) for row in segment.rows]],
+            "segment": None
+            if segment is None
+            else [segment.t0, segment.h, [list(row) for row in segment.rows]],
         }
 
     def restore(self, snap: dict[str, Any], key: object) -> None:
@@ -172,19 +182,30 @@ class Dop853:
         seg = snap["segment"]
         segment = None
         if seg is not None:
-            if not (isinstance(seg, list) and len(seg) == 3 and isinstance(seg[2], list)
-                    and len(seg[2]) == len(y)):
+            if not (
+                isinstance(seg, list)
+                and len(seg) == 3
+                and isinstance(seg[2], list)
+                and len(seg[2]) == len(y)
+            ):
                 raise ValueError(
-                    f"solver.segment: expected [t0, h, {len(y)} rows], got {seg!r:.80}")
+                    f"solver.segment: expected [t0, h, {len(y)} rows], got {seg!r:.80}"
+                )
             t0, seg_h = _real({"t0": seg[0]}, "t0"), _real({"h": seg[1]}, "h")
             if not (0.0 < seg_h <= h_max and abs(t0 + seg_h - t) <= 1e-9 * max(1.0, abs(t))):
-                raise ValueError(f"solver.segment = [{t0!r}, {seg_h!r}, ...] does not end at "
-                                 f"solver.t = {t!r} with 0 < h <= h_max")
+                raise ValueError(
+                    f"solver.segment = [{t0!r}, {seg_h!r}, ...] does not end at "
+                    f"solver.t = {t!r} with 0 < h <= h_max"
+                )
             rows = tuple(_vector(r, f"solver.segment row {i}", 8) for i, r in enumerate(seg[2]))
             segment = Segment(t0, seg_h, rows)
         self.rtol, self.atol, self.h_max, self.h, self.t, self.y = rtol, atol, h_max, h, t, y
-        self.steps, self.rejected, self.event_time, self._err_prev = steps, rejected, event_time, \
-            err_prev
+        self.steps, self.rejected, self.event_time, self._err_prev = (
+            steps,
+            rejected,
+            event_time,
+            err_prev,
+        )
         self._just_rejected = just_rejected
         self._key = key if current_key else _NO_KEY
         self._k, self._segment = k, segment
@@ -239,8 +260,13 @@ class Dop853:
                 self.event_time = None
             self._key, self._k, self._segment = f, None, None
             remaining = t_end - self.t
-            if (self.event_time is None and 0.0 < remaining and len(self.y) == _dop853.STATES
-                    and self.h is not None and remaining <= self.h):
+            if (
+                self.event_time is None
+                and 0.0 < remaining
+                and len(self.y) == _dop853.STATES
+                and self.h is not None
+                and remaining <= self.h
+            ):
                 y_low = self._land_low_order(f, t_end, event)
                 if y_low is not None:
                     return y_low
@@ -250,14 +276,23 @@ class Dop853:
             if attempts > MAX_STEP_ATTEMPTS:
                 raise IntegrationError(
                     f"{MAX_STEP_ATTEMPTS} step attempts did not reach t = {t_end!r} (last step "
-                    f"size {self.h!r} s)", self.t, self.y)
-            if not attempts & 4095 and self.h is not None and (
-                    t_end - self.t > self.h * (MAX_STEP_ATTEMPTS - attempts)):
+                    f"size {self.h!r} s)",
+                    self.t,
+                    self.y,
+                )
+            if (
+                not attempts & 4095
+                and self.h is not None
+                and (t_end - self.t > self.h * (MAX_STEP_ATTEMPTS - attempts))
+            ):
                 # Hopeless at the current step size: say so now, not after the whole budget.
                 raise IntegrationError(
                     f"the step size h = {self.h!r} s would need about "
                     f"{(t_end - self.t) / self.h:.3g} more steps to reach t = {t_end!r}, beyond "
-                    f"the budget of {MAX_STEP_ATTEMPTS} per call", self.t, self.y)
+                    f"the budget of {MAX_STEP_ATTEMPTS} per call",
+                    self.t,
+                    self.y,
+                )
             y = self.y
             try:
                 k1 = self._k if self._k is not None else f(y)
@@ -350,7 +385,10 @@ class Dop853:
         if not self.h >= 1e-14 * max(1.0, abs(self.t)):  # NaN too
             raise IntegrationError(
                 f"step size underflow (h = {self.h!r} s): the solution is not smooth at the "
-                f"tolerance rtol = {self.rtol!r}, atol = {self.atol!r}", self.t, y)
+                f"tolerance rtol = {self.rtol!r}, atol = {self.atol!r}",
+                self.t,
+                y,
+            )
 
     def _locate(
         self, f: Rhs, y: Vector, k1: Vector, h: float, y_hi: Vector, event: Event
@@ -389,8 +427,22 @@ class Dop853:
 _NO_KEY = object()
 _evaluate = _dop853.evaluate
 
-_SNAPSHOT_FIELDS = ("rtol", "atol", "h_max", "h", "t", "y", "steps", "rejected", "event_time",
-                    "err_prev", "just_rejected", "current_key", "k", "segment")
+_SNAPSHOT_FIELDS = (
+    "rtol",
+    "atol",
+    "h_max",
+    "h",
+    "t",
+    "y",
+    "steps",
+    "rejected",
+    "event_time",
+    "err_prev",
+    "just_rejected",
+    "current_key",
+    "k",
+    "segment",
+)
 
 
 def _real(fields: dict[str, Any], name: str) -> float:

@@ -90,39 +90,94 @@ VARIABLES: tuple[Variable, ...] = (
     _parameter("m_W", "kg", "Mass of each wheel, a uniform disc (> 0), paper Table 1"),
     _parameter("L", "m", "Half the distance between the wheels (> 0), paper Table 1"),
     _parameter("R", "m", "Radius of each wheel (> 0), paper Table 1"),
-    _parameter("I_1", "kg.m2", "Body inertia about its forward (roll) axis through G (> 0); "
-               "not in Table 1, I_1 = I_2 reproduces the paper's equations"),
+    _parameter(
+        "I_1",
+        "kg.m2",
+        "Body inertia about its forward (roll) axis through G (> 0); "
+        "not in Table 1, I_1 = I_2 reproduces the paper's equations",
+    ),
     _parameter("I_2", "kg.m2", "Body inertia about its up (yaw) axis through G (> 0), Table 1"),
-    _parameter("I_3", "kg.m2", "Body inertia about the axle (pitch) direction through G (> 0), "
-               "paper Table 1"),
+    _parameter(
+        "I_3",
+        "kg.m2",
+        "Body inertia about the axle (pitch) direction through G (> 0), paper Table 1",
+    ),
     _parameter("g", "m/s2", "Gravitational acceleration (>= 0), paper Table 1", positive=False),
-    _parameter("d", "m", "Distance from the axle centre C to the centre of gravity G (> 0), "
-               "paper Table 1"),
-    Variable("tau_L", "input", "continuous", 0.0,
-             "Motor torque on the left wheel, reacting on the body; > 0 drives forward", "N.m"),
-    Variable("tau_R", "input", "continuous", 0.0,
-             "Motor torque on the right wheel, reacting on the body; > 0 drives forward", "N.m"),
+    _parameter(
+        "d", "m", "Distance from the axle centre C to the centre of gravity G (> 0), paper Table 1"
+    ),
+    Variable(
+        "tau_L",
+        "input",
+        "continuous",
+        0.0,
+        "Motor torque on the left wheel, reacting on the body; > 0 drives forward",
+        "N.m",
+    ),
+    Variable(
+        "tau_R",
+        "input",
+        "continuous",
+        0.0,
+        "Motor torque on the right wheel, reacting on the body; > 0 drives forward",
+        "N.m",
+    ),
     _state("x", "m", "Distance travelled by the axle centre along its heading"),
     _state("psi", "rad", "Yaw; > 0 is a left turn (counter-clockwise seen from above)"),
-    Variable("phi", "output", "continuous", 0.0,
-             "Tilt of the body from upright; > 0 leans forward (+x); +-pi/2 is on the ground",
-             "rad", initial="exact", min=-math.pi / 2, max=math.pi / 2),
+    Variable(
+        "phi",
+        "output",
+        "continuous",
+        0.0,
+        "Tilt of the body from upright; > 0 leans forward (+x); +-pi/2 is on the ground",
+        "rad",
+        initial="exact",
+        min=-math.pi / 2,
+        max=math.pi / 2,
+    ),
     _state("x_dot", "m/s", "Forward speed of the axle centre"),
     _state("psi_dot", "rad/s", "Yaw rate"),
     _state("phi_dot", "rad/s", "Tilt rate"),
     _state("X", "m", "Ground-plane position of the axle centre, along the initial heading"),
     _state("Y", "m", "Ground-plane position of the axle centre, left of the initial heading"),
-    Variable("theta_L", "output", "continuous", 0.0,
-             "Rolling angle of the left wheel, zero at x = psi = 0 (an encoder on the body reads "
-             "theta_L - phi)", "rad", initial="calculated"),
-    Variable("theta_R", "output", "continuous", 0.0,
-             "Rolling angle of the right wheel, zero at x = psi = 0 (an encoder on the body reads "
-             "theta_R - phi)", "rad", initial="calculated"),
-    Variable("E", "output", "continuous", 0.0,
-             "Total mechanical energy, zero potential at axle height", "J", initial="calculated"),
-    Variable("fallen", "output", "discrete", False,
-             "True once the body has reached the ground (|phi| = pi/2); the motion then stops",
-             type="Boolean", initial="calculated"),
+    Variable(
+        "theta_L",
+        "output",
+        "continuous",
+        0.0,
+        "Rolling angle of the left wheel, zero at x = psi = 0 (an encoder on the body reads "
+        "theta_L - phi)",
+        "rad",
+        initial="calculated",
+    ),
+    Variable(
+        "theta_R",
+        "output",
+        "continuous",
+        0.0,
+        "Rolling angle of the right wheel, zero at x = psi = 0 (an encoder on the body reads "
+        "theta_R - phi)",
+        "rad",
+        initial="calculated",
+    ),
+    Variable(
+        "E",
+        "output",
+        "continuous",
+        0.0,
+        "Total mechanical energy, zero potential at axle height",
+        "J",
+        initial="calculated",
+    ),
+    Variable(
+        "fallen",
+        "output",
+        "discrete",
+        False,
+        "True once the body has reached the ground (|phi| = pi/2); the motion then stops",
+        type="Boolean",
+        initial="calculated",
+    ),
 )
 
 BY_NAME: dict[str, Variable] = {v.name: v for v in VARIABLES}

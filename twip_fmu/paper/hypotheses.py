@@ -49,8 +49,6 @@ class Hypothesis:
     distance: Literal["x", "encoder"] = "x"
 
 
-
-
 def parse_hypothesis(spec: object, index: int) -> Hypothesis:
     where = f"[[hypothesis]] {index}"
     if not isinstance(spec, dict) or not isinstance(spec.get("label"), str):
@@ -116,8 +114,9 @@ def robot_differences(p: Parameters) -> list[str]:
     return changed
 
 
-def paper_test(models: Sequence[str], p: Parameters, state: Mapping[str, float],
-               zero_torque: bool) -> PaperTest:
+def paper_test(
+    models: Sequence[str], p: Parameters, state: Mapping[str, float], zero_torque: bool
+) -> PaperTest:
     """The results of ``models`` the paper reports for this run's test, if the run is that test:
     the same initial tilt, every other state at rest, zero torque, the Table 1 robot. A run
     that is not (a copy with another tilt, ``--params`` with another robot) is not an error; it
@@ -135,17 +134,18 @@ def paper_test(models: Sequence[str], p: Parameters, state: Mapping[str, float],
         differs.append(f"a robot other than Table 1 ({', '.join(robot)})")
     if not differs:
         return PaperTest(matched)
-    tilts = {m: ", ".join(f"{r.initial_tilt:+g}" for r in REPORTED if r.model == m)
-             for m in models}
+    tilts = {m: ", ".join(f"{r.initial_tilt:+g}" for r in REPORTED if r.model == m) for m in models}
     test = "; ".join(f"{m} at phi0 = {t} rad" for m, t in tilts.items())
-    return PaperTest((), f"not compared: the paper's test ({test}) starts at rest with zero "
-                         f"torque and the Table 1 robot; this run has {', '.join(differs)}")
-
-
+    return PaperTest(
+        (),
+        f"not compared: the paper's test ({test}) starts at rest with zero "
+        f"torque and the Table 1 robot; this run has {', '.join(differs)}",
+    )
 
 
 # ---------------------------------------------------------------------------------------------
 # Models compared with the FMU, and hypotheses
+
 
 def _lagrange(p: Parameters) -> Accelerations:
     from twip_fmu.analysis import derivation
@@ -164,8 +164,10 @@ def _paper_autonomous(p: Parameters) -> Accelerations:
     from twip_fmu.paper import claims as paper
 
     if p != TABLE1:
-        raise ScenarioError("paper_autonomous is the paper's (31)-(33), with Table 1's numbers "
-                            "printed into it; it cannot take other parameters")
+        raise ScenarioError(
+            "paper_autonomous is the paper's (31)-(33), with Table 1's numbers "
+            "printed into it; it cannot take other parameters"
+        )
 
     return lambda psi, phi, u, tau: paper.autonomous_accelerations(phi, u)
 
@@ -192,16 +194,20 @@ def hypothesis_model(h: Hypothesis, p: Parameters) -> Accelerations:
 
     from twip_fmu.analysis import derivation as dv
 
-    symbols = {s.name: s for s in (*dv.PARAMETER_SYMBOLS, dv.phi, *dv.SPEEDS,
-                                   *dv.ACCELERATIONS, dv.tau_L, dv.tau_R)}
+    symbols = {
+        s.name: s
+        for s in (*dv.PARAMETER_SYMBOLS, dv.phi, *dv.SPEEDS, *dv.ACCELERATIONS, dv.tau_L, dv.tau_R)
+    }
     names: dict[str, Any] = {**symbols, "sin": sp.sin, "cos": sp.cos}
     generators = (*dv.ACCELERATIONS, *dv.SPEEDS, dv.tau_L, dv.tau_R)
 
     def parse(text: str, what: str) -> sp.Expr:
         unknown = set(_IDENTIFIER.findall(_NUMBER.sub(" ", text))) - set(names)
         if not _EXPRESSION.fullmatch(text) or unknown:
-            raise ScenarioError(f"hypothesis {h.label!r}: {what} {text!r} may use only "
-                                f"{', '.join(names)}, numbers and + - * / ( )")
+            raise ScenarioError(
+                f"hypothesis {h.label!r}: {what} {text!r} may use only "
+                f"{', '.join(names)}, numbers and + - * / ( )"
+            )
         return sp.sympify(text, locals=names)
 
     equations = list(dv.kane().generalized)
@@ -214,14 +220,19 @@ def hypothesis_model(h: Hypothesis, p: Parameters) -> Accelerations:
         except sp.PolynomialError:
             monomials = []
         if len(monomials) != 1 or monomials[0][1] != 1:
-            raise ScenarioError(f"hypothesis {h.label!r}: term {change.term!r} must be a product "
-                                f"of {', '.join(map(str, generators))} (or 1)")
+            raise ScenarioError(
+                f"hypothesis {h.label!r}: term {change.term!r} must be a product "
+                f"of {', '.join(map(str, generators))} (or 1)"
+            )
         monomial = monomials[0][0]
         if monomial not in poly.monoms():
-            present = [sp.sstr(sp.Mul(*(g**k for g, k in zip(generators, m))))
-                       for m in poly.monoms()]
-            raise ScenarioError(f"hypothesis {h.label!r}: ({change.equation}) has no term "
-                                f"{change.term!r}; its terms: {', '.join(present)}")
+            present = [
+                sp.sstr(sp.Mul(*(g**k for g, k in zip(generators, m)))) for m in poly.monoms()
+            ]
+            raise ScenarioError(
+                f"hypothesis {h.label!r}: ({change.equation}) has no term "
+                f"{change.term!r}; its terms: {', '.join(present)}"
+            )
         old = poly.coeff_monomial(monomial)
         equations[r] = equations[r] + (parse(change.coefficient, "coefficient") - old) * term
     generalized = sp.Matrix(equations)
@@ -231,15 +242,14 @@ def hypothesis_model(h: Hypothesis, p: Parameters) -> Accelerations:
     numeric = sp.lambdify(args, [mass, forcing], modules="numpy", cse=True)
     values = tuple(getattr(p, s.name) for s in dv.PARAMETER_SYMBOLS)
 
-    def acc(psi: float, phi: float, u: tuple[float, float, float],
-            tau: tuple[float, float]) -> tuple[float, float, float]:
+    def acc(
+        psi: float, phi: float, u: tuple[float, float, float], tau: tuple[float, float]
+    ) -> tuple[float, float, float]:
         m, f = numeric(*values, phi, *u, *tau)
         a = np.linalg.solve(np.asarray(m, dtype=float), np.asarray(f, dtype=float).ravel())
         return float(a[0]), float(a[1]), float(a[2])
 
     return acc
-
-
 
 
 @dataclass(frozen=True)
@@ -262,8 +272,9 @@ def half_unit(reported: float) -> float:
     return 0.5 * 10.0**exponent
 
 
-def check_paper(reported: ReportedResult, fall_time: float | None,
-                 distance: float | None) -> PaperCheck:
+def check_paper(
+    reported: ReportedResult, fall_time: float | None, distance: float | None
+) -> PaperCheck:
     time_ok = fall_time is not None and (
         abs(fall_time - reported.fall_time) <= half_unit(reported.fall_time)
     )
@@ -305,8 +316,6 @@ class ModelRun:
         return self.trajectory.t_fall
 
 
-
-
 def _distance(trajectory: Reference, p: Parameters, kind: str) -> float | None:
     if trajectory.t_fall is None:
         return None
@@ -315,9 +324,16 @@ def _distance(trajectory: Reference, p: Parameters, kind: str) -> float | None:
     return float(y[0] - p.R * y[2]) if kind == "encoder" else float(y[0])
 
 
-def compare_model(name: str, acc: Accelerations, p: Parameters, y0: tuple[float, ...],
-             stop_time: float, torques: Callable[[float], tuple[float, float]],
-             result: np.ndarray, reported: Sequence[ReportedResult]) -> ModelRun:
+def compare_model(
+    name: str,
+    acc: Accelerations,
+    p: Parameters,
+    y0: tuple[float, ...],
+    stop_time: float,
+    torques: Callable[[float], tuple[float, float]],
+    result: np.ndarray,
+    reported: Sequence[ReportedResult],
+) -> ModelRun:
     label = COMPARE_MODELS[name][0]
     trajectory = integrate(acc, y0, stop_time, torques)
     upright = result["fallen"] == 0.0
@@ -340,16 +356,26 @@ def compare_model(name: str, acc: Accelerations, p: Parameters, y0: tuple[float,
         largest = max(largest, *(abs(a) for a in ours))
     distance = _distance(trajectory, p, "x")
     return ModelRun(
-        name, label, trajectory, distance,
+        name,
+        label,
+        trajectory,
+        distance,
         tuple(check_paper(r, trajectory.t_fall, distance) for r in reported),
-        differences, worst, largest,
+        differences,
+        worst,
+        largest,
     )
 
 
-def run_hypothesis(h: Hypothesis, changed_model: Accelerations | None, p: Parameters,
-                y0: tuple[float, ...], stop_time: float,
-                torques: Callable[[float], tuple[float, float]],
-                reported: Sequence[ReportedResult]) -> ModelRun:
+def run_hypothesis(
+    h: Hypothesis,
+    changed_model: Accelerations | None,
+    p: Parameters,
+    y0: tuple[float, ...],
+    stop_time: float,
+    torques: Callable[[float], tuple[float, float]],
+    reported: Sequence[ReportedResult],
+) -> ModelRun:
     changed = p.replace(**h.params)
     horizon = max(stop_time, HYPOTHESIS_HORIZON)
     if changed_model is not None:
@@ -359,12 +385,14 @@ def run_hypothesis(h: Hypothesis, changed_model: Accelerations | None, p: Parame
         trajectory = integrate(physics_accelerations(changed), y0, horizon, torques)
     distance = _distance(trajectory, changed, h.distance)
     return ModelRun(
-        "hypothesis", h.label, trajectory, distance,
+        "hypothesis",
+        h.label,
+        trajectory,
+        distance,
         tuple(check_paper(r, trajectory.t_fall, distance) for r in reported),
-        hypothesis=h, radius=changed.R,
+        hypothesis=h,
+        radius=changed.R,
     )
-
-
 
 
 def paper_text(check: PaperCheck, ours_time: float | None, ours_distance: float | None) -> str:
@@ -377,7 +405,3 @@ def paper_text(check: PaperCheck, ours_time: float | None, ours_distance: float 
         f"({'agrees' if check.fall_time_agrees else 'differs'}); about {r.distance:g} m"
         f"{direction} -> {ours_d} ({'agrees' if check.distance_agrees else 'differs'})"
     )
-
-
-
-

@@ -288,8 +288,11 @@ def _paper(scenario: Any, entry: Entry, cols: Mapping[str, np.ndarray]) -> list[
                 continue
             here_t = entry.fall_time
             # The scenario runner's rule (half a unit of the paper's last digit), not a copy.
-            d = (float(np.interp(here_t, cols["time"], cols["x"]))
-                 if here_t is not None and "x" in cols else None)
+            d = (
+                float(np.interp(here_t, cols["time"], cols["x"]))
+                if here_t is not None and "x" in cols
+                else None
+            )
             check = check_paper(r, here_t, d)
             rows.append(
                 (
@@ -330,8 +333,9 @@ def describe_sweep(entry: Entry) -> None:
         cells = [r[name] for r in rows if r[name] != ""]
         values = np.array([float(c) for c in cells])
         missing = len(rows) - len(cells)
-        none = (f"; no value in {missing} (a failed run, or {METRICS[name].missing})"
-                if missing else "")
+        none = (
+            f"; no value in {missing} (a failed run, or {METRICS[name].missing})" if missing else ""
+        )
         if len(values) and METRICS[name].yes_no:
             yes = int(values.sum())
             entry.facts.append(

@@ -109,8 +109,20 @@ class ClosedLoopScenario:
         return {n: s.value_at for n, s in self.disturbance.items()}
 
 
-_TOP_KEYS = {"name", "title", "stop_time", "step", "parameters", "start", "controller",
-             "references", "disturbance", "plot", "summary", "note"}
+_TOP_KEYS = {
+    "name",
+    "title",
+    "stop_time",
+    "step",
+    "parameters",
+    "start",
+    "controller",
+    "references",
+    "disturbance",
+    "plot",
+    "summary",
+    "note",
+}
 
 
 def closed_loop_files(folder: Path = CLOSED_LOOP_DIR) -> list[Path]:
@@ -134,8 +146,9 @@ def load_closed_loop(path: Path | str) -> ClosedLoopScenario:
         problems.append(error.args[0] if isinstance(error, KeyError) else str(error))
         scenario = None
     if problems or scenario is None:
-        raise ClosedLoopScenarioError(problem_report(path, "invalid closed-loop scenario",
-                                                     problems))
+        raise ClosedLoopScenarioError(
+            problem_report(path, "invalid closed-loop scenario", problems)
+        )
     return scenario
 
 
@@ -189,8 +202,9 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
         parameters, warnings = dict(read.values), read.warnings
     fields_ = [n for n, v in SETTABLE.items() if v.causality != "input"]
     title_fields(data["title"], fields_)
-    title = format_title(data["title"], {**{n: float(BY_NAME[n].start) for n in fields_},
-                                         **parameters, **starts})
+    title = format_title(
+        data["title"], {**{n: float(BY_NAME[n].start) for n in fields_}, **parameters, **starts}
+    )
 
     controller = _table(data, "controller")
     check_keys(controller, ("mode", "tau_max", "weights"), "[controller]")
@@ -204,8 +218,9 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
     if not isinstance(weight_table, dict):
         raise ValueError("[controller] weights must be a table")
     check_keys(weight_table, [f.name for f in fields(Weights)], "[controller] weights")
-    weights = Weights(**{k: finite_number(v, f"[controller] weights {k}")
-                         for k, v in weight_table.items()})
+    weights = Weights(
+        **{k: finite_number(v, f"[controller] weights {k}") for k, v in weight_table.items()}
+    )
 
     def signals(key: str, names: Sequence[str]) -> dict[str, Any]:
         table = _table(data, key)
@@ -217,8 +232,10 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
             for t in signal.events():
                 # The master samples signals at the communication points only.
                 if abs(round(t / step) * step - t) > TIME_TOL * max(1.0, abs(t)):
-                    problems.append(f"{where}: the jump at t = {t} is not a communication "
-                                    f"point (a multiple of step = {step})")
+                    problems.append(
+                        f"{where}: the jump at t = {t} is not a communication "
+                        f"point (a multiple of step = {step})"
+                    )
             parsed[sig_name] = signal
         return parsed
 
@@ -231,8 +248,11 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
             raise ValueError(f"[[plot]] {i} must be a table")
         check_keys(spec, ("variables", "title"), f"[[plot]] {i}")
         variables = spec.get("variables")
-        if not isinstance(variables, list) or not variables or \
-                any(v not in plottable for v in variables):
+        if (
+            not isinstance(variables, list)
+            or not variables
+            or any(v not in plottable for v in variables)
+        ):
             raise ValueError(f"[[plot]] {i}: variables must be a list of {', '.join(COLUMNS)}")
         if len({column_unit(v) for v in variables}) > 1:
             raise ValueError(f"[[plot]] {i}: one panel, one unit; {variables} differ")
@@ -244,12 +264,24 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
     if note is not None and not isinstance(note, str):
         raise ValueError("note must be a string")
     return ClosedLoopScenario(
-        name=name, title=title, title_template=data["title"], parameter_warnings=warnings,
-        stop_time=stop_time, step=step, start=starts,
-        parameter_file=parameter_file, parameters=parameters, mode=mode, tau_max=tau_max,
-        weights=weights, references=references, disturbance=disturbance,
-        plots=tuple(panels) or _DEFAULT_PANELS, settle_from=settle_from,
-        note=" ".join(note.split()) if note else None, source=path,
+        name=name,
+        title=title,
+        title_template=data["title"],
+        parameter_warnings=warnings,
+        stop_time=stop_time,
+        step=step,
+        start=starts,
+        parameter_file=parameter_file,
+        parameters=parameters,
+        mode=mode,
+        tau_max=tau_max,
+        weights=weights,
+        references=references,
+        disturbance=disturbance,
+        plots=tuple(panels) or _DEFAULT_PANELS,
+        settle_from=settle_from,
+        note=" ".join(note.split()) if note else None,
+        source=path,
     )
 
 
@@ -328,12 +360,13 @@ class ClosedLoopResult:
             f"  fallen at t = {fall:.3f} s" if fall is not None else "  did not fall",
             f"  settling time (|phi| < {PHI_SETTLED:g} rad){since}: "
             + ("not settled" if t_s is None else f"{t_s:.3f} s")
-            + "; linear prediction: " + ("not settled" if t_p is None else f"{t_p:.3f} s"),
+            + "; linear prediction: "
+            + ("not settled" if t_p is None else f"{t_p:.3f} s"),
             f"  peak tilt: {tilt:+.4f} rad at t = {t_tilt:.3f} s; peak torque: {tau:+.3f} N.m at "
             f"t = {t_tau:.3f} s ({100 * np.mean(self.result['saturated']):.1f} % of the steps "
             "saturated)",
-            f"  at t = {float(self.result['time'][-1]):g} s: " + ", ".join(
-                f"{k} = {v:+.3e}" for k, v in self.final_errors().items()),
+            f"  at t = {float(self.result['time'][-1]):g} s: "
+            + ", ".join(f"{k} = {v:+.3e}" for k, v in self.final_errors().items()),
         ]
         if s.note:
             lines.append(f"  note: {s.note}")
@@ -342,11 +375,15 @@ class ClosedLoopResult:
         return "\n".join(lines)
 
 
-def run_closed_loop(scenario: ClosedLoopScenario, *, plant: Path | str = DEFAULT_PLANT,
-                    controller: Path | str = DEFAULT_CONTROLLER,
-                    out_dir: Path | str = DEFAULT_OUT, show: bool = False,
-                    params: Mapping[str, float] | ParameterFile | None = None,
-                    ) -> ClosedLoopResult:
+def run_closed_loop(
+    scenario: ClosedLoopScenario,
+    *,
+    plant: Path | str = DEFAULT_PLANT,
+    controller: Path | str = DEFAULT_CONTROLLER,
+    out_dir: Path | str = DEFAULT_OUT,
+    show: bool = False,
+    params: Mapping[str, float] | ParameterFile | None = None,
+) -> ClosedLoopResult:
     """Design the LQR for the scenario's plant, co-simulate, predict, write CSV, PNG and the
     JSON record of what the run used (``<name>.json``).
 
@@ -369,14 +406,18 @@ def run_closed_loop(scenario: ClosedLoopScenario, *, plant: Path | str = DEFAULT
     from twip_fmu.io.ssv import SETTABLE
 
     params_file = params if isinstance(params, ParameterFile) else None
-    overrides = {k: float(v) for k, v in
-                 (params_file.values if params_file is not None else params or {}).items()}
+    overrides = {
+        k: float(v)
+        for k, v in (params_file.values if params_file is not None else params or {}).items()
+    }
     problems = []
     for key, value in overrides.items():
         variable = SETTABLE.get(key)
         if variable is None or variable.causality == "input":
-            problems.append(f"{key!r} is not a parameter or state of the plant (the controller "
-                            "sets the torques)")
+            problems.append(
+                f"{key!r} is not a parameter or state of the plant (the controller "
+                "sets the torques)"
+            )
         elif (why := variable.check(value)) is not None:
             problems.append(why)
     if problems:
@@ -391,54 +432,89 @@ def run_closed_loop(scenario: ClosedLoopScenario, *, plant: Path | str = DEFAULT
 
     with ClosedLoop(plant, controller) as loop:
         names = [n for n, v in SETTABLE.items() if v.causality != "input"]
-        fmu_defaults = {v.name: float(v.start) for v in loop.plant_md.modelVariables
-                        if v.name in names}
+        fmu_defaults = {
+            v.name: float(v.start) for v in loop.plant_md.modelVariables if v.name in names
+        }
         identities = _identities(loop)
         try:
-            design = design_lqr(loop.plant_parameters(scenario.plant_starts()),
-                                mode=scenario.mode, weights=scenario.weights,
-                                tau_max=scenario.tau_max)
+            design = design_lqr(
+                loop.plant_parameters(scenario.plant_starts()),
+                mode=scenario.mode,
+                weights=scenario.weights,
+                tau_max=scenario.tau_max,
+            )
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as error:
-            raise CosimError(f"no LQR design for this scenario ({error}); its most extreme "
-                             f"values: {extremes()}") from None
+            raise CosimError(
+                f"no LQR design for this scenario ({error}); its most extreme values: {extremes()}"
+            ) from None
         try:
             run = loop.run(
-                stop_time=scenario.stop_time, step=scenario.step,
+                stop_time=scenario.stop_time,
+                step=scenario.step,
                 plant_starts=scenario.plant_starts(),
                 controller_starts=design.fmu_start_values(),
                 references=scenario.reference_functions(),
                 disturbance=scenario.disturbance_functions(),
             )
         except CosimError as error:
-            raise CosimError(f"{error}; the scenario's most extreme values: "
-                             f"{extremes()}") from None
+            raise CosimError(f"{error}; the scenario's most extreme values: {extremes()}") from None
     errors = [f"{fmu}: {text}" for fmu, status, text in run.messages if status >= _FMI2_ERROR]
     if errors or not all(np.all(np.isfinite(run.result[c])) for c in run.result.dtype.names):
-        raise CosimError("the FMUs could not compute the run: "
-                         + (" | ".join(errors) or "non-finite results without an error status")
-                         + f"; the scenario's most extreme values: "
-                         f"{extremes()}")
+        raise CosimError(
+            "the FMUs could not compute the run: "
+            + (" | ".join(errors) or "non-finite results without an error status")
+            + f"; the scenario's most extreme values: "
+            f"{extremes()}"
+        )
     initial = {n: float(run.result[n][0]) for n in MEASURED}
     try:
-        prediction = design.predict(step=scenario.step, stop_time=scenario.stop_time,
-                                    initial=initial, references=scenario.reference_functions(),
-                                    disturbance=scenario.disturbance_functions())
+        prediction = design.predict(
+            step=scenario.step,
+            stop_time=scenario.stop_time,
+            initial=initial,
+            references=scenario.reference_functions(),
+            disturbance=scenario.disturbance_functions(),
+        )
     except (ArithmeticError, ValueError) as error:
-        raise CosimError(f"the linear prediction failed ({error}); the scenario's most "
-                         f"extreme values: {extremes()}") from None
+        raise CosimError(
+            f"the linear prediction failed ({error}); the scenario's most "
+            f"extreme values: {extremes()}"
+        ) from None
     csv, png = out / f"{scenario.name}.csv", out / f"{scenario.name}.png"
     sidecar = out / f"{scenario.name}.json"
-    applied = {**fmu_defaults, **{k: v for k, v in scenario.plant_starts().items()
-                                  if k in fmu_defaults}}
-    sources = {n: "--params" if n in overrides else "[start]" if n in own.start
-               else "parameters" if n in own.parameters else "FMU" for n in applied}
+    applied = {
+        **fmu_defaults,
+        **{k: v for k, v in scenario.plant_starts().items() if k in fmu_defaults},
+    }
+    sources = {
+        n: "--params"
+        if n in overrides
+        else "[start]"
+        if n in own.start
+        else "parameters"
+        if n in own.parameters
+        else "FMU"
+        for n in applied
+    }
     notes = file_notes(own.name, own.source, own.parameter_file, own.parameter_warnings)
     if params_file is not None:
         notes += params_file.warning_lines()
-    title = run_title(own.title_template or own.title, applied,
-                      {**fmu_defaults, **own.plant_starts()}, overrides)
-    outcome = ClosedLoopResult(replace(scenario, title=title), design, run, prediction, csv, png,
-                               sidecar, applied, sources, fmu_defaults, tuple(notes))
+    title = run_title(
+        own.title_template or own.title, applied, {**fmu_defaults, **own.plant_starts()}, overrides
+    )
+    outcome = ClosedLoopResult(
+        replace(scenario, title=title),
+        design,
+        run,
+        prediction,
+        csv,
+        png,
+        sidecar,
+        applied,
+        sources,
+        fmu_defaults,
+        tuple(notes),
+    )
     record = _record(outcome, identities, params_file)
     with atomic_outputs(csv, png, sidecar) as (csv_part, png_part, json_part):
         write_csv(csv_part, run.result)
@@ -450,16 +526,19 @@ def run_closed_loop(scenario: ClosedLoopScenario, *, plant: Path | str = DEFAULT
 def _identities(loop: ClosedLoop) -> dict[str, Any]:
     from twip_fmu.io.files import fmu_identity
 
-    return {"plant": fmu_identity(loop.paths[0], loop.plant_md),
-            "controller": fmu_identity(loop.paths[1], loop.controller_md)}
+    return {
+        "plant": fmu_identity(loop.paths[0], loop.plant_md),
+        "controller": fmu_identity(loop.paths[1], loop.controller_md),
+    }
 
 
 def _signal_record(signal: Any) -> dict[str, Any]:
     return {"shape": type(signal).__name__.lower(), **asdict(signal)}
 
 
-def _record(r: ClosedLoopResult, fmus: Mapping[str, Any],
-            params_file: ParameterFile | None) -> dict[str, Any]:
+def _record(
+    r: ClosedLoopResult, fmus: Mapping[str, Any], params_file: ParameterFile | None
+) -> dict[str, Any]:
     """What a closed-loop run used, as ``<name>.json`` records it beside the CSV: the plant's
     parameters and start values (unit, source, the FMU's own value), the controller's design and
     start values, the reference and disturbance signals, the parameter files, both FMUs."""
@@ -480,15 +559,23 @@ def _record(r: ClosedLoopResult, fmus: Mapping[str, Any],
             "--params": None if params_file is None else str(params_file.path.resolve()),
         },
         "values": {
-            n: {"value": v, "unit": BY_NAME[n].unit, "source": r.sources.get(n, "FMU"),
-                "fmu_default": r.fmu_defaults.get(n)}
+            n: {
+                "value": v,
+                "unit": BY_NAME[n].unit,
+                "source": r.sources.get(n, "FMU"),
+                "fmu_default": r.fmu_defaults.get(n),
+            }
             for n, v in r.applied.items()
         },
         "controller": {
-            "mode": s.mode, "tau_max": s.tau_max, "weights": asdict(s.weights),
+            "mode": s.mode,
+            "tau_max": s.tau_max,
+            "weights": asdict(s.weights),
             "gains": {k: float(v) for k, v in r.design.gains.items()},
-            "start_values": {k: v if isinstance(v, bool) else float(v)
-                             for k, v in r.design.fmu_start_values().items()},
+            "start_values": {
+                k: v if isinstance(v, bool) else float(v)
+                for k, v in r.design.fmu_start_values().items()
+            },
         },
         "references": {n: _signal_record(x) for n, x in s.references.items()},
         "disturbance": {n: _signal_record(x) for n, x in s.disturbance.items()},
@@ -506,8 +593,10 @@ def _given_values(scenario: ClosedLoopScenario) -> dict[str, float]:
     for f in fields(Weights):
         values[f"[controller] weights {f.name}"] = float(getattr(scenario.weights, f.name))
     grid = np.arange(grid_steps(scenario.stop_time, scenario.step) + 1) * scenario.step
-    for key, signals in (("references", scenario.references),
-                         ("disturbance", scenario.disturbance)):
+    for key, signals in (
+        ("references", scenario.references),
+        ("disturbance", scenario.disturbance),
+    ):
         for name, signal in signals.items():
             values[f"[{key}] {name}"] = max(abs(signal.value_at(float(t))) for t in grid)
     return values
@@ -548,40 +637,66 @@ def _plot(r: ClosedLoopResult, show: bool, target: Path) -> None:
         for name in panel.variables:
             # References and disturbances are the master's own signals, not FMU outputs.
             own = name in (*REFERENCES, "d_tau_L", "d_tau_R")
-            ax.plot(t, r.result[name], label=name if own else f"{name} (FMUs)",
-                    drawstyle="steps-post" if name in _HELD else "default")
+            ax.plot(
+                t,
+                r.result[name],
+                label=name if own else f"{name} (FMUs)",
+                drawstyle="steps-post" if name in _HELD else "default",
+            )
             # The prediction's references and disturbances are the same signals: not drawn.
             if name in (*MEASURED, *COMMANDS, "saturated"):
-                ax.plot(tp, r.prediction[name], "--", linewidth=0.9,
-                        label=f"{name} (linear prediction)")
+                ax.plot(
+                    tp, r.prediction[name], "--", linewidth=0.9, label=f"{name} (linear prediction)"
+                )
         if "phi" in panel.variables:
             for sign in (-1, 1):
-                ax.axhline(sign * PHI_SETTLED, color="grey", linewidth=0.6, linestyle=":",
-                           label=f"|phi| = {PHI_SETTLED:g} rad (settled)" if sign > 0 else None)
+                ax.axhline(
+                    sign * PHI_SETTLED,
+                    color="grey",
+                    linewidth=0.6,
+                    linestyle=":",
+                    label=f"|phi| = {PHI_SETTLED:g} rad (settled)" if sign > 0 else None,
+                )
             if t_s is not None:
                 # The settling time counts from settle_from: the label gives both.
                 since = f" ({t_s:.3f} s after t = {s.settle_from:g} s)" if s.settle_from else ""
-                ax.axvline(s.settle_from + t_s, color="grey", linestyle="--", linewidth=0.8,
-                           label=f"settled at t = {s.settle_from + t_s:.3f} s{since}")
+                ax.axvline(
+                    s.settle_from + t_s,
+                    color="grey",
+                    linestyle="--",
+                    linewidth=0.8,
+                    label=f"settled at t = {s.settle_from + t_s:.3f} s{since}",
+                )
         if any(n in ("tau_L", "tau_R") for n in panel.variables):
             for sign in (-1, 1):
-                ax.axhline(sign * s.tau_max, color="tab:red", linewidth=0.6, linestyle=":",
-                           label=f"torque limit, +-{s.tau_max:g} N.m" if sign > 0 else None)
+                ax.axhline(
+                    sign * s.tau_max,
+                    color="tab:red",
+                    linewidth=0.6,
+                    linestyle=":",
+                    label=f"torque limit, +-{s.tau_max:g} N.m" if sign > 0 else None,
+                )
         u = column_unit(panel.variables[0])
         ax.set_ylabel(", ".join(panel.variables) + (f" [{u}]" if u else ""))
         if panel.title:
             ax.set_title(panel.title, fontsize="medium")
         if r.run.fall_time is not None:
-            ax.axvline(r.run.fall_time, color="black", linestyle=":", linewidth=1,
-                       label=f"fall, t = {r.run.fall_time:.3f} s")
+            ax.axvline(
+                r.run.fall_time,
+                color="black",
+                linestyle=":",
+                linewidth=1,
+                label=f"fall, t = {r.run.fall_time:.3f} s",
+            )
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize="x-small", loc="best")
     if axes:
         axes[-1].set_xlabel("time [s]")
     if path:
         ground = fig.add_subplot(grid[len(timed)])
-        plot_path(ground, t, r.result["X"], r.result["Y"], r.result["psi"],
-                  fall_time=r.run.fall_time)
+        plot_path(
+            ground, t, r.result["X"], r.result["Y"], r.result["psi"], fall_time=r.run.fall_time
+        )
         if path_title:
             ground.set_title(f"{path_title}, from above", fontsize="medium")
     fig.suptitle(s.title, fontsize="medium")
@@ -605,42 +720,65 @@ def add_parser(subparsers: Any) -> None:
     closed = subparsers.add_parser(
         "closed-loop",
         description="Run closed-loop scenario files (or every *.toml of a folder; default the "
-                    "shipped examples' closed_loop/) with the plant and controller FMUs; write "
-                    "CSV and PNG, print a summary.",
+        "shipped examples' closed_loop/) with the plant and controller FMUs; write "
+        "CSV and PNG, print a summary.",
     )
-    closed.add_argument("scenarios", type=Path, nargs="*", metavar="SCENARIO",
-                        help="scenario files or folders (default "
-                             f"{examples_dir() / 'closed_loop'})")
+    closed.add_argument(
+        "scenarios",
+        type=Path,
+        nargs="*",
+        metavar="SCENARIO",
+        help=f"scenario files or folders (default {examples_dir() / 'closed_loop'})",
+    )
     _fmu_options(closed)
-    closed.add_argument("--out", type=Path, default=DEFAULT_OUT,
-                        help=f"folder for the CSV and PNG files (default {DEFAULT_OUT}/)")
+    closed.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_OUT,
+        help=f"folder for the CSV and PNG files (default {DEFAULT_OUT}/)",
+    )
     closed.add_argument("--show", action="store_true", help="also open the plots in a window")
     closed.set_defaults(run=run)
 
     limit = subparsers.add_parser(
         "recovery-limit",
         description="Bisect, with the co-simulation, the largest initial tilt (at rest) from "
-                    "which the default LQR design and its torque limit bring the robot upright.",
+        "which the default LQR design and its torque limit bring the robot upright.",
     )
     _fmu_options(limit)
-    limit.add_argument("--tau-max", type=float, default=DEFAULT_TAU_MAX, metavar="N.m",
-                       help=f"torque limit of each wheel (default {DEFAULT_TAU_MAX:g})")
+    limit.add_argument(
+        "--tau-max",
+        type=float,
+        default=DEFAULT_TAU_MAX,
+        metavar="N.m",
+        help=f"torque limit of each wheel (default {DEFAULT_TAU_MAX:g})",
+    )
     limit.add_argument("--step", type=float, default=1e-3, help="communication step [s]")
-    limit.add_argument("--horizon", type=float, default=8.0,
-                       help="time allowed to settle [s] (default 8)")
+    limit.add_argument(
+        "--horizon", type=float, default=8.0, help="time allowed to settle [s] (default 8)"
+    )
     limit.set_defaults(run=run_recovery_limit)
 
 
 def _fmu_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--fmu", type=Path, default=DEFAULT_PLANT,
-                        help=f"plant FMU (default {DEFAULT_PLANT})")
+    parser.add_argument(
+        "--fmu", type=Path, default=DEFAULT_PLANT, help=f"plant FMU (default {DEFAULT_PLANT})"
+    )
     # The option's first name, kept for scripts written before --fmu was every command's.
     parser.add_argument("--plant", type=Path, dest="fmu", help=argparse.SUPPRESS)
-    parser.add_argument("--controller", type=Path, default=DEFAULT_CONTROLLER,
-                        help=f"controller FMU (default {DEFAULT_CONTROLLER})")
-    parser.add_argument("--params", type=Path, metavar="FILE.ssv",
-                        help="SSP parameter set applied to the plant, over the scenario's "
-                             "parameters and start values; the controller is designed for it")
+    parser.add_argument(
+        "--controller",
+        type=Path,
+        default=DEFAULT_CONTROLLER,
+        help=f"controller FMU (default {DEFAULT_CONTROLLER})",
+    )
+    parser.add_argument(
+        "--params",
+        type=Path,
+        metavar="FILE.ssv",
+        help="SSP parameter set applied to the plant, over the scenario's "
+        "parameters and start values; the controller is designed for it",
+    )
 
 
 def _read_params(args: argparse.Namespace) -> dict[str, float] | str:
@@ -695,9 +833,15 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"{error.filename}: {error.strerror}")
     if params:
         # --params comes last, as in `twip-fmu simulate`: over the file's parameters and start.
-        scenarios = [dataclasses.replace(
-            s, parameter_file=args.params, parameters={**s.parameters, **params},
-            start={k: v for k, v in s.start.items() if k not in params}) for s in scenarios]
+        scenarios = [
+            dataclasses.replace(
+                s,
+                parameter_file=args.params,
+                parameters={**s.parameters, **params},
+                start={k: v for k, v in s.start.items() if k not in params},
+            )
+            for s in scenarios
+        ]
     if (why := _missing_fmu(args)) is not None:
         return _fail(why)
     from twip_fmu.io.files import OutputError, check_outputs
@@ -708,8 +852,13 @@ def run(args: argparse.Namespace) -> int:
         return _fail(str(error))
     for scenario in scenarios:
         try:
-            result = run_closed_loop(scenario, plant=args.fmu, controller=args.controller,
-                                     out_dir=args.out, show=args.show)
+            result = run_closed_loop(
+                scenario,
+                plant=args.fmu,
+                controller=args.controller,
+                out_dir=args.out,
+                show=args.show,
+            )
         except (CosimError, OutputError) as error:
             return _fail(f"{scenario.source}: {error}")
         except OSError as error:
@@ -746,10 +895,9 @@ def run_recovery_limit(args: argparse.Namespace) -> int:
             limit = largest_recoverable_tilt(loop, design, step=args.step, horizon=args.horizon)
         except (CosimError, ValueError) as error:
             return _fail(str(error))
-    print(f"the default LQR design with tau_max = {args.tau_max:g} N.m recovers from "
-          f"phi0 = {limit.recovers:.4f} rad ({math.degrees(limit.recovers):.2f} deg) and not "
-          f"from {limit.fails:.4f} rad ({limit.runs} co-simulations, {args.horizon:g} s each)")
+    print(
+        f"the default LQR design with tau_max = {args.tau_max:g} N.m recovers from "
+        f"phi0 = {limit.recovers:.4f} rad ({math.degrees(limit.recovers):.2f} deg) and not "
+        f"from {limit.fails:.4f} rad ({limit.runs} co-simulations, {args.horizon:g} s each)"
+    )
     return 0
-
-
-

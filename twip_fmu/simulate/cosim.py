@@ -121,8 +121,9 @@ class Port:
         if reals:
             self.fmu.setReal([self.vr[n] for n in reals], [float(v) for v in reals.values()])
         if booleans:
-            self.fmu.setBoolean([self.vr[n] for n in booleans],
-                                [bool(v) for v in booleans.values()])
+            self.fmu.setBoolean(
+                [self.vr[n] for n in booleans], [bool(v) for v in booleans.values()]
+            )
 
 
 def instantiate(unzipped: str, md: Any, name: str, log: Callable[[int, str], None]) -> Any:
@@ -151,8 +152,12 @@ def instantiate(unzipped: str, md: Any, name: str, log: Callable[[int, str], Non
     # ignores them).
     callbacks.allocateMemory = defaultCallbacks.allocateMemory
     callbacks.freeMemory = defaultCallbacks.freeMemory
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
-                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    fmu = FMU2Slave(
+        guid=md.guid,
+        unzipDirectory=unzipped,
+        modelIdentifier=md.coSimulation.modelIdentifier,
+        instanceName=name,
+    )
     fmu.instantiate(callbacks=callbacks, loggingOn=True)  # fmpy keeps the callbacks
     return fmu
 
@@ -160,8 +165,9 @@ def instantiate(unzipped: str, md: Any, name: str, log: Callable[[int, str], Non
 class _Instance(Port):
     """A new instance, logging ``(label, status, text)`` into a shared list."""
 
-    def __init__(self, unzipped: str, md: Any, label: str,
-                 messages: list[tuple[str, int, str]]) -> None:
+    def __init__(
+        self, unzipped: str, md: Any, label: str, messages: list[tuple[str, int, str]]
+    ) -> None:
         def log(status: int, text: str) -> None:
             messages.append((label, status, text))
 
@@ -222,10 +228,18 @@ def drive(
         u = get_command(command_vrs)
         r = [f(t) for f in refs]
         d = [f(t) for f in dist]
-        out[k] = (t, *r, *u, float(get_saturated(saturated_vr)[0]), *d, *y[:6], *y[6:],
-                  float(fallen))
+        out[k] = (
+            t,
+            *r,
+            *u,
+            float(get_saturated(saturated_vr)[0]),
+            *d,
+            *y[:6],
+            *y[6:],
+            float(fallen),
+        )
         if k == n or (fallen and stop_on_fall):
-            return out[:k + 1]
+            return out[: k + 1]
         set_torque(torque_in, [u[0] + d[0], u[1] + d[1]])
         set_controller(controller_in, [*y[:6], *r])
         step_plant(t, step)
@@ -251,31 +265,33 @@ class CosimResult:
 def built_parameters(plant_md: Any) -> Parameters:
     """The parameters a plant FMU was built with: the start values in its model description."""
     names = {p.name for p in PARAMETERS}
-    return Parameters(**{v.name: float(v.start) for v in plant_md.modelVariables
-                         if v.name in names})
+    return Parameters(
+        **{v.name: float(v.start) for v in plant_md.modelVariables if v.name in names}
+    )
 
 
 class ClosedLoop:
     """The plant and the controller FMU, unzipped once, for any number of runs."""
 
-    def __init__(self, plant: Path | str = DEFAULT_PLANT,
-                 controller: Path | str = DEFAULT_CONTROLLER) -> None:
+    def __init__(
+        self, plant: Path | str = DEFAULT_PLANT, controller: Path | str = DEFAULT_CONTROLLER
+    ) -> None:
         from fmpy import extract, read_model_description
 
         self.paths = (Path(plant), Path(controller))
         for p in self.paths:
             if not p.is_file():
-                raise FileNotFoundError(f"{p}: no such FMU (build it with `twip-fmu build` / "
-                                        "`twip-fmu build-controller`)")
+                raise FileNotFoundError(
+                    f"{p}: no such FMU (build it with `twip-fmu build` / "
+                    "`twip-fmu build-controller`)"
+                )
         self._tmp = Path(tempfile.mkdtemp(prefix="twip_cosim_"))
         try:
             self._unzipped = tuple(
                 extract(str(p), str(self._tmp / name))
                 for p, name in zip(self.paths, ("plant", "controller"), strict=True)
             )
-            self.plant_md, self.controller_md = (
-                read_model_description(u) for u in self._unzipped
-            )
+            self.plant_md, self.controller_md = (read_model_description(u) for u in self._unzipped)
         except BaseException:
             # Not a valid FMU, or Ctrl-C while unzipping: nothing may stay behind.
             self.close()
@@ -310,38 +326,44 @@ class ClosedLoop:
         messages: list[tuple[str, int, str]] = []
         plant = _Instance(self._unzipped[0], self.plant_md, "plant", messages)
         try:
-            controller = _Instance(self._unzipped[1], self.controller_md, "controller",
-                                   messages)
+            controller = _Instance(self._unzipped[1], self.controller_md, "controller", messages)
         except Exception:
             plant.close()
             raise
         from fmpy.fmi1 import FMICallException
 
         try:
-            out = drive(plant, controller, stop_time=stop_time, step=step,
-                        plant_starts=plant_starts, controller_starts=controller_starts,
-                        references=references, disturbance=disturbance,
-                        stop_on_fall=stop_on_fall)
+            out = drive(
+                plant,
+                controller,
+                stop_time=stop_time,
+                step=step,
+                plant_starts=plant_starts,
+                controller_starts=controller_starts,
+                references=references,
+                disturbance=disturbance,
+                stop_on_fall=stop_on_fall,
+            )
         except FMICallException as error:
-            logged = [f"{fmu}: {text}" for fmu, status, text in messages
-                      if status >= _FMI2_ERROR]
-            raise CosimError(f"{error}; the FMUs logged: {' | '.join(logged) or 'nothing'}") \
-                from None
+            logged = [f"{fmu}: {text}" for fmu, status, text in messages if status >= _FMI2_ERROR]
+            raise CosimError(
+                f"{error}; the FMUs logged: {' | '.join(logged) or 'nothing'}"
+            ) from None
         finally:
             plant.close()
             controller.close()
         return CosimResult(out, tuple(messages))
 
 
-def cosimulate(plant: Path | str = DEFAULT_PLANT, controller: Path | str = DEFAULT_CONTROLLER,
-               **run: Any) -> CosimResult:
+def cosimulate(
+    plant: Path | str = DEFAULT_PLANT, controller: Path | str = DEFAULT_CONTROLLER, **run: Any
+) -> CosimResult:
     """One run of ``ClosedLoop(plant, controller).run(**run)``."""
     with ClosedLoop(plant, controller) as loop:
         return loop.run(**run)
 
 
-def _signals(signals: Mapping[str, Signal] | None, names: Sequence[str],
-             what: str) -> list[Signal]:
+def _signals(signals: Mapping[str, Signal] | None, names: Sequence[str], what: str) -> list[Signal]:
     signals = dict(signals or {})
     unknown = sorted(set(signals) - set(names))
     if unknown:
@@ -359,8 +381,7 @@ def _zero(_t: float) -> float:
 
 def recovered(result: np.ndarray) -> bool:
     """Upright (``|phi| < PHI_SETTLED``, staying so) at the end, never fallen."""
-    return not np.any(result["fallen"]) and settling_time(result["time"], result["phi"]) \
-        is not None
+    return not np.any(result["fallen"]) and settling_time(result["time"], result["phi"]) is not None
 
 
 @dataclass(frozen=True)
@@ -373,17 +394,28 @@ class RecoveryLimit:
     runs: int
 
 
-def largest_recoverable_tilt(loop: ClosedLoop, design: LqrDesign, *, step: float = 1e-3,
-                             horizon: float = 8.0, bracket: tuple[float, float] = (0.1, 1.5),
-                             tolerance: float = 1e-3) -> RecoveryLimit:
+def largest_recoverable_tilt(
+    loop: ClosedLoop,
+    design: LqrDesign,
+    *,
+    step: float = 1e-3,
+    horizon: float = 8.0,
+    bracket: tuple[float, float] = (0.1, 1.5),
+    tolerance: float = 1e-3,
+) -> RecoveryLimit:
     """The largest initial tilt (at rest, upright references) from which ``design`` with its
     torque limit brings the nonlinear plant back upright within ``horizon``: bisection on the
     co-simulation, assuming (and checking at the ends of ``bracket``) one change of outcome."""
     starts = design.fmu_start_values()
 
     def ok(phi0: float) -> bool:
-        r = loop.run(stop_time=horizon, step=step, plant_starts={"phi": phi0},
-                     controller_starts=starts, stop_on_fall=True)
+        r = loop.run(
+            stop_time=horizon,
+            step=step,
+            plant_starts={"phi": phi0},
+            controller_starts=starts,
+            stop_on_fall=True,
+        )
         return recovered(r.result)
 
     lo, hi = bracket
@@ -395,5 +427,3 @@ def largest_recoverable_tilt(loop: ClosedLoop, design: LqrDesign, *, step: float
         lo, hi = (mid, hi) if ok(mid) else (lo, mid)
         runs += 1
     return RecoveryLimit(lo, hi, runs)
-
-

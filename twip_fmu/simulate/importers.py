@@ -91,8 +91,9 @@ class Run:
         return round(self.stop_time / self.step_size)
 
 
-def _result(times: Sequence[float], rows: Sequence[Sequence[float]],
-            outputs: Sequence[str]) -> Result:
+def _result(
+    times: Sequence[float], rows: Sequence[Sequence[float]], outputs: Sequence[str]
+) -> Result:
     values = np.asarray(rows, dtype=float).reshape(len(times), len(outputs))
     result: Result = {"time": np.asarray(times, dtype=float)}
     for i, name in enumerate(outputs):
@@ -111,8 +112,12 @@ def run_fmpy(fmu: Path, run: Run, outputs: Sequence[str] = REAL_OUTPUTS) -> Resu
     with tempfile.TemporaryDirectory(prefix="twip_fmpy_") as tmp:
         unzipped = extract(str(fmu), tmp)
         md = read_model_description(unzipped)
-        slave = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
-                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=COMPONENT)
+        slave = FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=unzipped,
+            modelIdentifier=md.coSimulation.modelIdentifier,
+            instanceName=COMPONENT,
+        )
         slave.instantiate()
         try:
             slave.setupExperiment(startTime=0.0)
@@ -164,8 +169,9 @@ def run_libcosim(path: Path, run: Run, outputs: Sequence[str] = REAL_OUTPUTS) ->
         index = execution.slave_index_from_instance_name(COMPONENT)
     else:
         execution = CosimExecution.from_step_size(step_size=step_ns)
-        index = execution.add_local_slave(CosimLocalSlave(fmu_path=str(path),
-                                                          instance_name=COMPONENT))
+        index = execution.add_local_slave(
+            CosimLocalSlave(fmu_path=str(path), instance_name=COMPONENT)
+        )
     if index < 0:
         raise ImporterError(f"libcosim could not load {path}")
     observer = CosimObserver.create_last_value()
@@ -176,8 +182,9 @@ def run_libcosim(path: Path, run: Run, outputs: Sequence[str] = REAL_OUTPUTS) ->
     if run.inputs:
         override = CosimManipulator.create_override()
         execution.add_manipulator(override)
-        override.slave_real_values(index, [VALUE_REFERENCE[n] for n in run.inputs],
-                                   list(run.inputs.values()))
+        override.slave_real_values(
+            index, [VALUE_REFERENCE[n] for n in run.inputs], list(run.inputs.values())
+        )
     vrs = [VALUE_REFERENCE[n] for n in outputs]
     times, rows = [], []
     for _ in range(run.steps):
@@ -264,8 +271,10 @@ def ecos_executable() -> Path:
         raise ImporterError("ecospy is not installed (pip install ecospy)")
     exe = Path(spec.origin).parent / "binaries" / "ecos"
     if not os.access(exe, os.X_OK):
-        raise ImporterError(f"{exe} is not executable: the ecospy wheel ships it without the "
-                            f"execute bit; run `chmod +x {exe}`")
+        raise ImporterError(
+            f"{exe} is not executable: the ecospy wheel ships it without the "
+            f"execute bit; run `chmod +x {exe}`"
+        )
     return exe
 
 
@@ -308,8 +317,9 @@ def _write_ecos_scenario(path: Path, inputs: Mapping[str, float]) -> None:
     root = ET.Element(f"{{{_ECOS_SCENARIO_NS}}}Scenario", {"name": "inputs"})
     action = ET.SubElement(root, f"{{{_ECOS_SCENARIO_NS}}}action", {"t": "0"})
     for name, value in inputs.items():
-        variable = ET.SubElement(action, f"{{{_ECOS_SCENARIO_NS}}}variable",
-                                 {"id": f"{COMPONENT}::{name}"})
+        variable = ET.SubElement(
+            action, f"{{{_ECOS_SCENARIO_NS}}}variable", {"id": f"{COMPONENT}::{name}"}
+        )
         ET.SubElement(variable, f"{{{_ECOS_SCENARIO_NS}}}real", {"value": repr(float(value))})
     ET.ElementTree(root).write(path, encoding="UTF-8", xml_declaration=True)
 
@@ -351,11 +361,22 @@ def run_ecos_cli(
         csv_config = folder / "csv.xml"
         _write_ecos_csv_config(csv_config, outputs)
         command = [
-            str(exe), "simulate", "--path", str(ssp), "--stepSize", repr(run.step_size),
+            str(exe),
+            "simulate",
+            "--path",
+            str(ssp),
+            "--stepSize",
+            repr(run.step_size),
             # Ecos steps while t + h <= stop with t summed in floating point; half a step more
             # makes the last step happen whatever the rounding.
-            "--stopTime", repr(run.stop_time + run.step_size / 2),
-            "--parameterSet", "run", "--csvConfig", str(csv_config), "--logLevel", "warn",
+            "--stopTime",
+            repr(run.stop_time + run.step_size / 2),
+            "--parameterSet",
+            "run",
+            "--csvConfig",
+            str(csv_config),
+            "--logLevel",
+            "warn",
         ]
         if run.inputs:
             scenario = folder / "scenario.xml"
@@ -363,11 +384,19 @@ def run_ecos_cli(
             command += ["--scenarioConfig", str(scenario)]
         env = host_python_environment()
         env["TMPDIR"] = tmp  # Ecos leaves its unzipped SSP there (see _private_tmpdir)
-        done = subprocess.run(command, cwd=folder, env=env, capture_output=True, text=True,
-                              timeout=timeout, check=False)
+        done = subprocess.run(
+            command,
+            cwd=folder,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+        )
         if done.returncode != 0:
-            raise ImporterError(f"ecos simulate exited with {done.returncode}:\n"
-                                f"{done.stdout}{done.stderr}")
+            raise ImporterError(
+                f"ecos simulate exited with {done.returncode}:\n{done.stdout}{done.stderr}"
+            )
         return _read_ecos_csv(folder / "run.csv", outputs, run.steps)
 
 
@@ -386,8 +415,9 @@ def _read_ecos_csv(path: Path, outputs: Sequence[str], steps: int) -> Result:
 
 def printed_like_ecos(values: np.ndarray) -> np.ndarray:
     """``values`` as the Ecos runner's CSV gives them back: printed with ``%f``, parsed again."""
-    return np.array([float(f"{v:f}") if math.isfinite(v) else v for v in values.ravel()]
-                    ).reshape(values.shape)
+    return np.array([float(f"{v:f}") if math.isfinite(v) else v for v in values.ravel()]).reshape(
+        values.shape
+    )
 
 
 # -- the closed loop (plant and controller in one SSP) ----------------------------------------
@@ -395,8 +425,10 @@ def printed_like_ecos(values: np.ndarray) -> np.ndarray:
 
 def _closed_loop_run(run: Run) -> None:
     if run.inputs:
-        raise ValueError(f"in the closed loop the controller drives the torques; inputs "
-                         f"{sorted(run.inputs)} cannot be set")
+        raise ValueError(
+            f"in the closed loop the controller drives the torques; inputs "
+            f"{sorted(run.inputs)} cannot be set"
+        )
 
 
 def run_libcosim_closed_loop(ssp: Path, run: Run, outputs: Sequence[str] = REAL_OUTPUTS) -> Result:
@@ -419,8 +451,7 @@ def run_libcosim_closed_loop(ssp: Path, run: Run, outputs: Sequence[str] = REAL_
 
     _closed_loop_run(run)
     log_output_level(CosimLogLevel.WARNING)
-    execution = CosimExecution.from_ssp_file(str(ssp),
-                                             step_size=round(run.step_size * _NS_PER_S))
+    execution = CosimExecution.from_ssp_file(str(ssp), step_size=round(run.step_size * _NS_PER_S))
     plant = execution.slave_index_from_instance_name(COMPONENT)
     controller = execution.slave_index_from_instance_name(CONTROLLER_COMPONENT)
     if plant < 0 or controller < 0:
@@ -429,7 +460,8 @@ def run_libcosim_closed_loop(ssp: Path, run: Run, outputs: Sequence[str] = REAL_
     observer = CosimObserver.create_time_series(buffer_size=run.steps + 1)
     execution.add_observer(observer)
     observed = [(name, plant, VALUE_REFERENCE[name]) for name in outputs] + [
-        (name, controller, CONTROLLER_VALUE_REFERENCE[name]) for name in COMMANDS]
+        (name, controller, CONTROLLER_VALUE_REFERENCE[name]) for name in COMMANDS
+    ]
     for _, index, vr in observed:
         observer.start_time_series(index, vr, CosimVariableType.REAL)
     for name, value in run.starts.items():
@@ -444,8 +476,9 @@ def run_libcosim_closed_loop(ssp: Path, run: Run, outputs: Sequence[str] = REAL_
         # so a read from step 0 would lose the last sample.
         points, steps, values = observer.time_series_real_samples(index, vr, 1, run.steps)
         if list(steps) != list(range(1, run.steps + 1)):
-            raise ImporterError(f"libcosim recorded {len(steps)} samples of {name}, "
-                                f"expected steps 1 to {run.steps}")
+            raise ImporterError(
+                f"libcosim recorded {len(steps)} samples of {name}, expected steps 1 to {run.steps}"
+            )
         if times is None:
             times = [point / _NS_PER_S for point in points]
         columns.append(values)
@@ -460,7 +493,8 @@ def run_ecos_closed_loop(ssp: Path, run: Run, outputs: Sequence[str] = REAL_OUTP
 
     _closed_loop_run(run)
     ids = [f"{COMPONENT}::{n}" for n in outputs] + [
-        f"{CONTROLLER_COMPONENT}::{n}" for n in COMMANDS]
+        f"{CONTROLLER_COMPONENT}::{n}" for n in COMMANDS
+    ]
     with _private_tmpdir():
         sim = EcosSimulation(ssp_path=str(ssp), step_size=run.step_size)
         with sim:
@@ -474,4 +508,3 @@ def run_ecos_closed_loop(ssp: Path, run: Run, outputs: Sequence[str] = REAL_OUTP
                 rows.append([sim.get_real(i) for i in ids])
             sim.terminate()
     return _result(times, rows, [*outputs, *COMMANDS])
-

@@ -32,8 +32,11 @@ _STYLES = ("--", ":", "-.")
 def moves_on_ground(result: np.ndarray) -> bool:
     """Whether the result records the path on the ground and the robot leaves the origin."""
     names = result.dtype.names or ()
-    return "X" in names and "Y" in names and bool(np.any(result["X"] != 0.0)
-                                                  or np.any(result["Y"] != 0.0))
+    return (
+        "X" in names
+        and "Y" in names
+        and bool(np.any(result["X"] != 0.0) or np.any(result["Y"] != 0.0))
+    )
 
 
 def plot_result(r: ScenarioResult, show: bool, target: Path) -> None:
@@ -57,12 +60,14 @@ def plot_result(r: ScenarioResult, show: bool, target: Path) -> None:
     grid = fig.add_gridspec(len(heights), 1, height_ratios=heights)
     axes = _time_and_variable_axes(fig, grid, panels)
     t = r.result["time"]
-    fall_time = r.fall.time if r.fall and r.fall.time is not None else (
-        r.fall.step[1] if r.fall else None)
+    fall_time = (
+        r.fall.time if r.fall and r.fall.time is not None else (r.fall.step[1] if r.fall else None)
+    )
     # Of the hypotheses, those that reproduce a reported result are drawn: the others are
     # numbers in the summary.
-    drawn = [(i, h) for i, h in enumerate(r.hypotheses, start=1)
-             if any(c.reproduces for c in h.paper)]
+    drawn = [
+        (i, h) for i, h in enumerate(r.hypotheses, start=1) if any(c.reproduces for c in h.paper)
+    ]
     overlaid = bool(r.comparisons or drawn)
     for ax, panel in zip(axes, panels):
         if panel is None:
@@ -91,8 +96,14 @@ def plot_result(r: ScenarioResult, show: bool, target: Path) -> None:
     if path:
         ground = fig.add_subplot(grid[len(panels)])
         names = r.result.dtype.names or ()
-        plot_path(ground, t, r.result["X"], r.result["Y"],
-                  r.result["psi"] if "psi" in names else None, fall_time=fall_time)
+        plot_path(
+            ground,
+            t,
+            r.result["X"],
+            r.result["Y"],
+            r.result["psi"] if "psi" in names else None,
+            fall_time=fall_time,
+        )
     fig.suptitle(s.title, fontsize="medium")
     fig.savefig(target, dpi=110, format="png")
     if show:
@@ -119,24 +130,36 @@ def _time_and_variable_axes(fig: Any, grid: Any, panels: Sequence[Panel | None])
     return axes
 
 
-def _curves(ax: Any, panel: Panel, name: str, r: ScenarioResult, overlaid: bool,
-            colours: Iterator[str]) -> None:
+def _curves(
+    ax: Any, panel: Panel, name: str, r: ScenarioResult, overlaid: bool, colours: Iterator[str]
+) -> None:
     """The FMU's curve of ``name`` and the compared models' where they have it."""
     t = r.result["time"]
     over_time = panel.x == "time"
     xs = t if over_time else r.result[panel.x]
     steps = "steps-post" if name in INPUT_NAMES and over_time else "default"
     colour = next(colours)
-    ax.plot(xs, r.result[name], color=colour, drawstyle=steps,
-            label=f"{name} (FMU)" if overlaid else name)
+    ax.plot(
+        xs,
+        r.result[name],
+        color=colour,
+        drawstyle=steps,
+        label=f"{name} (FMU)" if overlaid else name,
+    )
     if name not in STATE_NAMES or not (over_time or panel.x in STATE_NAMES):
         return
     for c, style in zip(r.comparisons, _STYLES):
         tc = t[t <= (c.trajectory.t_fall or c.trajectory.t_end)]
         states = c.trajectory.held(tc)
         along = tc if over_time else states[STATE_NAMES.index(panel.x)]
-        ax.plot(along, states[STATE_NAMES.index(name)], style, color=colour, alpha=0.8,
-                label=f"{name} ({c.label})")
+        ax.plot(
+            along,
+            states[STATE_NAMES.index(name)],
+            style,
+            color=colour,
+            alpha=0.8,
+            label=f"{name} ({c.label})",
+        )
 
 
 def _hypotheses(ax: Any, name: str, drawn: Sequence[tuple[int, ModelRun]]) -> None:
@@ -144,42 +167,70 @@ def _hypotheses(ax: Any, name: str, drawn: Sequence[tuple[int, ModelRun]]) -> No
         assert h.hypothesis is not None and h.fall_time is not None
         th = np.linspace(0.0, h.fall_time, 400)
         if name == "x":
-            curve, what = h.distance_curve(th), (
-                "x - R phi" if h.hypothesis.distance == "encoder" else "x")
+            curve, what = (
+                h.distance_curve(th),
+                ("x - R phi" if h.hypothesis.distance == "encoder" else "x"),
+            )
         elif name == "phi" and (h.hypothesis.changes or h.hypothesis.params):
             curve, what = h.trajectory.held(th)[2], "phi"
         else:
             continue
         hits = " and ".join(c.reported.model for c in h.paper if c.reproduces)
         colour = ("black", "tab:brown", "tab:purple")[[n for n, _ in drawn].index(number) % 3]
-        ax.plot(th, curve, color=colour, linewidth=0.9, alpha=0.7,
-                label=f"{what}, hypothesis {number} (reproduces {hits})")
+        ax.plot(
+            th,
+            curve,
+            color=colour,
+            linewidth=0.9,
+            alpha=0.7,
+            label=f"{what}, hypothesis {number} (reproduces {hits})",
+        )
 
 
-def _mark_fall(sides: Sequence[tuple[Any, Sequence[str], str | None]], panel: Panel,
-               r: ScenarioResult, fall_time: float | None) -> None:
+def _mark_fall(
+    sides: Sequence[tuple[Any, Sequence[str], str | None]],
+    panel: Panel,
+    r: ScenarioResult,
+    fall_time: float | None,
+) -> None:
     """The fall: a vertical line over time, the point of the fall over a variable."""
     if r.fall is None or fall_time is None:
         return
     ax = sides[0][0]
     if panel.x == "time":
-        ax.axvline(fall_time, color="grey", linestyle=":", linewidth=1,
-                   label=f"fall (FMU), t = {fall_time:.4f} s")
+        ax.axvline(
+            fall_time,
+            color="grey",
+            linestyle=":",
+            linewidth=1,
+            label=f"fall (FMU), t = {fall_time:.4f} s",
+        )
         for side, names, _ in sides:
             if "x" in names:
-                side.plot([fall_time], [r.fall.state["x"]], "o", color="grey",
-                          label=f"x at the fall, {r.fall.state['x']:+.4f} m")
+                side.plot(
+                    [fall_time],
+                    [r.fall.state["x"]],
+                    "o",
+                    color="grey",
+                    label=f"x at the fall, {r.fall.state['x']:+.4f} m",
+                )
         return
     at = r.fall.state.get(panel.x)
     for side, names, _ in sides:
         for name in names:
             if at is not None and name in r.fall.state:
-                side.plot([at], [r.fall.state[name]], "o", color="grey",
-                          label=f"{name} at the fall, t = {fall_time:.4f} s")
+                side.plot(
+                    [at],
+                    [r.fall.state[name]],
+                    "o",
+                    color="grey",
+                    label=f"{name} at the fall, t = {fall_time:.4f} s",
+                )
 
 
-def _mark_paper(sides: Sequence[tuple[Any, Sequence[str], str | None]], panel: Panel,
-                r: ScenarioResult) -> None:
+def _mark_paper(
+    sides: Sequence[tuple[Any, Sequence[str], str | None]], panel: Panel, r: ScenarioResult
+) -> None:
     """The paper's reported fall time and distance as markers where a panel over time shows
     them."""
     if panel.x != "time":
@@ -192,14 +243,25 @@ def _mark_paper(sides: Sequence[tuple[Any, Sequence[str], str | None]], panel: P
             rep = check.reported
             label = f"paper, {rep.model}: fall at about {rep.fall_time:g} s"
             if "phi" in names:
-                side.plot([rep.fall_time], [sign * math.pi / 2], marker, markersize=9,
-                          color="black", label=f"{label}, phi = {sign * math.pi / 2:+.2f} rad")
+                side.plot(
+                    [rep.fall_time],
+                    [sign * math.pi / 2],
+                    marker,
+                    markersize=9,
+                    color="black",
+                    label=f"{label}, phi = {sign * math.pi / 2:+.2f} rad",
+                )
             if "x" in names:
                 directions = (rep.direction,) if rep.direction is not None else (-1, 1)
                 unstated = "" if rep.direction is not None else " (direction not stated)"
-                side.plot([rep.fall_time] * len(directions),
-                          [d * rep.distance for d in directions], marker, markersize=9,
-                          color="black", label=f"{label}, x about {rep.distance:g} m{unstated}")
+                side.plot(
+                    [rep.fall_time] * len(directions),
+                    [d * rep.distance for d in directions],
+                    marker,
+                    markersize=9,
+                    color="black",
+                    label=f"{label}, x about {rep.distance:g} m{unstated}",
+                )
 
 
 def _differences(ax: Any, r: ScenarioResult, panels: Sequence[Panel]) -> None:
@@ -213,8 +275,12 @@ def _differences(ax: Any, r: ScenarioResult, panels: Sequence[Panel]) -> None:
         for name in dict.fromkeys(names):
             diff = np.abs(r.result[name][mask] - states[STATE_NAMES.index(name)])
             # A log axis cannot show exact zeros; they are drawn at the axis floor.
-            ax.semilogy(t[mask], np.maximum(diff, 1e-18), style,
-                        label=f"{name} [{unit_of(name)}] vs {c.label}")
+            ax.semilogy(
+                t[mask],
+                np.maximum(diff, 1e-18),
+                style,
+                label=f"{name} [{unit_of(name)}] vs {c.label}",
+            )
     ax.set_ylabel("|FMU - model|")
     ax.set_title("Difference from the FMU before the fall", fontsize="medium")
     ax.grid(True, alpha=0.3)

@@ -219,8 +219,20 @@ class Scenario:
 
 
 _TOP_KEYS = {
-    "name", "title", "stop_time", "step", "parameters", "outputs", "paper", "compare", "note",
-    "start", "inputs", "plot", "summary", "hypothesis",
+    "name",
+    "title",
+    "stop_time",
+    "step",
+    "parameters",
+    "outputs",
+    "paper",
+    "compare",
+    "note",
+    "start",
+    "inputs",
+    "plot",
+    "summary",
+    "hypothesis",
 }
 #: The values a title's ``{name}`` fields may show: parameters and states (not the inputs).
 TITLE_FIELDS = tuple(n for n, v in SETTABLE.items() if v.causality != "input")
@@ -340,8 +352,7 @@ def _parse_inputs(table: object, stop_time: float) -> dict[str, InputSignal]:
         if set(table) != {"table"}:
             raise ValueError("[inputs]: give either a table of rows or per-input signals, not both")
         return parse_table(table["table"])
-    return {name: parse_signal(spec, f"[inputs] {name}", stop_time)
-            for name, spec in table.items()}
+    return {name: parse_signal(spec, f"[inputs] {name}", stop_time) for name, spec in table.items()}
 
 
 def _parse_panel(spec: object, index: int) -> Panel:
@@ -360,8 +371,9 @@ def _parse_panel(spec: object, index: int) -> Panel:
         unit = _unit_name(names[0])
         odd = [f"{v} [{_unit_name(v)}]" for v in names if _unit_name(v) != unit]
         if odd:
-            other = "" if side == "right" else \
-                "; a second unit goes on the right axis: right = [...]"
+            other = (
+                "" if side == "right" else "; a second unit goes on the right axis: right = [...]"
+            )
             raise ValueError(
                 f"{where} {side}: one panel, one unit on each axis; {names[0]} is in [{unit}] but "
                 f"{', '.join(odd)}{other}"
@@ -372,7 +384,7 @@ def _parse_panel(spec: object, index: int) -> Panel:
     x = spec.get("x", "time")
     if x != "time" and x not in plottable:
         raise ValueError(
-            f"{where} x = {x!r}: not a variable; valid: \"time\" or one of {', '.join(plottable)}"
+            f'{where} x = {x!r}: not a variable; valid: "time" or one of {", ".join(plottable)}'
         )
     title = spec.get("title", "")
     if not isinstance(title, str):
@@ -544,8 +556,10 @@ def run_scenario(
         applied = {**fmu_defaults, **{k: float(v) for k, v in starts.items() if k in fmu_defaults}}
         zero_torque = not any(np.any(v != 0.0) for v in schedule.values.values())
         if "paper_autonomous" in scenario.compare and not zero_torque:
-            raise ScenarioError("compare: paper_autonomous is the zero-torque model (31)-(33); "
-                                "this scenario has torque inputs")
+            raise ScenarioError(
+                "compare: paper_autonomous is the zero-torque model (31)-(33); "
+                "this scenario has torque inputs"
+            )
         test = paper_test(scenario.paper, p, applied, zero_torque)
         notes = _notes(scenario, params_file, test)
         compare_names = list(scenario.compare)
@@ -553,8 +567,10 @@ def run_scenario(
             # (31)-(33) carry Table 1's numbers: for another robot there is nothing to compare.
             compare_names.remove("paper_autonomous")
             names = ", ".join(change.partition(" ")[0] for change in robot)
-            notes.append("compare: paper_autonomous not run: (31)-(33) print Table 1's numbers, "
-                         f"and this robot differs ({names})")
+            notes.append(
+                "compare: paper_autonomous not run: (31)-(33) print Table 1's numbers, "
+                f"and this robot differs ({names})"
+            )
         # Every model is built before the FMU runs: a bad hypothesis must not leave half a result.
         compared = [(name, COMPARE_MODELS[name][1](p)) for name in compare_names]
         changed = [
@@ -563,8 +579,9 @@ def run_scenario(
         ]
         messages: list[tuple[int, str]] = []
 
-        def logger(_component: object, _instance: object, status: int, _category: object,
-                   message: bytes) -> None:
+        def logger(
+            _component: object, _instance: object, status: int, _category: object, message: bytes
+        ) -> None:
             messages.append((status, message.decode(errors="replace")))
 
         from fmpy.fmi1 import FMICallException
@@ -593,8 +610,19 @@ def run_scenario(
     if not all(np.all(np.isfinite(result[n])) for n in result.dtype.names):
         raise _run_error(fmu, "non-finite outputs without an error status", messages, given)
     try:
-        outcome = _evaluate(scenario, result, schedule, test.reported, starts, p, y0, compared,
-                            changed, messages, out_dir)
+        outcome = _evaluate(
+            scenario,
+            result,
+            schedule,
+            test.reported,
+            starts,
+            p,
+            y0,
+            compared,
+            changed,
+            messages,
+            out_dir,
+        )
     except ScenarioError:
         raise
     except (ArithmeticError, ValueError) as error:
@@ -604,14 +632,32 @@ def run_scenario(
             f"the reference model could not follow the FMU's run ({error}); the scenario's most "
             f"extreme values: {', '.join(extreme_values(given))}"
         ) from None
-    sources = {n: "--params" if n in overrides else "[start]" if n in scenario.start
-               else "parameters" if n in scenario.parameters else "FMU" for n in applied}
+    sources = {
+        n: "--params"
+        if n in overrides
+        else "[start]"
+        if n in scenario.start
+        else "parameters"
+        if n in scenario.parameters
+        else "FMU"
+        for n in applied
+    }
     outcome = replace(
-        outcome, scenario=replace(scenario, title=run_title(
-            scenario.title_template or scenario.title, applied,
-            {**fmu_defaults, **scenario.parameters, **scenario.start}, overrides)),
-        json=out_dir / f"{scenario.name}.json", applied=applied, sources=sources,
-        fmu_defaults=fmu_defaults, notes=tuple(notes),
+        outcome,
+        scenario=replace(
+            scenario,
+            title=run_title(
+                scenario.title_template or scenario.title,
+                applied,
+                {**fmu_defaults, **scenario.parameters, **scenario.start},
+                overrides,
+            ),
+        ),
+        json=out_dir / f"{scenario.name}.json",
+        applied=applied,
+        sources=sources,
+        fmu_defaults=fmu_defaults,
+        notes=tuple(notes),
     )
     record = run_record(outcome, fmu, md, params_file)
     assert outcome.json is not None
@@ -628,8 +674,9 @@ def run_scenario(
 
 def _notes(scenario: Scenario, params_file: ParameterFile | None, test: PaperTest) -> list[str]:
     """The one-line notes a run's summary starts with."""
-    notes = file_notes(scenario.name, scenario.source, scenario.parameter_file,
-                       scenario.parameter_warnings)
+    notes = file_notes(
+        scenario.name, scenario.source, scenario.parameter_file, scenario.parameter_warnings
+    )
     if params_file is not None:
         notes += params_file.warning_lines()
     if test.note is not None:
@@ -641,8 +688,9 @@ def _signal_record(signal: InputSignal) -> dict[str, Any]:
     return {"shape": type(signal).__name__.lower(), **asdict(signal)}
 
 
-def run_record(r: ScenarioResult, fmu: Path, md: Any,
-               params_file: ParameterFile | None) -> dict[str, Any]:
+def run_record(
+    r: ScenarioResult, fmu: Path, md: Any, params_file: ParameterFile | None
+) -> dict[str, Any]:
     """What a run used, as ``<name>.json`` records it beside the CSV (``fmpy.util.read_csv``
     reads no header comment): every parameter and state with its unit, where it came from and
     the FMU's own value; the start values given to the FMU; the inputs; the parameter files and
@@ -663,8 +711,12 @@ def run_record(r: ScenarioResult, fmu: Path, md: Any,
             "--params": None if params_file is None else str(params_file.path.resolve()),
         },
         "values": {
-            n: {"value": v, "unit": BY_NAME[n].unit, "source": r.sources.get(n, "FMU"),
-                "fmu_default": r.fmu_defaults.get(n)}
+            n: {
+                "value": v,
+                "unit": BY_NAME[n].unit,
+                "source": r.sources.get(n, "FMU"),
+                "fmu_default": r.fmu_defaults.get(n),
+            }
             for n, v in r.applied.items()
         },
         "start_values": {k: float(v) for k, v in r.starts.items()},
@@ -676,8 +728,9 @@ def run_record(r: ScenarioResult, fmu: Path, md: Any,
     }
 
 
-def _run_error(fmu: Path, what: str, messages: Sequence[tuple[int, str]],
-               given: Mapping[str, float]) -> ScenarioRunError:
+def _run_error(
+    fmu: Path, what: str, messages: Sequence[tuple[int, str]], given: Mapping[str, float]
+) -> ScenarioRunError:
     logged = [m for status, m in messages if status >= 2]
     cause = "; ".join(x for x in (what, " | ".join(logged)) if x) or "no message"
     return ScenarioRunError(
@@ -687,12 +740,19 @@ def _run_error(fmu: Path, what: str, messages: Sequence[tuple[int, str]],
     )
 
 
-def _evaluate(scenario: Scenario, result: np.ndarray, schedule: InputSchedule,
-              reported: tuple[ReportedResult, ...],
-              starts: Mapping[str, float], p: Parameters, y0: tuple[float, ...],
-              compared: Sequence[tuple[str, Accelerations]],
-              changed: Sequence[tuple[Hypothesis, Accelerations | None]],
-              messages: Sequence[tuple[int, str]], out_dir: Path) -> ScenarioResult:
+def _evaluate(
+    scenario: Scenario,
+    result: np.ndarray,
+    schedule: InputSchedule,
+    reported: tuple[ReportedResult, ...],
+    starts: Mapping[str, float],
+    p: Parameters,
+    y0: tuple[float, ...],
+    compared: Sequence[tuple[str, Accelerations]],
+    changed: Sequence[tuple[Hypothesis, Accelerations | None]],
+    messages: Sequence[tuple[int, str]],
+    out_dir: Path,
+) -> ScenarioResult:
     """The summary of a finished FMU run: reference model, comparisons, hypotheses, peaks."""
     torques = schedule.torques()
     reference = simulate_reference(y0, scenario.stop_time, p, torques=torques)
@@ -749,6 +809,7 @@ def _start(md: Any, name: str) -> float:
 def _initial(md: Any, starts: Mapping[str, float]) -> tuple[Parameters, tuple[float, ...]]:
     """The parameters and initial state the FMU runs with: its own start values (build-time
     overrides included), then ``starts``."""
+
     def value(name: str) -> float:
         return float(starts[name]) if name in starts else _start(md, name)
 
@@ -757,8 +818,9 @@ def _initial(md: Any, starts: Mapping[str, float]) -> tuple[Parameters, tuple[fl
     return p, y0
 
 
-def _fall(result: np.ndarray, messages: Sequence[tuple[int, str]],
-          reference_time: float | None) -> Fall | None:
+def _fall(
+    result: np.ndarray, messages: Sequence[tuple[int, str]], reference_time: float | None
+) -> Fall | None:
     fallen = np.flatnonzero(result["fallen"])
     if not len(fallen):
         return None
@@ -779,11 +841,17 @@ def unit_of(name: str) -> str:
 
 def _summary_lines(r: ScenarioResult) -> list[str]:
     s = r.scenario
-    lines = [f"{s.name}: {s.title}", *(applied_lines(r.applied, r.fmu_defaults) if r.applied
-                                       else []), *(f"  {n}" for n in r.notes)]
+    lines = [
+        f"{s.name}: {s.title}",
+        *(applied_lines(r.applied, r.fmu_defaults) if r.applied else []),
+        *(f"  {n}" for n in r.notes),
+    ]
     if r.fall is None:
-        ref = "" if r.reference_fall_time is None else \
-            f" (but the reference falls at {r.reference_fall_time:.6f} s)"
+        ref = (
+            ""
+            if r.reference_fall_time is None
+            else f" (but the reference falls at {r.reference_fall_time:.6f} s)"
+        )
         lines.append(f"  no fall before t = {s.stop_time:g} s{ref}")
     else:
         f = r.fall
@@ -793,14 +861,17 @@ def _summary_lines(r: ScenarioResult) -> list[str]:
             f"  fall: {event} (FMU event, in the step {f.step[0]:.6g}-{f.step[1]:.6g} s); "
             f"reference DOP853: {ref}"
         )
-        at = ", ".join(f"{n} = {f.state[n]:+.6f} {unit_of(n)}" for n in ("x", "psi")
-                       if n in f.state)
+        at = ", ".join(
+            f"{n} = {f.state[n]:+.6f} {unit_of(n)}" for n in ("x", "psi") if n in f.state
+        )
         lines.append(f"  at the fall: {at}")
     for name, (t, value) in r.peaks.items():
         lines.append(f"  largest |{name}|: {value:+.4g} {unit_of(name)} at t = {t:.4g} s")
     if r.final:
-        lines.append("  at t = {:g} s: ".format(float(r.result["time"][-1])) + ", ".join(
-            f"{n} = {v:+.6g} {unit_of(n)}" for n, v in r.final.items()))
+        lines.append(
+            "  at t = {:g} s: ".format(float(r.result["time"][-1]))
+            + ", ".join(f"{n} = {v:+.6g} {unit_of(n)}" for n, v in r.final.items())
+        )
     fall_time = r.fall.time if r.fall and r.fall.time is not None else r.reference_fall_time
     x_fall = r.fall.state["x"] if r.fall else None
     for check in r.paper:
@@ -809,8 +880,11 @@ def _summary_lines(r: ScenarioResult) -> list[str]:
         t = "no fall" if c.fall_time is None else f"falls at {c.fall_time:.6f} s"
         d = "" if c.distance is None else f", x = {c.distance:+.6f} m"
         lines.append(f"  {c.label}: {t}{d}")
-        diffs = ", ".join(f"{n} {v:.1e}" for n, v in c.max_difference.items()
-                          if n in ("x", "psi", "phi", "x_dot", "phi_dot"))
+        diffs = ", ".join(
+            f"{n} {v:.1e}"
+            for n, v in c.max_difference.items()
+            if n in ("x", "psi", "phi", "x_dot", "phi_dot")
+        )
         lines.append(f"    max |FMU - model| before the fall: {diffs}")
         if c.max_acceleration_difference is not None:
             lines.append(
@@ -820,23 +894,26 @@ def _summary_lines(r: ScenarioResult) -> list[str]:
     if r.hypotheses:
         lines.append("  hypotheses (each integrated on the same test):")
     for i, h in enumerate(r.hypotheses, start=1):
-        t = f"no fall in {HYPOTHESIS_HORIZON:g} s" if h.fall_time is None \
+        t = (
+            f"no fall in {HYPOTHESIS_HORIZON:g} s"
+            if h.fall_time is None
             else f"falls at {h.fall_time:.3f} s"
+        )
         d = "" if h.distance is None else f", distance {h.distance:+.4f} m"
         hits = [c.reported.model for c in h.paper if c.reproduces]
-        verdict = f"REPRODUCES the paper's {' and '.join(hits)}" if hits else \
-            "reproduces no reported result"
+        verdict = (
+            f"REPRODUCES the paper's {' and '.join(hits)}"
+            if hits
+            else "reproduces no reported result"
+        )
         # Without the paper's test there is nothing to reproduce: no verdict.
         lines.append(f"    {i:2d}. {h.label}: {t}{d}" + (f"; {verdict}" if r.paper else ""))
     if s.note:
-        lines += textwrap.wrap(" ".join(s.note.split()), width=98, initial_indent="  note: ",
-                               subsequent_indent="    ")
+        lines += textwrap.wrap(
+            " ".join(s.note.split()), width=98, initial_indent="  note: ", subsequent_indent="    "
+        )
     if r.json is None:
         lines.append(f"  wrote {r.csv} and {r.png}")
     else:
         lines.append(f"  wrote {r.csv} and {r.png} (what the run used: {r.json})")
     return lines
-
-
-
-

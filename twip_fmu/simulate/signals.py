@@ -123,8 +123,6 @@ SHAPES: dict[str, type[Step | Pulse | Ramp | Sine]] = {
 }
 
 
-
-
 def parse_signal(spec: object, where: str, stop_time: float) -> InputSignal:
     """A signal from its file form: a number (a constant) or ``{ shape = ..., ... }`` with the
     fields of one of ``SHAPES``; ``where`` names it in errors."""
@@ -162,7 +160,3 @@ def parse_table(rows: object) -> dict[str, InputSignal]:
     return {
         name: Held(times, tuple(r[1 + i] for r in parsed)) for i, name in enumerate(INPUT_NAMES)
     }
-
-
-
-

@@ -68,8 +68,9 @@ def soak(unzipped: Path, steps: int, samples: int = 20) -> SoakResult:
     from fmpy.fmi2 import FMU2Slave
 
     md = read_model_description(str(unzipped))
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzipped), modelIdentifier="TWIP",
-                    instanceName="soak")
+    fmu = FMU2Slave(
+        guid=md.guid, unzipDirectory=str(unzipped), modelIdentifier="TWIP", instanceName="soak"
+    )
     fmu.instantiate()
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
@@ -93,8 +94,17 @@ def soak(unzipped: Path, steps: int, samples: int = 20) -> SoakResult:
     rss_end = rss_bytes()
     fmu.terminate()
     fmu.freeInstance()
-    return SoakResult(steps, seconds, rss_start, rss_end, max(peak, rss_end - rss_start), psi,
-                      psi_dot, phi_max, x_max)
+    return SoakResult(
+        steps,
+        seconds,
+        rss_start,
+        rss_end,
+        max(peak, rss_end - rss_start),
+        psi,
+        psi_dot,
+        phi_max,
+        x_max,
+    )
 
 
 def cycles(unzipped: Path, count: int) -> tuple[int, int]:
@@ -105,8 +115,12 @@ def cycles(unzipped: Path, count: int) -> tuple[int, int]:
     md = read_model_description(str(unzipped))
 
     def once(i: int) -> None:
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzipped), modelIdentifier="TWIP",
-                        instanceName=f"cycle{i}")
+        fmu = FMU2Slave(
+            guid=md.guid,
+            unzipDirectory=str(unzipped),
+            modelIdentifier="TWIP",
+            instanceName=f"cycle{i}",
+        )
         fmu.instantiate()
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
@@ -137,17 +151,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         unzipped = Path(extract(str(args.fmu), tmp))
         result = soak(unzipped, args.steps)
         psi, psi_dot = exact_yaw(args.steps)
-        print(f"soak: {result.steps} steps of {STEP} s in {result.seconds:.1f} s "
-              f"({result.seconds / result.steps * 1e6:.1f} us/step)")
-        print(f"  RSS {result.rss_start / 2**20:.1f} MiB -> {result.rss_end / 2**20:.1f} MiB, "
-              f"largest growth {result.rss_peak_growth / 2**20:.2f} MiB")
-        print(f"  yaw {result.psi:.12g} rad vs exact {psi:.12g} rad: relative error "
-              f"{abs(result.psi - psi) / abs(psi):.2e}; yaw rate error "
-              f"{abs(result.psi_dot - psi_dot):.2e} rad/s")
+        print(
+            f"soak: {result.steps} steps of {STEP} s in {result.seconds:.1f} s "
+            f"({result.seconds / result.steps * 1e6:.1f} us/step)"
+        )
+        print(
+            f"  RSS {result.rss_start / 2**20:.1f} MiB -> {result.rss_end / 2**20:.1f} MiB, "
+            f"largest growth {result.rss_peak_growth / 2**20:.2f} MiB"
+        )
+        print(
+            f"  yaw {result.psi:.12g} rad vs exact {psi:.12g} rad: relative error "
+            f"{abs(result.psi - psi) / abs(psi):.2e}; yaw rate error "
+            f"{abs(result.psi_dot - psi_dot):.2e} rad/s"
+        )
         print(f"  |phi| <= {result.phi_max:.1e} rad, |x| <= {result.x_max:.1e} m")
         before, after = cycles(unzipped, args.cycles)
-        print(f"cycles: {args.cycles} instantiate/free, RSS {before / 2**20:.1f} MiB -> "
-              f"{after / 2**20:.1f} MiB ({(after - before) / args.cycles:.0f} bytes per cycle)")
+        print(
+            f"cycles: {args.cycles} instantiate/free, RSS {before / 2**20:.1f} MiB -> "
+            f"{after / 2**20:.1f} MiB ({(after - before) / args.cycles:.0f} bytes per cycle)"
+        )
     return 0
 
 

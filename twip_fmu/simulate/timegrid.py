@@ -23,8 +23,9 @@ def grid_steps(stop_time: float, step: float) -> int:
     """The number of steps of ``step`` from 0 to ``stop_time``; a ValueError naming both if
     ``stop_time`` is not a positive integer multiple of ``step`` or the grid is too long."""
     if not (math.isfinite(stop_time) and math.isfinite(step) and stop_time > 0 and step > 0):
-        raise ValueError(f"stop_time = {stop_time!r} and step = {step!r} must both be finite and "
-                         "> 0")
+        raise ValueError(
+            f"stop_time = {stop_time!r} and step = {step!r} must both be finite and > 0"
+        )
     ratio = stop_time / step
     if ratio > MAX_STEPS * (1.0 + TIME_TOL):
         raise ValueError(
@@ -35,6 +36,7 @@ def grid_steps(stop_time: float, step: float) -> int:
     steps = round(ratio)
     if steps < 1 or abs(steps * step - stop_time) > TIME_TOL * stop_time:
         # fmpy steps on k * step; a partial last step would need the grid to end off it.
-        raise ValueError(f"stop_time = {stop_time} must be a positive integer multiple of "
-                         f"step = {step}")
+        raise ValueError(
+            f"stop_time = {stop_time} must be a positive integer multiple of step = {step}"
+        )
     return steps

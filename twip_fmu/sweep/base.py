@@ -38,5 +38,3 @@ class SweepError(ValueError):
         if len(problems) > MAX_REPORTED:
             shown.append(f"... and {len(problems) - MAX_REPORTED} more")
         return cls(problem_report(path, "invalid sweep", shown), problems)
-
-

@@ -31,24 +31,43 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     parser: argparse.ArgumentParser = subparsers.add_parser(
         "sweep",
         description="Run every case of a sweep spec (TOML) on Dask: a local cluster of one "
-                    "worker process per core, or an existing cluster. Writes <out>/<name>.csv, "
-                    ".parquet (with pyarrow) and .png.",
+        "worker process per core, or an existing cluster. Writes <out>/<name>.csv, "
+        ".parquet (with pyarrow) and .png.",
     )
     parser.add_argument("spec", type=Path, metavar="SPEC.toml")
-    parser.add_argument("--fmu", type=Path, default=DEFAULT_FMU,
-                        help=f"FMU to run (default {DEFAULT_FMU})")
-    parser.add_argument("--controller", type=Path, default=DEFAULT_CONTROLLER,
-                        help="controller FMU of a closed-loop sweep (default "
-                             f"{DEFAULT_CONTROLLER})")
-    parser.add_argument("--params", type=Path, metavar="FILE.ssv",
-                        help="SSP parameter set under every run: over the scenario's values, "
-                             "under the spec's [start] and the swept values")
-    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
-                        help="run on this Dask cluster instead of a local one")
-    parser.add_argument("--workers", type=int, metavar="N",
-                        help="worker processes of the local cluster (default: one per core)")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
-                        help=f"folder for the table and plot (default {DEFAULT_OUT}/)")
+    parser.add_argument(
+        "--fmu", type=Path, default=DEFAULT_FMU, help=f"FMU to run (default {DEFAULT_FMU})"
+    )
+    parser.add_argument(
+        "--controller",
+        type=Path,
+        default=DEFAULT_CONTROLLER,
+        help=f"controller FMU of a closed-loop sweep (default {DEFAULT_CONTROLLER})",
+    )
+    parser.add_argument(
+        "--params",
+        type=Path,
+        metavar="FILE.ssv",
+        help="SSP parameter set under every run: over the scenario's values, "
+        "under the spec's [start] and the swept values",
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="tcp://HOST:PORT",
+        help="run on this Dask cluster instead of a local one",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="worker processes of the local cluster (default: one per core)",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_OUT,
+        help=f"folder for the table and plot (default {DEFAULT_OUT}/)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
     return parser
@@ -73,14 +92,17 @@ def run(args: argparse.Namespace) -> int:
         except SsvError as error:
             return _fail(str(error))
         except OSError as error:
-            return _fail(f"--params {args.params}: cannot read it ({error.strerror}); give a "
-                         ".ssv file")
+            return _fail(
+                f"--params {args.params}: cannot read it ({error.strerror}); give a .ssv file"
+            )
         sweep = dataclasses.replace(sweep, start={**params, **sweep.start})
     if not args.fmu.is_file():
         return _fail(f"{args.fmu}: no such FMU; build it first with `twip-fmu build -o {args.fmu}`")
     if sweep.closed_loop and not args.controller.is_file():
-        return _fail(f"{args.controller}: no such controller FMU; build it first with "
-                     f"`twip-fmu build-controller -o {args.controller}`")
+        return _fail(
+            f"{args.controller}: no such controller FMU; build it first with "
+            f"`twip-fmu build-controller -o {args.controller}`"
+        )
     if args.scheduler is not None and args.workers is not None:
         return _fail("--workers sizes the local cluster; a --scheduler's cluster has its own")
     if args.workers is not None and args.workers < 1:
@@ -90,8 +112,14 @@ def run(args: argparse.Namespace) -> int:
     except OutputError as error:
         return _fail(str(error))
     try:
-        result = run_sweep(sweep, args.fmu, scheduler=args.scheduler, workers=args.workers,
-                           progress=not args.no_progress, controller=args.controller)
+        result = run_sweep(
+            sweep,
+            args.fmu,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            progress=not args.no_progress,
+            controller=args.controller,
+        )
     except SweepInterrupted as interrupted:
         return _interrupted(interrupted.result, args.out)
     except OSError as error:
@@ -118,17 +146,19 @@ def _interrupted(result: SweepResult, out_dir: Path) -> int:
     try:
         written = write_outputs(result, out_dir)
     except KeyboardInterrupt:
-        print(f"twip-fmu: interrupted: {what}; interrupted again while writing them: nothing "
-              "written", file=sys.stderr)
+        print(
+            f"twip-fmu: interrupted: {what}; interrupted again while writing them: nothing written",
+            file=sys.stderr,
+        )
         return INTERRUPTED
-    print(f"twip-fmu: interrupted: {what}; partial table: {written.files['CSV']}",
-          file=sys.stderr, flush=True)
+    print(
+        f"twip-fmu: interrupted: {what}; partial table: {written.files['CSV']}",
+        file=sys.stderr,
+        flush=True,
+    )
     return INTERRUPTED
 
 
 def _fail(message: str) -> int:
     print(f"twip-fmu: error: {message}", file=sys.stderr)
     return 2
-
-
-

@@ -52,8 +52,12 @@ class FmuInstance:
         self.model_description = model_description
         self.log: list[tuple[int, str]] = []
         # One logger per instance: a plant and a controller (or several FMUs) share a thread.
-        self.fmu = instantiate(unzipdir, model_description,
-                               model_description.coSimulation.modelIdentifier, self._logged)
+        self.fmu = instantiate(
+            unzipdir,
+            model_description,
+            model_description.coSimulation.modelIdentifier,
+            self._logged,
+        )
         self.port = Port(self.fmu, model_description)  # for cosim.drive: its variable maps
         self._used = False
         _COUNTS["instantiations"] += 1
@@ -75,7 +79,7 @@ class FmuInstance:
         """The error messages, each once: the slave repeats the first failure in each refusal
         that follows it."""
         errors = self.errors()
-        return [m for i, m in enumerate(errors) if not any(m in later for later in errors[i + 1:])]
+        return [m for i, m in enumerate(errors) if not any(m in later for later in errors[i + 1 :])]
 
     def check(self) -> None:
         """Raise :class:`FmuError` with the logged messages if the FMU reported an error."""
@@ -147,7 +151,3 @@ def _discard_instance(fmu: FmuFile) -> None:
 def cache_info() -> dict[str, int]:
     """This process's counts: FMU extractions, instantiations, resets and runs."""
     return dict(_COUNTS)
-
-
-
-

@@ -112,32 +112,78 @@ def _saturation_time(run: RunOutput) -> float:
 
 def _registry() -> dict[str, Metric]:
     metrics = [
-        Metric("fall_time", "s", "when the body reached the ground (the FMU's located instant); "
-               "NaN: no fall before the stop time", _fall_time, ("fallen",), missing="no fall"),
-        Metric("distance_to_fall", "m", "x at the fall; NaN: no fall", _distance_to_fall,
-               ("fallen", "x"), missing="no fall"),
-        Metric("fallen", "", "1 if the body lies on the ground at the stop time, else 0",
-               _fallen, ("fallen",), yes_no=True),
+        Metric(
+            "fall_time",
+            "s",
+            "when the body reached the ground (the FMU's located instant); "
+            "NaN: no fall before the stop time",
+            _fall_time,
+            ("fallen",),
+            missing="no fall",
+        ),
+        Metric(
+            "distance_to_fall",
+            "m",
+            "x at the fall; NaN: no fall",
+            _distance_to_fall,
+            ("fallen", "x"),
+            missing="no fall",
+        ),
+        Metric(
+            "fallen",
+            "",
+            "1 if the body lies on the ground at the stop time, else 0",
+            _fallen,
+            ("fallen",),
+            yes_no=True,
+        ),
         Metric("peak_torque", "N.m", "largest |tau_L| or |tau_R| applied", _peak_torque),
-        Metric("settling_time", "s", "time (from the scenario's settle_from) after which "
-               f"|phi| < {PHI_SETTLED:g} rad at every later point; NaN: not settled by the "
-               "stop time",
-               _settling_time, ("phi",), missing="did not settle"),
-        Metric("recovered", "", "1 if the body never fell and is settled upright (|phi| < "
-               f"{PHI_SETTLED:g} rad, staying so) at the stop time, else 0", _recovered,
-               ("fallen", "phi"), yes_no=True),
-        Metric("saturation_time", "s", "time the controller's command spent at its torque "
-               "limit (closed loop)", _saturation_time, ("saturated",)),
+        Metric(
+            "settling_time",
+            "s",
+            "time (from the scenario's settle_from) after which "
+            f"|phi| < {PHI_SETTLED:g} rad at every later point; NaN: not settled by the "
+            "stop time",
+            _settling_time,
+            ("phi",),
+            missing="did not settle",
+        ),
+        Metric(
+            "recovered",
+            "",
+            "1 if the body never fell and is settled upright (|phi| < "
+            f"{PHI_SETTLED:g} rad, staying so) at the stop time, else 0",
+            _recovered,
+            ("fallen", "phi"),
+            yes_no=True,
+        ),
+        Metric(
+            "saturation_time",
+            "s",
+            "time the controller's command spent at its torque limit (closed loop)",
+            _saturation_time,
+            ("saturated",),
+        ),
     ]
     # The families follow the variable table, so a variable added there is a metric here.
     for v in (*INPUTS, *OUTPUTS):
         if v.type != "Real":
             continue
         needs = (v.name,) if v.causality == "output" else ()
-        metrics.append(Metric(f"peak_{v.name}", v.unit or "", f"largest |{v.name}|",
-                              partial(_peak, v.name), needs))
-        metrics.append(Metric(f"final_{v.name}", v.unit or "", f"{v.name} at the stop time",
-                              partial(_final, v.name), needs))
+        metrics.append(
+            Metric(
+                f"peak_{v.name}", v.unit or "", f"largest |{v.name}|", partial(_peak, v.name), needs
+            )
+        )
+        metrics.append(
+            Metric(
+                f"final_{v.name}",
+                v.unit or "",
+                f"{v.name} at the stop time",
+                partial(_final, v.name),
+                needs,
+            )
+        )
     return {m.name: m for m in metrics}
 
 

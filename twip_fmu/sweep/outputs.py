@@ -60,7 +60,6 @@ class SweepResult:
         return "\n".join(_summary_lines(self))
 
 
-
 # ---------------------------------------------------------------------------------------------
 # Results: table, plot, summary
 
@@ -97,13 +96,15 @@ def write_csv(result: SweepResult, path: Path) -> None:
         writer = csv.writer(file)
         writer.writerow(result.columns)
         for r in result.rows:
-            writer.writerow([
-                r.run,
-                *(_cell(r.values[n]) for n in sweep.swept),
-                *(_cell(r.metrics.get(m, math.nan)) for m in sweep.metrics),
-                r.status,
-                r.error,
-            ])
+            writer.writerow(
+                [
+                    r.run,
+                    *(_cell(r.values[n]) for n in sweep.swept),
+                    *(_cell(r.metrics.get(m, math.nan)) for m in sweep.metrics),
+                    r.status,
+                    r.error,
+                ]
+            )
 
 
 def write_parquet(result: SweepResult, path: Path) -> None:
@@ -116,8 +117,10 @@ def write_parquet(result: SweepResult, path: Path) -> None:
 
     def meta(name: str) -> dict[str, str]:
         described = _described(name)
-        return {"unit": _unit_of(name),
-                "description": described.description if described is not None else ""}
+        return {
+            "unit": _unit_of(name),
+            "description": described.description if described is not None else "",
+        }
 
     fields_ = [pa.field("run", pa.int64())]
     arrays = [pa.array([r.run for r in result.rows], pa.int64())]
@@ -129,15 +132,18 @@ def write_parquet(result: SweepResult, path: Path) -> None:
     pq.write_table(pa.Table.from_arrays(arrays, schema=pa.schema(fields_)), path)
 
 
-def output_paths(name: str, out_dir: str | Path = DEFAULT_OUT, *,
-                 complete: bool = True) -> dict[str, Path]:
+def output_paths(
+    name: str, out_dir: str | Path = DEFAULT_OUT, *, complete: bool = True
+) -> dict[str, Path]:
     """Format -> file of the outputs of the sweep ``name``: ``<out_dir>/<name>.csv``,
     ``.parquet`` and ``.png``; ``<name>.partial.*`` for an interrupted sweep, so that its table
     never replaces a complete one."""
     stem = name if complete else f"{name}.partial"
     out_dir = Path(out_dir)
-    return {fmt: out_dir / f"{stem}.{ext}"
-            for fmt, ext in (("CSV", "csv"), ("Parquet", "parquet"), ("PNG", "png"))}
+    return {
+        fmt: out_dir / f"{stem}.{ext}"
+        for fmt, ext in (("CSV", "csv"), ("Parquet", "parquet"), ("PNG", "png"))
+    }
 
 
 def check_output_paths(name: str, out_dir: str | Path = DEFAULT_OUT) -> None:
@@ -147,8 +153,9 @@ def check_output_paths(name: str, out_dir: str | Path = DEFAULT_OUT) -> None:
     for complete in (True, False):
         for target in output_paths(name, out_dir, complete=complete).values():
             if target.is_dir():
-                raise OutputError(f"output file {target} is a folder; remove it or choose "
-                                  "another --out")
+                raise OutputError(
+                    f"output file {target} is a folder; remove it or choose another --out"
+                )
 
 
 def write_outputs(result: SweepResult, out_dir: str | Path = DEFAULT_OUT) -> Written:
@@ -198,9 +205,10 @@ def plot_sweep(result: SweepResult, path: Path, metric: str | None = None) -> No
     if not result.complete:
         note += f" (interrupted: {len(result.rows)} of {len(sweep.cases())} runs finished)"
     counts = "; ".join(_count(result, m) for m in sweep.metrics if METRICS[m].yes_no)
-    fig.suptitle(f"{sweep.title}\n{len(result.rows)} runs{note}" + (f": {counts}" if counts
-                                                                    else ""),
-                 fontsize="medium")
+    fig.suptitle(
+        f"{sweep.title}\n{len(result.rows)} runs{note}" + (f": {counts}" if counts else ""),
+        fontsize="medium",
+    )
     # The format is given: the file may be a temporary name without the .png suffix.
     fig.savefig(path, dpi=110, format="png")
 
@@ -214,8 +222,7 @@ def _count(result: SweepResult, metric: str) -> str:
     return f"{yes}/{n} {metric}{share}"
 
 
-def _many(fig: Any, result: SweepResult, metric: str, values: np.ndarray,
-          ok: np.ndarray) -> None:
+def _many(fig: Any, result: SweepResult, metric: str, values: np.ndarray, ok: np.ndarray) -> None:
     """The metric against each swept variable and its histogram (a yes/no metric: neither, its
     rate says it), then the rate of the first yes/no metric against each swept variable."""
     sweep = result.sweep
@@ -223,8 +230,11 @@ def _many(fig: Any, result: SweepResult, metric: str, values: np.ndarray,
     rated = next((m for m in (metric, *sweep.metrics) if METRICS[m].yes_no), None)
     spread = [] if METRICS[metric].yes_no else [*names, None]
     rates = list(names) if rated is not None else []
-    columns = 2 if len(spread) == 4 or (not spread and len(rates) == 4) else \
-        min(max(len(spread), len(rates)), 3)
+    columns = (
+        2
+        if len(spread) == 4 or (not spread and len(rates) == 4)
+        else min(max(len(spread), len(rates)), 3)
+    )
     rows_spread, rows_rate = math.ceil(len(spread) / columns), math.ceil(len(rates) / columns)
     fig.set_size_inches(4.2 * columns, 3.4 * (rows_spread + rows_rate))
     axes = fig.subplots(rows_spread + rows_rate, columns, squeeze=False)
@@ -237,7 +247,7 @@ def _many(fig: Any, result: SweepResult, metric: str, values: np.ndarray,
     for ax, name in zip(bottom, rates):
         assert rated is not None
         _rate(ax, result, name, rated, ok)
-    for ax in (*top[len(spread):], *bottom[len(rates):]):
+    for ax in (*top[len(spread) :], *bottom[len(rates) :]):
         ax.set_visible(False)
 
 
@@ -255,24 +265,39 @@ def _line(ax: Any, result: SweepResult, metric: str, values: np.ndarray, ok: np.
     ax.grid(True, alpha=0.3)
 
 
-def _mark_failed(ax: Any, x: np.ndarray, values: np.ndarray, ok: np.ndarray,
-                 missing: str) -> None:
+def _mark_failed(ax: Any, x: np.ndarray, values: np.ndarray, ok: np.ndarray, missing: str) -> None:
     """Runs without a point: failed ones as red crosses on the bottom edge, ok ones whose metric
     does not apply (``missing``: "no fall") as grey ticks on the top edge."""
     edge = ax.get_xaxis_transform()  # x in data, y in axes units
     failed, none = x[~ok], x[ok & np.isnan(values)]
     if len(failed):
-        ax.plot(failed, np.zeros_like(failed), "x", color="tab:red", transform=edge,
-                clip_on=False, label=f"failed run ({len(failed)})")
+        ax.plot(
+            failed,
+            np.zeros_like(failed),
+            "x",
+            color="tab:red",
+            transform=edge,
+            clip_on=False,
+            label=f"failed run ({len(failed)})",
+        )
     if len(none):
-        ax.plot(none, np.ones_like(none), "|", color="grey", markersize=10,
-                transform=edge, clip_on=False, label=f"{missing} ({len(none)} runs)")
+        ax.plot(
+            none,
+            np.ones_like(none),
+            "|",
+            color="grey",
+            markersize=10,
+            transform=edge,
+            clip_on=False,
+            label=f"{missing} ({len(none)} runs)",
+        )
     if len(failed) or len(none):
         ax.legend(fontsize="x-small")
 
 
-def _heat_map(fig: Any, result: SweepResult, metric: str, values: np.ndarray,
-              ok: np.ndarray) -> None:
+def _heat_map(
+    fig: Any, result: SweepResult, metric: str, values: np.ndarray, ok: np.ndarray
+) -> None:
     """Cells of even width, whatever the grid's spacing (the ticks name the values); grey: an
     ok run without a value (what that means for the metric is in the legend); hatched: a failed
     run. A yes/no metric has two colours, one per answer."""
@@ -298,22 +323,38 @@ def _heat_map(fig: Any, result: SweepResult, metric: str, values: np.ndarray,
         colours = ("tab:red", "tab:green") if metric != "fallen" else ("tab:green", "tab:red")
         cmap = ListedColormap(colours).with_extremes(bad="lightgrey")
         mesh = ax.pcolormesh(np.ma.masked_invalid(grid), cmap=cmap, vmin=0.0, vmax=1.0)
-        handles += [Patch(color=colours[1], label=described.verdict(True)),
-                    Patch(color=colours[0], label=described.verdict(False))]
+        handles += [
+            Patch(color=colours[1], label=described.verdict(True)),
+            Patch(color=colours[0], label=described.verdict(False)),
+        ]
     else:
         cmap = mpl.colormaps["viridis"].with_extremes(bad="lightgrey")
         mesh = ax.pcolormesh(np.ma.masked_invalid(grid), cmap=cmap)
         fig.colorbar(mesh, ax=ax, label=_label(metric))
     none = ~failed & np.isnan(grid)
     if np.any(none):
-        handles.append(Patch(facecolor="lightgrey", label=f"grey: {described.missing} "
-                             f"({int(none.sum())} cells)"))
+        handles.append(
+            Patch(
+                facecolor="lightgrey", label=f"grey: {described.missing} ({int(none.sum())} cells)"
+            )
+        )
     if np.any(failed):
         # Hatched over the grey: a failed run is not a metric that does not apply.
-        ax.pcolor(np.ma.masked_where(~failed, np.ones_like(grid)), hatch="xxx",
-                  facecolor="none", edgecolor="tab:red", linewidth=0.0)
-        handles.append(Patch(facecolor="lightgrey", edgecolor="tab:red", hatch="xxx",
-                             label=f"failed run ({int(failed.sum())})"))
+        ax.pcolor(
+            np.ma.masked_where(~failed, np.ones_like(grid)),
+            hatch="xxx",
+            facecolor="none",
+            edgecolor="tab:red",
+            linewidth=0.0,
+        )
+        handles.append(
+            Patch(
+                facecolor="lightgrey",
+                edgecolor="tab:red",
+                hatch="xxx",
+                label=f"failed run ({int(failed.sum())})",
+            )
+        )
     if grid.size <= 150:
         # Few cells: the values themselves, and why a cell has none.
         finite = grid[np.isfinite(grid)]
@@ -329,20 +370,34 @@ def _heat_map(fig: Any, result: SweepResult, metric: str, values: np.ndarray,
             else:
                 text = f"{v:.3g}"
             dark = not described.yes_no and not math.isnan(v) and v < middle
-            ax.text(j + 0.5, i + 0.5, text, ha="center", va="center", fontsize="x-small",
-                    color="white" if dark else "black")
+            ax.text(
+                j + 0.5,
+                i + 0.5,
+                text,
+                ha="center",
+                va="center",
+                fontsize="x-small",
+                color="white" if dark else "black",
+            )
     ax.set_xticks(np.arange(len(xs)) + 0.5, [f"{v:g}" for v in xs])
     ax.set_yticks(np.arange(len(ys)) + 0.5, [f"{v:g}" for v in ys])
     ax.set_xlabel(_label(x_name) + " (cells evenly spaced; ticks: the values)")
     ax.set_ylabel(_label(y_name))
     ax.set_title(_label(metric), fontsize="small")
     if handles:
-        ax.legend(handles=handles, fontsize="x-small", loc="upper center",
-                  bbox_to_anchor=(0.5, -0.12), ncol=len(handles), frameon=False)
+        ax.legend(
+            handles=handles,
+            fontsize="x-small",
+            loc="upper center",
+            bbox_to_anchor=(0.5, -0.12),
+            ncol=len(handles),
+            frameon=False,
+        )
 
 
-def _scatter(ax: Any, result: SweepResult, name: str, metric: str, values: np.ndarray,
-             ok: np.ndarray) -> None:
+def _scatter(
+    ax: Any, result: SweepResult, name: str, metric: str, values: np.ndarray, ok: np.ndarray
+) -> None:
     x = result.column(name)
     ax.plot(x[ok], values[ok], ".", alpha=0.6, markersize=4)
     _mark_failed(ax, x, values, ok, METRICS[metric].missing)
@@ -406,9 +461,15 @@ def rate_bins(x: np.ndarray, yes: np.ndarray, bins: int) -> list[Bin]:
         members = index == k
         if not np.any(members):
             continue
-        out.append(Bin(float(x[members].min()), float(x[members].max()),
-                       float(np.median(x[members])), int(np.count_nonzero(yes[members])),
-                       int(np.count_nonzero(members))))
+        out.append(
+            Bin(
+                float(x[members].min()),
+                float(x[members].max()),
+                float(np.median(x[members])),
+                int(np.count_nonzero(yes[members])),
+                int(np.count_nonzero(members)),
+            )
+        )
     return out
 
 
@@ -448,16 +509,19 @@ def _summary_lines(result: SweepResult) -> list[str]:
     rate = n / result.elapsed if result.elapsed > 0 else math.inf
     workers = f"{result.workers} worker{'s' if result.workers != 1 else ''}"
     lines = [
-        f"{sweep.name}: {sweep.title}" + ("" if result.complete else
-                                          f" (interrupted: {n} of {len(sweep.cases())} runs)"),
+        f"{sweep.name}: {sweep.title}"
+        + ("" if result.complete else f" (interrupted: {n} of {len(sweep.cases())} runs)"),
         f"  {n} runs of {sweep.scenario.name} on {workers} ({result.where}) in "
         f"{result.elapsed:.2f} s ({rate:.1f} runs/s): {n - len(failed)} ok, {len(failed)} failed",
     ]
     if isinstance(sweep.scenario, ClosedLoopScenario):
         s = sweep.scenario
         robot = "the nominal robot" if sweep.design == "nominal" else "each run's robot"
-        limit = ("tau_max swept" if "tau_max" in sweep.swept else
-                 f"tau_max = {sweep.start.get('tau_max', s.tau_max):g} N.m")
+        limit = (
+            "tau_max swept"
+            if "tau_max" in sweep.swept
+            else f"tau_max = {sweep.start.get('tau_max', s.tau_max):g} N.m"
+        )
         lines.append(f"  controller: LQR ({s.mode} tracking, {limit}), designed for {robot}")
 
     def at(row: RunRow) -> str:
@@ -471,18 +535,22 @@ def _summary_lines(result: SweepResult) -> list[str]:
         none = int(np.count_nonzero(ok & ~np.isfinite(values)))
         also = f"; {described.missing} in {none} ok runs" if none else ""
         if not np.any(good):
-            lines.append(f"  {metric}: no value in any of the {np.count_nonzero(ok)} ok runs"
-                         + (f" ({described.missing})" if none else ""))
+            lines.append(
+                f"  {metric}: no value in any of the {np.count_nonzero(ok)} ok runs"
+                + (f" ({described.missing})" if none else "")
+            )
             continue
         if described.yes_no:
             lines.append(f"  {metric}: {_count(result, metric)}{also}")
             continue
         masked = np.where(good, values, np.nan)
         low, high = int(np.nanargmin(masked)), int(np.nanargmax(masked))
-        spread = (f"min {_format(metric, values[low])} ({at(result.rows[low])}), median "
-                  f"{_format(metric, float(np.median(values[good])))}, mean "
-                  f"{_format(metric, float(np.mean(values[good])))}, max "
-                  f"{_format(metric, values[high])} ({at(result.rows[high])})")
+        spread = (
+            f"min {_format(metric, values[low])} ({at(result.rows[low])}), median "
+            f"{_format(metric, float(np.median(values[good])))}, mean "
+            f"{_format(metric, float(np.mean(values[good])))}, max "
+            f"{_format(metric, values[high])} ({at(result.rows[high])})"
+        )
         if values[low] == values[high]:
             spread = f"{_format(metric, values[low])} in every run with a value"
         lines.append(f"  {metric}: {spread}{also}")

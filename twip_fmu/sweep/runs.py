@@ -141,18 +141,30 @@ def closed_loop(plant: FmuInstance, plan: RunPlan, starts: Mapping[str, float]) 
     gains = plan.controller_starts
     if plan.design == "matched":
         assert plan.plant_parameters is not None
-        gains = design_lqr(parameters_from(starts, plan.plant_parameters), mode=scenario.mode,
-                           weights=scenario.weights, tau_max=scenario.tau_max) \
-            .fmu_start_values()
+        gains = design_lqr(
+            parameters_from(starts, plan.plant_parameters),
+            mode=scenario.mode,
+            weights=scenario.weights,
+            tau_max=scenario.tau_max,
+        ).fmu_start_values()
     gains = {**gains, **settings}  # the LQR gains do not depend on the torque limit
     try:
-        table = drive(plant.port, controller.port,
-                      stop_time=scenario.stop_time, step=scenario.step, plant_starts=starts,
-                      controller_starts=gains, references=scenario.reference_functions(),
-                      disturbance=scenario.disturbance_functions())
+        table = drive(
+            plant.port,
+            controller.port,
+            stop_time=scenario.stop_time,
+            step=scenario.step,
+            plant_starts=starts,
+            controller_starts=gains,
+            references=scenario.reference_functions(),
+            disturbance=scenario.disturbance_functions(),
+        )
     except FMICallException as error:
-        logged = [f"{who}: {m}" for who, fmu in (("plant", plant), ("controller", controller))
-                  for m in fmu.kept_errors()]
+        logged = [
+            f"{who}: {m}"
+            for who, fmu in (("plant", plant), ("controller", controller))
+            for m in fmu.kept_errors()
+        ]
         raise FmuError(" | ".join(logged) or str(error)) from None
     plant.check()
     controller.check()
@@ -252,9 +264,12 @@ def _guarded(plan: RunPlan, case: Case) -> RunRow | None:
 
 
 def _timed_out(case: Case, limit: float) -> RunRow:
-    return _error_row(case, f"TimedOut: the run took more than run_timeout = {limit:g} s of wall "
-                            "time and was stopped; raise run_timeout in the sweep spec if it "
-                            "needs longer")
+    return _error_row(
+        case,
+        f"TimedOut: the run took more than run_timeout = {limit:g} s of wall "
+        "time and was stopped; raise run_timeout in the sweep spec if it "
+        "needs longer",
+    )
 
 
 @dataclass(frozen=True)
@@ -276,7 +291,7 @@ def run_cases(plan: RunPlan, cases: Sequence[Case]) -> Batch:
         row = _guarded(plan, case)
         if row is None:
             rows.append(_timed_out(case, plan.time_limit))
-            return Batch(tuple(rows), tuple(cases[i + 1:]), _worker_address())
+            return Batch(tuple(rows), tuple(cases[i + 1 :]), _worker_address())
         rows.append(row)
     return Batch(tuple(rows))
 
@@ -292,7 +307,3 @@ def _worker_address() -> str | None:
 
 def _error_row(case: Case, message: str) -> RunRow:
     return RunRow(case.run, case.values, {}, "error", message)
-
-
-
-

@@ -215,8 +215,9 @@ class Sweep:
         points = list(itertools.product(*self.grid.values()))
         per_point = self.runs if self.random else 1
         n = len(points) * per_point
-        draws = {name: dist.draw(_generator(self.seed, name), n)
-                 for name, dist in self.random.items()}
+        draws = {
+            name: dist.draw(_generator(self.seed, name), n) for name, dist in self.random.items()
+        }
         cases = []
         for run in range(n):
             values = dict(zip(self.grid, points[run // per_point]))
@@ -235,8 +236,23 @@ def _generator(seed: int | None, name: str) -> np.random.Generator:
 _AnyScenario = TypeVar("_AnyScenario", Scenario, ClosedLoopScenario)
 _T = TypeVar("_T")
 
-_TOP_KEYS = ("name", "title", "scenario", "stop_time", "step", "runner", "design", "metrics",
-             "start", "grid", "random", "runs", "seed", "plot", "run_timeout")
+_TOP_KEYS = (
+    "name",
+    "title",
+    "scenario",
+    "stop_time",
+    "step",
+    "runner",
+    "design",
+    "metrics",
+    "start",
+    "grid",
+    "random",
+    "runs",
+    "seed",
+    "plot",
+    "run_timeout",
+)
 
 #: The most runs one sweep may have: every case and every row is kept in memory on the
 #: submitting process (about 1 KB each), so a larger product of grid sizes and draws is refused
@@ -296,23 +312,29 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | Non
     design = data.get("design", "nominal")
     if "design" in data and runner is not None and not closed:
         runners = ", ".join(sorted(CLOSED_LOOP_RUNNERS))
-        problems.append(f"design (the controller's gains) applies to the runners {runners}, "
-                        f"not to {runner}")
+        problems.append(
+            f"design (the controller's gains) applies to the runners {runners}, not to {runner}"
+        )
     elif design not in DESIGNS:
         problems.append(f"design {design!r} is not one of {', '.join(DESIGNS)}")
     metrics = data.get("metrics")
     if not isinstance(metrics, list) or not metrics or not all(isinstance(m, str) for m in metrics):
-        problems.append(f"metrics must be a non-empty list of metric names (of "
-                        f"{', '.join(METRICS)}), not {metrics!r}")
+        problems.append(
+            f"metrics must be a non-empty list of metric names (of "
+            f"{', '.join(METRICS)}), not {metrics!r}"
+        )
         metrics = None
     else:
         for metric in metrics:
             if metric not in METRICS:
                 problems.append(f"metrics: {_unknown(metric, METRICS, 'metric')}")
             elif runner is not None and (
-                    missing := sorted(set(METRICS[metric].needs) - _COLUMNS[closed])):
-                problems.append(f"metrics: {metric} needs {', '.join(missing)}, which the "
-                                f"{runner} runner does not record")
+                missing := sorted(set(METRICS[metric].needs) - _COLUMNS[closed])
+            ):
+                problems.append(
+                    f"metrics: {metric} needs {', '.join(missing)}, which the "
+                    f"{runner} runner does not record"
+                )
         if len(set(metrics)) != len(metrics):
             problems.append(f"metrics: each metric once (one column each), not {metrics}")
 
@@ -331,28 +353,31 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | Non
         problems.append("nothing to vary: give a [grid] or a [random] table")
 
     monte_carlo = bool(random_table)
-    runs = _count(data, "runs", 1, "runs (Monte Carlo draws per grid point)", monte_carlo,
-                  problems)
-    seed = _count(data, "seed", 0, "seed", monte_carlo,
-                  problems)
+    runs = _count(data, "runs", 1, "runs (Monte Carlo draws per grid point)", monte_carlo, problems)
+    seed = _count(data, "seed", 0, "seed", monte_carlo, problems)
     if not monte_carlo:
         for key in ("runs", "seed"):
             if key in data:
-                problems.append(f"{key} applies to Monte Carlo draws ([random]); a grid runs "
-                                "each of its points once")
+                problems.append(
+                    f"{key} applies to Monte Carlo draws ([random]); a grid runs "
+                    "each of its points once"
+                )
     if runs is not None or not monte_carlo:
         total = math.prod(len(v) for v in grid.values()) * ((runs or 1) if monte_carlo else 1)
         if total > MAX_RUNS:
-            problems.append(f"{total:,} runs (the product of the [grid] sizes, times runs with "
-                            f"[random]); at most {MAX_RUNS:,} are allowed in one sweep (each "
-                            "run's case and row are kept in memory): split the sweep")
+            problems.append(
+                f"{total:,} runs (the product of the [grid] sizes, times runs with "
+                f"[random]); at most {MAX_RUNS:,} are allowed in one sweep (each "
+                "run's case and row are kept in memory): split the sweep"
+            )
 
     plot = _table(data, "plot", "metric = name", problems)
     _attempt(problems, check_keys, plot, ("metric",), "[plot]")
     plot_metric = plot.get("metric")
     if plot_metric is not None and metrics is not None and plot_metric not in metrics:
-        problems.append(f"[plot] metric {plot_metric!r} is not one of the sweep's metrics "
-                        f"{metrics}")
+        problems.append(
+            f"[plot] metric {plot_metric!r} is not one of the sweep's metrics {metrics}"
+        )
     title = data.get("title", scenario.title if scenario is not None else "")
     if not isinstance(title, str):
         problems.append(f"title must be a string, not {title!r}")
@@ -376,13 +401,16 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> Sweep | Non
     )
 
 
-def _scenario(data: Mapping[str, Any], path: Path, runner: str | None,
-              problems: list[str]) -> Scenario | ClosedLoopScenario | None:
+def _scenario(
+    data: Mapping[str, Any], path: Path, runner: str | None, problems: list[str]
+) -> Scenario | ClosedLoopScenario | None:
     closed = runner in CLOSED_LOOP_RUNNERS
     kind = "closed-loop scenario (scenarios/closed_loop/)" if closed else "scenario"
     if not isinstance(data.get("scenario"), str):
-        problems.append(f"scenario must be the path of a {kind} file (.toml), relative to this "
-                        f"file, not {data.get('scenario')!r}")
+        problems.append(
+            f"scenario must be the path of a {kind} file (.toml), relative to this "
+            f"file, not {data.get('scenario')!r}"
+        )
         return None
     if runner is None:  # which kind of scenario to read depends on the runner
         return None
@@ -395,20 +423,22 @@ def _scenario(data: Mapping[str, Any], path: Path, runner: str | None,
     try:
         return (load_closed_loop if closed else load_scenario)(scenario)
     except (ScenarioError, ClosedLoopScenarioError, SsvError) as error:
-        problems.append(f"scenario {data['scenario']} (the {runner} runner takes a {kind}): "
-                        f"{error}")
+        problems.append(
+            f"scenario {data['scenario']} (the {runner} runner takes a {kind}): {error}"
+        )
     except OSError as error:
-        problems.append(f"scenario = {data['scenario']!r}: {scenario}: "
-                        f"{error.strerror or error}")
+        problems.append(f"scenario = {data['scenario']!r}: {scenario}: {error.strerror or error}")
     return None
 
 
-def _timing(scenario: _AnyScenario | None, data: Mapping[str, Any],
-            problems: list[str]) -> _AnyScenario | None:
+def _timing(
+    scenario: _AnyScenario | None, data: Mapping[str, Any], problems: list[str]
+) -> _AnyScenario | None:
     """The scenario with the spec's stop time and step; the grid is checked even when the
     scenario could not be read, if the spec gives both."""
-    given = {k: _attempt(problems, finite_number, data[k], k)
-             for k in ("stop_time", "step") if k in data}
+    given = {
+        k: _attempt(problems, finite_number, data[k], k) for k in ("stop_time", "step") if k in data
+    }
     if any(v is None for v in given.values()):
         return None
     if scenario is None:
@@ -427,18 +457,22 @@ def _run_timeout(data: Mapping[str, Any], problems: list[str]) -> float | None:
         return None
     value = _attempt(problems, finite_number, data["run_timeout"], "run_timeout")
     if value is not None and not value > 0:
-        problems.append(f"run_timeout = {value!r} [s] must be > 0 (the wall time one run may "
-                        "take before it is stopped and its row fails)")
+        problems.append(
+            f"run_timeout = {value!r} [s] must be > 0 (the wall time one run may "
+            "take before it is stopped and its row fails)"
+        )
         return None
     return value
 
 
-def _count(data: Mapping[str, Any], key: str, low: int, what: str, required: bool,
-           problems: list[str]) -> int | None:
+def _count(
+    data: Mapping[str, Any], key: str, low: int, what: str, required: bool, problems: list[str]
+) -> int | None:
     if key not in data:
         if required:
-            problems.append(f"{what} must be an integer >= {low}, given with [random]; it is "
-                            "missing")
+            problems.append(
+                f"{what} must be an integer >= {low}, given with [random]; it is missing"
+            )
         return None
     value = data[key]
     if isinstance(value, bool) or not isinstance(value, int) or value < low:
@@ -458,23 +492,31 @@ def _unknown(name: str, valid: Iterable[str], what: str) -> str:
     return f"{name!r} is not a {what}; {hint}"
 
 
-def _variable(name: str, where: str, problems: list[str],
-              sweepable: Mapping[str, Variable]) -> Variable | None:
+def _variable(
+    name: str, where: str, problems: list[str], sweepable: Mapping[str, Variable]
+) -> Variable | None:
     variable = sweepable.get(name)
     if variable is not None:
         return variable
     if name in BY_NAME:
-        why = ("is an input: torques are signals of the scenario's [inputs]"
-               if BY_NAME[name].causality == "input" else "is a calculated output of the FMU")
+        why = (
+            "is an input: torques are signals of the scenario's [inputs]"
+            if BY_NAME[name].causality == "input"
+            else "is a calculated output of the FMU"
+        )
         problems.append(f"{where}: {name!r} {why}; sweepable: {', '.join(sweepable)}")
     elif name in CONTROLLER_SWEEPABLE:
         runners = ", ".join(sorted(CLOSED_LOOP_RUNNERS))
-        problems.append(f"{where}: {name!r} is a setting of the controller: it can vary with the "
-                        f"runners {runners}")
+        problems.append(
+            f"{where}: {name!r} is a setting of the controller: it can vary with the "
+            f"runners {runners}"
+        )
     else:
         what = "parameter or state of the FMU" + (
-            " or setting of the controller" if CONTROLLER_SWEEPABLE.keys() <= sweepable.keys()
-            else "")
+            " or setting of the controller"
+            if CONTROLLER_SWEEPABLE.keys() <= sweepable.keys()
+            else ""
+        )
         problems.append(f"{where}: {_unknown(name, sweepable, what)}")
     return None
 
@@ -484,8 +526,9 @@ def _checked(variable: Variable, value: float, where: str, problems: list[str]) 
         problems.append(f"{where}: {why}")
 
 
-def _values(table: Mapping[str, Any], where: str, problems: list[str],
-            sweepable: Mapping[str, Variable]) -> dict[str, float]:
+def _values(
+    table: Mapping[str, Any], where: str, problems: list[str], sweepable: Mapping[str, Variable]
+) -> dict[str, float]:
     values: dict[str, float] = {}
     for name, value in table.items():
         variable = _variable(name, where, problems, sweepable)
@@ -496,8 +539,9 @@ def _values(table: Mapping[str, Any], where: str, problems: list[str],
     return values
 
 
-def _grid(table: Mapping[str, Any], problems: list[str],
-          sweepable: Mapping[str, Variable]) -> dict[str, tuple[float, ...]]:
+def _grid(
+    table: Mapping[str, Any], problems: list[str], sweepable: Mapping[str, Variable]
+) -> dict[str, tuple[float, ...]]:
     grid: dict[str, tuple[float, ...]] = {}
     for name, spec in table.items():
         where = f"[grid] {name}"
@@ -509,8 +553,9 @@ def _grid(table: Mapping[str, Any], problems: list[str],
         elif isinstance(spec, dict):
             values = _spaced(spec, where, problems)
         else:
-            problems.append(f"{where} must be a list of values or {{ start, stop, num }}, not "
-                            f"{spec!r}")
+            problems.append(
+                f"{where} must be a list of values or {{ start, stop, num }}, not {spec!r}"
+            )
             values = None
         if values is None:
             continue
@@ -525,54 +570,72 @@ def _grid(table: Mapping[str, Any], problems: list[str],
     return grid
 
 
-def _spaced(spec: Mapping[str, object], where: str,
-            problems: list[str]) -> tuple[float, ...] | None:
+def _spaced(
+    spec: Mapping[str, object], where: str, problems: list[str]
+) -> tuple[float, ...] | None:
     before = len(problems)
     _attempt(problems, check_keys, spec, ("start", "stop", "num", "spacing"), where)
     missing = [k for k in ("start", "stop", "num") if k not in spec]
     if missing:
         problems.append(f"{where}: missing {', '.join(missing)}")
-    start = _attempt(problems, finite_number, spec["start"], f"{where} start") \
-        if "start" in spec else None
-    stop = _attempt(problems, finite_number, spec["stop"], f"{where} stop") \
-        if "stop" in spec else None
+    start = (
+        _attempt(problems, finite_number, spec["start"], f"{where} start")
+        if "start" in spec
+        else None
+    )
+    stop = (
+        _attempt(problems, finite_number, spec["stop"], f"{where} stop") if "stop" in spec else None
+    )
     num = spec.get("num")
-    if "num" in spec and (isinstance(num, bool) or not isinstance(num, int)
-                          or not 1 <= num <= MAX_RUNS):
+    if "num" in spec and (
+        isinstance(num, bool) or not isinstance(num, int) or not 1 <= num <= MAX_RUNS
+    ):
         # Bounded before numpy allocates the values.
         problems.append(f"{where}: num must be an integer from 1 to {MAX_RUNS:,}, not {num!r}")
     spacing = spec.get("spacing", "linear")
     if spacing not in ("linear", "log"):
         problems.append(f"{where}: spacing must be 'linear' or 'log', not {spacing!r}")
     elif spacing == "log" and start is not None and stop is not None and (start <= 0 or stop <= 0):
-        problems.append(f"{where}: a log spacing needs start and stop > 0, not {start!r} and "
-                        f"{stop!r}")
+        problems.append(
+            f"{where}: a log spacing needs start and stop > 0, not {start!r} and {stop!r}"
+        )
     if len(problems) > before or start is None or stop is None or not isinstance(num, int):
         return None
     space = np.geomspace if spacing == "log" else np.linspace
     return tuple(float(v) for v in space(start, stop, num))
 
 
-def _random(table: Mapping[str, Any], problems: list[str],
-            sweepable: Mapping[str, Variable]) -> dict[str, Distribution]:
+def _random(
+    table: Mapping[str, Any], problems: list[str], sweepable: Mapping[str, Variable]
+) -> dict[str, Distribution]:
     random: dict[str, Distribution] = {}
     for name, spec in table.items():
         where = f"[random] {name}"
         variable = _variable(name, "[random]", problems, sweepable)
         if not isinstance(spec, dict) or spec.get("distribution") not in DISTRIBUTIONS:
-            problems.append(f"{where} must be {{ distribution = ..., ... }} with a distribution "
-                            f"of {', '.join(DISTRIBUTIONS)}, not {spec!r}")
+            problems.append(
+                f"{where} must be {{ distribution = ..., ... }} with a distribution "
+                f"of {', '.join(DISTRIBUTIONS)}, not {spec!r}"
+            )
             continue
         before = len(problems)
         cls = DISTRIBUTIONS[spec["distribution"]]
         arguments = tuple(f.name for f in fields(cls))
-        _attempt(problems, check_keys, spec, ("distribution", *arguments),
-                 f"{where} ({spec['distribution']})")
+        _attempt(
+            problems,
+            check_keys,
+            spec,
+            ("distribution", *arguments),
+            f"{where} ({spec['distribution']})",
+        )
         missing = [a for a in arguments if a not in spec]
         if missing:
             problems.append(f"{where} ({spec['distribution']}): missing {', '.join(missing)}")
-        numbers = {a: _attempt(problems, finite_number, spec[a], f"{where} {a}")
-                   for a in arguments if a in spec}
+        numbers = {
+            a: _attempt(problems, finite_number, spec[a], f"{where} {a}")
+            for a in arguments
+            if a in spec
+        }
         if len(problems) > before:
             continue
         dist = cls(**{a: float(v) for a, v in numbers.items() if v is not None})
@@ -581,14 +644,11 @@ def _random(table: Mapping[str, Any], problems: list[str],
         if isinstance(dist, Uniform) and not dist.low < dist.high:
             problems.append(f"{where}: low must be < high, not {dist.low!r} and {dist.high!r}")
         if isinstance(dist, LogNormal) and not (dist.sigma > 0 and dist.median > 0):
-            problems.append(f"{where}: median and sigma must be > 0, not {dist.median!r} and "
-                            f"{dist.sigma!r}")
+            problems.append(
+                f"{where}: median and sigma must be > 0, not {dist.median!r} and {dist.sigma!r}"
+            )
         if variable is not None:
             for value in dist.checked():
                 _checked(variable, value, "[random]", problems)
             random[name] = dist
     return random
-
-
-
-

@@ -48,8 +48,13 @@ DEFAULT_OUTPUT = Path("dist") / f"{MODEL_IDENTIFIER}.fmu"
 C_DIR = Path(__file__).resolve().parent / "c"
 #: Copied into sources/ as they are: the hand-written C and the standard's headers.
 STATIC_FILES = (
-    "twip_fmi2.c", "twip_solver.c", "twip_solver.h",
-    "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h", "LICENSE-fmi-standard.txt",
+    "twip_fmi2.c",
+    "twip_solver.c",
+    "twip_solver.h",
+    "fmi2Functions.h",
+    "fmi2FunctionTypes.h",
+    "fmi2TypesPlatform.h",
+    "LICENSE-fmi-standard.txt",
 )
 #: The translation units, as listed in SourceFiles.
 C_FILES = ("twip_fmi2.c", "twip_solver.c", "twip_dop853.c", "twip_model.c")
@@ -88,8 +93,11 @@ def generate_sources(
     generated model and solver, ``generated`` (more generated files, e.g. the FMI 3.0 FMU's
     configuration header) and ``static_files`` from ``c/``; all of them make the GUID."""
     identity = codegen.Identity(model_identifier, _GUID_PLACEHOLDER, do_nothing)
-    texts = {**codegen.model_sources(identity, starts), **codegen.dop853_sources(),
-             **(generated or {})}
+    texts = {
+        **codegen.model_sources(identity, starts),
+        **codegen.dop853_sources(),
+        **(generated or {}),
+    }
     files = {name: text.encode("ascii") for name, text in texts.items()}
     for name in static_files:
         files[name] = (C_DIR / name).read_bytes()
@@ -97,8 +105,7 @@ def generate_sources(
     for name in sorted(files):
         digest.update(name.encode() + b"\0" + files[name] + b"\0")
     guid = str(uuid.UUID(bytes=digest.digest()[:16], version=5))
-    files["twip_model.h"] = files["twip_model.h"].replace(_GUID_PLACEHOLDER.encode(),
-                                                          guid.encode())
+    files["twip_model.h"] = files["twip_model.h"].replace(_GUID_PLACEHOLDER.encode(), guid.encode())
     return guid, files
 
 
@@ -112,8 +119,18 @@ def compile_binary(
     """Compile the translation units ``files`` of ``sources/`` (the plant's by default) into
     the shared library ``output``; warnings are errors."""
     output.parent.mkdir(parents=True, exist_ok=True)
-    command = [target.compiler, *CFLAGS, *target.flags, *extra_flags, "-I", str(sources),
-               "-o", str(output), *(str(sources / name) for name in files), *target.libraries]
+    command = [
+        target.compiler,
+        *CFLAGS,
+        *target.flags,
+        *extra_flags,
+        "-I",
+        str(sources),
+        "-o",
+        str(output),
+        *(str(sources / name) for name in files),
+        *target.libraries,
+    ]
     done = subprocess.run(command, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise RuntimeError(f"{' '.join(command)} failed:\n{done.stdout}{done.stderr}")
@@ -136,8 +153,7 @@ def structure_dependencies() -> tuple[dict[str, list[str]], dict[str, list[str]]
         else:
             outputs[v.name] = []  # fallen: a discrete variable, changed at events only
     derivative_of = dict(zip((s.name for s in plant.states), plant.derivatives, strict=True))
-    derivatives = {d.name: codegen.dependencies(derivative_of[d.state], plant)
-                   for d in DERIVATIVES}
+    derivatives = {d.name: codegen.dependencies(derivative_of[d.state], plant) for d in DERIVATIVES}
     return outputs, derivatives
 
 
@@ -157,8 +173,9 @@ def build_native_fmu(
     ``TWIP_fmi3``; no floor).
     """
     if fmi_version not in FMI_VERSIONS:
-        raise ValueError(f"fmi_version = {fmi_version!r}; valid: "
-                         f"{', '.join(map(str, FMI_VERSIONS))}")
+        raise ValueError(
+            f"fmi_version = {fmi_version!r}; valid: {', '.join(map(str, FMI_VERSIONS))}"
+        )
     if fmi_version == 3:
         if do_nothing:
             raise ValueError("the benchmarks' floor is built for FMI 2.0 only (fmi_version=2)")
@@ -188,11 +205,19 @@ def build_native_fmu(
         sources.mkdir()
         for name, content in files.items():
             (sources / name).write_bytes(content)
-        binaries = [compile_binary(sources, stage / "binaries" / LINUX64.platform
-                                   / f"{identifier}{LINUX64.suffix}")]
+        binaries = [
+            compile_binary(
+                sources, stage / "binaries" / LINUX64.platform / f"{identifier}{LINUX64.suffix}"
+            )
+        ]
         if win64:
-            binaries.append(compile_binary(sources, stage / "binaries" / WIN64.platform
-                                           / f"{identifier}{WIN64.suffix}", WIN64))
+            binaries.append(
+                compile_binary(
+                    sources,
+                    stage / "binaries" / WIN64.platform / f"{identifier}{WIN64.suffix}",
+                    WIN64,
+                )
+            )
         part = output.with_suffix(".fmu.part")
         with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as fmu:
             fmu.writestr("modelDescription.xml", to_bytes(root))
@@ -206,20 +231,41 @@ def build_native_fmu(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="build_fmu.py --native", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("-o", "--out", type=Path, default=None, metavar="FILE.fmu",
-                        help=f"FMU to write (default {DEFAULT_OUTPUT})")
+    parser = argparse.ArgumentParser(
+        prog="build_fmu.py --native",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        default=None,
+        metavar="FILE.fmu",
+        help=f"FMU to write (default {DEFAULT_OUTPUT})",
+    )
     parser.add_argument("--output", type=Path, dest="out", help=argparse.SUPPRESS)
-    parser.add_argument("--params", type=Path, metavar="FILE.ssv",
-                        help="SSP parameter set whose values become the FMU's start values")
-    parser.add_argument("--no-win64", action="store_true",
-                        help="do not cross-compile the Windows DLL even if MinGW is installed")
-    parser.add_argument("--floor", action="store_true",
-                        help="build the do-nothing floor of the benchmarks instead")
-    parser.add_argument("--fmi", type=int, choices=FMI_VERSIONS, default=2,
-                        help="FMI version: 2 (default, dist/TWIP_native.fmu) or 3 "
-                             "(dist/TWIP_fmi3.fmu)")
+    parser.add_argument(
+        "--params",
+        type=Path,
+        metavar="FILE.ssv",
+        help="SSP parameter set whose values become the FMU's start values",
+    )
+    parser.add_argument(
+        "--no-win64",
+        action="store_true",
+        help="do not cross-compile the Windows DLL even if MinGW is installed",
+    )
+    parser.add_argument(
+        "--floor", action="store_true", help="build the do-nothing floor of the benchmarks instead"
+    )
+    parser.add_argument(
+        "--fmi",
+        type=int,
+        choices=FMI_VERSIONS,
+        default=2,
+        help="FMI version: 2 (default, dist/TWIP_native.fmu) or 3 (dist/TWIP_fmi3.fmu)",
+    )
     return run(parser.parse_args(argv))
 
 
@@ -238,8 +284,10 @@ def run(args: argparse.Namespace) -> int:
         except SsvError as error:
             return fail(str(error))
         except OSError as error:
-            return fail(f"--params {args.params}: cannot read it ({error.strerror}); give an "
-                        "existing .ssv file")
+            return fail(
+                f"--params {args.params}: cannot read it ({error.strerror}); give an "
+                "existing .ssv file"
+            )
     fmi_version = getattr(args, "fmi", 2)  # absent where a caller declares no --fmi
     if fmi_version == 3 and args.floor:
         return fail("--floor is built for FMI 2.0 only; drop --fmi 3 or --floor")
@@ -249,8 +297,13 @@ def run(args: argparse.Namespace) -> int:
     output = Path(args.out) if args.out is not None else default
     if (why := check_output_file(output)) is not None:
         return fail(f"-o: {why}")
-    path = build_native_fmu(output, starts, do_nothing=args.floor,
-                            win64=False if args.no_win64 else None, fmi_version=fmi_version)
+    path = build_native_fmu(
+        output,
+        starts,
+        do_nothing=args.floor,
+        win64=False if args.no_win64 else None,
+        fmi_version=fmi_version,
+    )
     print(f"wrote {path}")
     return 0
 

@@ -108,14 +108,24 @@ class PlantExpressions:
 @functools.lru_cache(maxsize=1)
 def plant_expressions() -> PlantExpressions:
     """The state derivatives and calculated outputs, from the derivation and ``physics``."""
-    by_name = {s.name: s for s in (*derivation.PARAMETER_SYMBOLS, derivation.phi,
-                                   *derivation.SPEEDS, derivation.tau_L, derivation.tau_R)}
+    by_name = {
+        s.name: s
+        for s in (
+            *derivation.PARAMETER_SYMBOLS,
+            derivation.phi,
+            *derivation.SPEEDS,
+            derivation.tau_L,
+            derivation.tau_R,
+        )
+    }
     parameters = tuple(by_name[v.name] for v in VARIABLES if v.causality == "parameter")
     inputs = tuple(by_name[v.name] for v in VARIABLES if v.causality == "input")
     table_states = [v.name for v in VARIABLES if v.initial == "exact"]
     if table_states != list(physics.STATE_NAMES):
-        raise AssertionError(f"the table's states {table_states} must follow "
-                             f"physics.STATE_NAMES {physics.STATE_NAMES}")
+        raise AssertionError(
+            f"the table's states {table_states} must follow "
+            f"physics.STATE_NAMES {physics.STATE_NAMES}"
+        )
     # The coordinates the derivation reduces away (x, psi) and the ground-plane position.
     for name in physics.STATE_NAMES:
         by_name.setdefault(name, sp.Symbol(name, real=True))
@@ -130,24 +140,36 @@ def plant_expressions() -> PlantExpressions:
     # kinematic equation for u1 and its constraint solution v_lat = 0), solved for (X_dot, Y_dot).
     X_dot, Y_dot = sp.symbols("X_dot Y_dot", real=True)
     planar = sp.solve(
-        [X_dot * sp.cos(psi) + Y_dot * sp.sin(psi) - x_dot,
-         -X_dot * sp.sin(psi) + Y_dot * sp.cos(psi)],
-        [X_dot, Y_dot], dict=True)[0]
+        [
+            X_dot * sp.cos(psi) + Y_dot * sp.sin(psi) - x_dot,
+            -X_dot * sp.sin(psi) + Y_dot * sp.cos(psi),
+        ],
+        [X_dot, Y_dot],
+        dict=True,
+    )[0]
     accelerations = dict(zip((x_dot, psi_dot, phi_dot), derivation.accelerations(), strict=True))
-    derivative_of = {**rates, **accelerations,
-                     X: sp.trigsimp(planar[X_dot]), Y: sp.trigsimp(planar[Y_dot])}
+    derivative_of = {
+        **rates,
+        **accelerations,
+        X: sp.trigsimp(planar[X_dot]),
+        Y: sp.trigsimp(planar[Y_dot]),
+    }
     derivatives = tuple(derivative_of[s] for s in states)
 
     # Calculated outputs: the Kane energy, and the wheel angles from physics evaluated on symbols.
     params = physics.Parameters(**{p.name: p for p in parameters})
     theta_L, theta_R = physics.wheel_angles(params, x, psi)
     calculated: dict[str, sp.Expr] = {
-        "theta_L": theta_L, "theta_R": theta_R, "E": derivation.kane().energy,
+        "theta_L": theta_L,
+        "theta_R": theta_R,
+        "E": derivation.kane().energy,
     }
     table_calculated = [v.name for v in VARIABLES if v.initial == "calculated" and v.type == "Real"]
     if sorted(calculated) != sorted(table_calculated):
-        raise AssertionError(f"no expression for the table's calculated outputs "
-                             f"{sorted(set(table_calculated) - set(calculated))}")
+        raise AssertionError(
+            f"no expression for the table's calculated outputs "
+            f"{sorted(set(table_calculated) - set(calculated))}"
+        )
     known = {*states, *inputs, *parameters}
     for expr in (*derivatives, *calculated.values()):
         if not expr.free_symbols <= known:
@@ -158,8 +180,11 @@ def plant_expressions() -> PlantExpressions:
 def dependencies(expr: sp.Expr, plant: PlantExpressions) -> list[str]:
     """Names of the states and inputs ``expr`` depends on, in table order (for ModelStructure)."""
     names = {s.name for s in expr.free_symbols}
-    return [v.name for v in VARIABLES
-            if v.name in names and (v.causality == "input" or v.initial == "exact")]
+    return [
+        v.name
+        for v in VARIABLES
+        if v.name in names and (v.causality == "input" or v.initial == "exact")
+    ]
 
 
 # -- splitting parameters from the hot path ----------------------------------------------------
@@ -204,8 +229,12 @@ def _split(expr: sp.Expr, hot: Sequence[sp.Symbol], coefficients: _Coefficients)
 
     def polynomial(part: sp.Expr) -> sp.Expr:
         poly = sp.Poly(sp.expand(part), *hot)
-        return sp.Add(*[coefficients.symbol(c) * sp.Mul(*[h**e for h, e in zip(hot, m)])
-                        for m, c in poly.terms()])
+        return sp.Add(
+            *[
+                coefficients.symbol(c) * sp.Mul(*[h**e for h, e in zip(hot, m)])
+                for m, c in poly.terms()
+            ]
+        )
 
     num, den = sp.fraction(sp.together(expr))
     if not den.free_symbols & set(hot):
@@ -213,12 +242,16 @@ def _split(expr: sp.Expr, hot: Sequence[sp.Symbol], coefficients: _Coefficients)
     return polynomial(num) / polynomial(den)
 
 
-def _function_body(outputs: Sequence[tuple[str, sp.Expr]], unpack: Sequence[tuple[str, str]],
-                   trig: Mapping[sp.Expr, sp.Symbol]) -> list[str]:
+def _function_body(
+    outputs: Sequence[tuple[str, sp.Expr]],
+    unpack: Sequence[tuple[str, str]],
+    trig: Mapping[sp.Expr, sp.Symbol],
+) -> list[str]:
     """C statements: the locals it reads, the trigonometric atoms, the cse temporaries, then
     ``<target> <expr>;`` per output (a target is ``"dy[0] ="`` or ``"return"``)."""
-    temps, reduced = sp.cse([e for _, e in outputs], symbols=sp.numbered_symbols("t"),
-                            optimizations="basic")
+    temps, reduced = sp.cse(
+        [e for _, e in outputs], symbols=sp.numbered_symbols("t"), optimizations="basic"
+    )
     used = {s.name for e in (*reduced, *(v for _, v in temps)) for s in e.free_symbols}
     atoms = [(atom, symbol) for atom, symbol in trig.items() if symbol.name in used]
     used |= {s.name for atom, _ in atoms for s in atom.free_symbols}
@@ -245,13 +278,18 @@ def _kind(var: Variable) -> str:
 
 def _variable_row(var: Variable, start: float | bool, index: int) -> str:
     fields_ = [
-        c_string(var.name), _kind(var), str(index), c_double(float(start)),
-        "1" if var.min is not None else "0", "1" if var.max is not None else "0",
+        c_string(var.name),
+        _kind(var),
+        str(index),
+        c_double(float(start)),
+        "1" if var.min is not None else "0",
+        "1" if var.max is not None else "0",
         "1" if var.min_exclusive else "0",
         c_double(var.min if var.min is not None else 0.0),
         c_double(var.max if var.max is not None else 0.0),
         # The Python FMU prints the unit as it is, "None" included: the same text here.
-        c_string(str(var.unit)), c_string(var.valid_range()),
+        c_string(str(var.unit)),
+        c_string(var.valid_range()),
     ]
     return "    {" + ", ".join(fields_) + "},"
 
@@ -295,9 +333,25 @@ def model_sources(identity: Identity, starts: Mapping[str, float] | None = None)
         index = state_index.get(var.name, input_index.get(var.name, -1))
         rows.append(_variable_row(var, starts.get(var.name, var.start), index))
     for der in DERIVATIVES:
-        rows.append("    {" + ", ".join([
-            c_string(der.name), "TWIP_DERIVATIVE", str(state_index[der.state]), "0.0",
-            "0", "0", "0", "0.0", "0.0", c_string(der.unit), c_string("")]) + "},")
+        rows.append(
+            "    {"
+            + ", ".join(
+                [
+                    c_string(der.name),
+                    "TWIP_DERIVATIVE",
+                    str(state_index[der.state]),
+                    "0.0",
+                    "0",
+                    "0",
+                    "0",
+                    "0.0",
+                    "0.0",
+                    c_string(der.unit),
+                    c_string(""),
+                ]
+            )
+            + "},"
+        )
 
     speeds = [state_index[s.name] for s in derivation.SPEEDS]
     header = [
@@ -370,7 +424,8 @@ def model_sources(identity: Identity, starts: Mapping[str, float] | None = None)
         "};",
         "",
         "const int twip_input_vr[TWIP_N_INPUTS] = {"
-        + ", ".join(str(vr_of[s.name]) for s in plant.inputs) + "};",
+        + ", ".join(str(vr_of[s.name]) for s in plant.inputs)
+        + "};",
         "const int twip_speeds[TWIP_N_SPEEDS] = {" + ", ".join(map(str, speeds)) + "};",
         "",
         "void twip_coefficients(const double *values, double *k)",
@@ -378,7 +433,8 @@ def model_sources(identity: Identity, starts: Mapping[str, float] | None = None)
     ]
     param_unpack = [(p.name, f"values[{vr_of[p.name]}]") for p in plant.parameters]
     coeff_outputs = [(f"k[{i}] =", e) for i, e in enumerate(coefficients.exprs)] or [
-        ("k[0] =", sp.S.Zero)]
+        ("k[0] =", sp.S.Zero)
+    ]
     source += _function_body(coeff_outputs, param_unpack, {})
     source += [
         "}",
@@ -386,8 +442,11 @@ def model_sources(identity: Identity, starts: Mapping[str, float] | None = None)
         "void twip_derivatives(const double *k, const double *y, const double *u, double *dy)",
         "{",
     ]
-    source += _function_body([(f"dy[{i}] =", e) for i, e in enumerate(derivative_exprs)],
-                             [*unpack_state, *unpack_input], trig)
+    source += _function_body(
+        [(f"dy[{i}] =", e) for i, e in enumerate(derivative_exprs)],
+        [*unpack_state, *unpack_input],
+        trig,
+    )
     source += [
         "}",
         "",
@@ -542,7 +601,8 @@ def dop853_sources() -> dict[str, str]:
         "    int i;",
     ]
     dense_terms = [_nonzero(tab.A[s], s) for s in range(n + 1, tab.N_STAGES_EXTENDED)] + [
-        _nonzero(row, tab.N_STAGES_EXTENDED) for row in tab.D]
+        _nonzero(row, tab.N_STAGES_EXTENDED) for row in tab.D
+    ]
     source.append("    double " + ", ".join(f"c{j}" for j in _used(dense_terms)) + ";")
     for s in range(n + 1, tab.N_STAGES_EXTENDED):
         terms = _nonzero(tab.A[s], s)
@@ -563,8 +623,9 @@ def dop853_sources() -> dict[str, str]:
     for r, row in enumerate(tab.D):
         terms = _nonzero(row, tab.N_STAGES_EXTENDED)
         source += [f"    c{j} = h * {c_double(v)};" for v, j in terms]
-        source.append(f"    for (i = 0; i < TWIP_N_STATES; ++i) rows[i][{4 + r}] = "
-                      f"{_stage_sum(None, terms)};")
+        source.append(
+            f"    for (i = 0; i < TWIP_N_STATES; ++i) rows[i][{4 + r}] = {_stage_sum(None, terms)};"
+        )
     source += [
         "}",
         "",
@@ -584,4 +645,3 @@ def dop853_sources() -> dict[str, str]:
     if len(tab.D) != 4:
         raise AssertionError("the interpolant above is written for DOP853's four D rows")
     return {"twip_dop853.h": "\n".join(header), "twip_dop853.c": "\n".join(source)}
-

@@ -49,8 +49,12 @@ MODEL_IDENTIFIER = "TWIP_LQR_native"
 DEFAULT_OUTPUT = Path("dist") / f"{MODEL_IDENTIFIER}.fmu"
 #: Copied into sources/ as they are.
 STATIC_FILES = (
-    "twip_lqr.h", "twip_lqr_fmi2.c",
-    "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h", "LICENSE-fmi-standard.txt",
+    "twip_lqr.h",
+    "twip_lqr_fmi2.c",
+    "fmi2Functions.h",
+    "fmi2FunctionTypes.h",
+    "fmi2TypesPlatform.h",
+    "LICENSE-fmi-standard.txt",
 )
 C_FILES = ("twip_lqr_fmi2.c", "twip_lqr_table.c")
 #: The pythonfmu controller's default experiment: the 5 s balance test at 1 ms.
@@ -119,20 +123,26 @@ def generate_sources(starts: Mapping[str, float | bool]) -> tuple[str, dict[str,
     for name in sorted(files):
         digest.update(name.encode() + b"\0" + files[name] + b"\0")
     guid = str(uuid.UUID(bytes=digest.digest()[:16], version=5))
-    files["twip_lqr_table.h"] = files["twip_lqr_table.h"].replace(_GUID_PLACEHOLDER.encode(),
-                                                                  guid.encode())
+    files["twip_lqr_table.h"] = files["twip_lqr_table.h"].replace(
+        _GUID_PLACEHOLDER.encode(), guid.encode()
+    )
     return guid, files
 
 
 def _checked_starts(design: LqrDesign) -> dict[str, float | bool]:
     by_name: dict[str, Variable] = {v.name: v for v in CONTROLLER_VARIABLES}
     starts = design.fmu_start_values()
-    problems = [why for name, value in starts.items()
-                if (why := by_name[name].check(float(value))) is not None]
+    problems = [
+        why
+        for name, value in starts.items()
+        if (why := by_name[name].check(float(value))) is not None
+    ]
     if problems:
         raise ValueError("invalid controller start values: " + "; ".join(problems))
-    return {name: (bool(value) if by_name[name].type == "Boolean" else float(value))
-            for name, value in starts.items()}
+    return {
+        name: (bool(value) if by_name[name].type == "Boolean" else float(value))
+        for name, value in starts.items()
+    }
 
 
 def model_description(guid: str, starts: Mapping[str, float | bool]) -> ET.Element:
@@ -192,9 +202,15 @@ def build_native_controller_fmu(
         for name, content in files.items():
             (sources / name).write_bytes(content)
         targets = [LINUX64, WIN64] if win64 else [LINUX64]
-        binaries = [compile_binary(sources, stage / "binaries" / t.platform
-                                   / f"{MODEL_IDENTIFIER}{t.suffix}", t, files=C_FILES)
-                    for t in targets]
+        binaries = [
+            compile_binary(
+                sources,
+                stage / "binaries" / t.platform / f"{MODEL_IDENTIFIER}{t.suffix}",
+                t,
+                files=C_FILES,
+            )
+            for t in targets
+        ]
         part = output.with_name(f".{output.name}.part")
         try:
             with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as fmu:
@@ -203,8 +219,10 @@ def build_native_controller_fmu(
                     fmu.write(binary, binary.relative_to(stage).as_posix())
                 for name in sorted(files):
                     fmu.writestr(f"sources/{name}", files[name])
-                fmu.writestr("documentation/index.html",
-                             controller_documentation_html(design or design_lqr()))
+                fmu.writestr(
+                    "documentation/index.html",
+                    controller_documentation_html(design or design_lqr()),
+                )
             part.replace(output)
         finally:
             part.unlink(missing_ok=True)  # an error or Ctrl-C leaves no partial FMU
@@ -222,19 +240,42 @@ def main(argv: Sequence[str] | None = None) -> int:
     from twip_fmu.model.controller_variables import DEFAULT_TAU_MAX
     from twip_fmu.model.physics import TABLE1
 
-    parser = argparse.ArgumentParser(prog="python -m twip_fmu.build.native.controller",
-                                     description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("-o", "--output", type=Path, default=DEFAULT_OUTPUT,
-                        help=f"FMU to write (default {DEFAULT_OUTPUT})")
-    parser.add_argument("--params", type=Path, metavar="FILE.ssv",
-                        help="design for this SSP parameter set (default: Table 1)")
-    parser.add_argument("--mode", choices=MODES, default="position",
-                        help="track a position (x_ref) or a speed (v_ref); default position")
-    parser.add_argument("--tau-max", type=float, default=DEFAULT_TAU_MAX, metavar="N.m",
-                        help=f"torque limit of each wheel (default {DEFAULT_TAU_MAX:g})")
-    parser.add_argument("--no-win64", action="store_true",
-                        help="do not cross-compile the Windows DLL even if MinGW is installed")
+    parser = argparse.ArgumentParser(
+        prog="python -m twip_fmu.build.native.controller",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "-o",
+        "--output",
+        type=Path,
+        default=DEFAULT_OUTPUT,
+        help=f"FMU to write (default {DEFAULT_OUTPUT})",
+    )
+    parser.add_argument(
+        "--params",
+        type=Path,
+        metavar="FILE.ssv",
+        help="design for this SSP parameter set (default: Table 1)",
+    )
+    parser.add_argument(
+        "--mode",
+        choices=MODES,
+        default="position",
+        help="track a position (x_ref) or a speed (v_ref); default position",
+    )
+    parser.add_argument(
+        "--tau-max",
+        type=float,
+        default=DEFAULT_TAU_MAX,
+        metavar="N.m",
+        help=f"torque limit of each wheel (default {DEFAULT_TAU_MAX:g})",
+    )
+    parser.add_argument(
+        "--no-win64",
+        action="store_true",
+        help="do not cross-compile the Windows DLL even if MinGW is installed",
+    )
     args = parser.parse_args(argv)
     if (why := check_output_file(args.output)) is not None:
         return fail(why)
@@ -243,15 +284,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SsvError as error:
         return fail(str(error))
     except OSError as error:
-        return fail(f"--params {args.params}: cannot read it ({error.strerror}); give an "
-                    "existing .ssv file")
+        return fail(
+            f"--params {args.params}: cannot read it ({error.strerror}); give an existing .ssv file"
+        )
     try:
         design = design_lqr(params, mode=args.mode, tau_max=args.tau_max)
-        path = build_native_controller_fmu(args.output, design,
-                                           win64=False if args.no_win64 else None)
+        path = build_native_controller_fmu(
+            args.output, design, win64=False if args.no_win64 else None
+        )
     except (ValueError, ArithmeticError) as error:
-        return fail(f"no controller for --tau-max {args.tau_max:g} and this parameter set: "
-                    f"{error}")
+        return fail(f"no controller for --tau-max {args.tau_max:g} and this parameter set: {error}")
     print(f"wrote {path}")
     return 0
 

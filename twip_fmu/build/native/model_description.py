@@ -49,8 +49,12 @@ def _base_per_second(unit: str) -> dict[str, int]:
 
 
 DERIVATIVES: tuple[Derivative, ...] = tuple(
-    Derivative(f"der({v.name})", v.name, _per_second(str(v.unit)),
-               f"Time derivative of {v.name} (Model Exchange)")
+    Derivative(
+        f"der({v.name})",
+        v.name,
+        _per_second(str(v.unit)),
+        f"Time derivative of {v.name} (Model Exchange)",
+    )
     for v in STATES
 )
 #: Value reference of each derivative: after the plant's variables.
@@ -117,8 +121,11 @@ def native_model_description(
     root = build_model_description(
         model_name="TWIP",
         guid=guid,
-        co_simulation={"modelIdentifier": model_identifier, **_COMMON_CAPABILITIES,
-                       **_CO_SIMULATION},
+        co_simulation={
+            "modelIdentifier": model_identifier,
+            **_COMMON_CAPABILITIES,
+            **_CO_SIMULATION,
+        },
         log_categories=LOG_CATEGORIES,
         starts=starts,
         experiment=Experiment(tolerance=tolerance),
@@ -127,8 +134,10 @@ def native_model_description(
     )
     root.set("numberOfEventIndicators", "1")
     # FMI 2.0's schema orders ModelExchange before CoSimulation.
-    me = ET.Element("ModelExchange", {"modelIdentifier": model_identifier,
-                                      **_COMMON_CAPABILITIES, **_MODEL_EXCHANGE})
+    me = ET.Element(
+        "ModelExchange",
+        {"modelIdentifier": model_identifier, **_COMMON_CAPABILITIES, **_MODEL_EXCHANGE},
+    )
     _source_files(me, source_files)
     root.insert(0, me)
     co_sim = root.find("CoSimulation")
@@ -153,13 +162,17 @@ def native_model_description(
     variables = root.find("ModelVariables")
     assert variables is not None
     for der in DERIVATIVES:
-        element = ET.SubElement(variables, "ScalarVariable", {
-            "name": der.name,
-            "valueReference": str(DERIVATIVE_VR[der.name]),
-            "description": der.description,
-            "causality": "local",
-            "variability": "continuous",
-        })
+        element = ET.SubElement(
+            variables,
+            "ScalarVariable",
+            {
+                "name": der.name,
+                "valueReference": str(DERIVATIVE_VR[der.name]),
+                "description": der.description,
+                "causality": "local",
+                "variability": "continuous",
+            },
+        )
         ET.SubElement(element, "Real", {"unit": der.unit, "derivative": str(index[der.state])})
 
     structure = root.find("ModelStructure")
@@ -172,10 +185,14 @@ def native_model_description(
         unknown.set("dependencies", " ".join(str(index[n]) for n in output_dependencies[name]))
     derivatives = ET.Element("Derivatives")
     for der in DERIVATIVES:
-        ET.SubElement(derivatives, "Unknown", {
-            "index": str(index[der.name]),
-            "dependencies": " ".join(str(index[n]) for n in derivative_dependencies[der.name]),
-        })
+        ET.SubElement(
+            derivatives,
+            "Unknown",
+            {
+                "index": str(index[der.name]),
+                "dependencies": " ".join(str(index[n]) for n in derivative_dependencies[der.name]),
+            },
+        )
     structure.insert(list(structure).index(outputs_element) + 1, derivatives)
     # Listed without dependencies: each may depend on every known (FMI 2.0, 2.2.8), true of the
     # accelerations, conservative for the rest.
@@ -183,4 +200,3 @@ def native_model_description(
         ET.SubElement(initial, "Unknown", {"index": str(index[der.name])})
     ET.indent(root)
     return root
-
