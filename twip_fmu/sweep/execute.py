@@ -16,6 +16,7 @@ if TYPE_CHECKING:
 import asyncio
 import math
 import os
+import queue
 import signal
 import sys
 import threading
@@ -23,7 +24,7 @@ from collections.abc import Sequence
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
-from time import perf_counter
+from time import monotonic, perf_counter
 from typing import Any
 
 from twip_fmu.analysis.linearize import parameters_from
@@ -69,6 +70,25 @@ RUN_TIMEOUT_BASE = 60.0
 #: [s] more per communication step: a step of the closed loop (both FMUs) takes about 0.05 ms
 #: here, so a run of the longest grid (1,000,000 steps) may take 40 times what it needs.
 RUN_TIMEOUT_PER_STEP = 2e-3
+#: [s] a worker may take to join or rejoin the cluster: a restarted worker process imports
+#: numpy, fmpy and the sweep before it registers, then receives the plan (about 2 s here, over
+#: 10 s with every core taken). Also how long a sweep waits on a cluster left without workers.
+WORKER_START_GRACE = 120.0
+#: [s] between the checks of a sweep that makes no progress: the workers present and what the
+#: scheduler knows of the tasks (two small requests to the scheduler).
+CHECK_INTERVAL = 5.0
+#: [s] the client waits for a task's result (a few kB) once it is finished, before it looks
+#: again: a result lost with its worker after the task finished is recomputed meanwhile.
+_FETCH_TIMEOUT = 30.0
+#: [s] a request to the scheduler may take before the check is skipped.
+_ASK_TIMEOUT = 10.0
+#: While a sweep runs on a LocalCluster: how long that cluster lets a worker stay away before
+#: it closes the worker's nanny. Distributed's default (15 s) is counted from a worker's death,
+#: not from its last absence: a worker that died, came back and died again is closed for good
+#: if, 15 s after the first death, its nanny has not yet started it again (a sweep of runs that
+#: kill their worker, on a loaded machine), and the sweep is left without workers. A nanny
+#: that cannot start its worker closes itself, so the cluster need not.
+_LOCAL_LOST_WORKER_TIMEOUT = "1 day"
 
 
 def run_time_limit(sweep: Sweep) -> float:
@@ -80,8 +100,12 @@ def run_time_limit(sweep: Sweep) -> float:
     return RUN_TIMEOUT_BASE + RUN_TIMEOUT_PER_STEP * steps
 
 
-def make_plan(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, runner: Runner | None = None,
-              controller: str | Path = DEFAULT_CONTROLLER) -> RunPlan:
+def make_plan(
+    sweep: Sweep,
+    fmu: str | Path = DEFAULT_FMU,
+    runner: Runner | None = None,
+    controller: str | Path = DEFAULT_CONTROLLER,
+) -> RunPlan:
     """What every run of ``sweep`` shares. ``runner`` overrides the spec's named runner;
     ``controller`` is the controller FMU of a closed-loop sweep."""
     fmu = Path(fmu)
@@ -99,28 +123,49 @@ def make_plan(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, runner: Runner | None
     }
     if isinstance(scenario, Scenario):
         schedule = input_schedule(scenario)
-        return RunPlan(scenario=scenario, schedule=schedule, fmpy_input=schedule.fmpy_input(),
-                       starts={**scenario.parameters, **scenario.start, **sweep.start},
-                       **common)
+        return RunPlan(
+            scenario=scenario,
+            schedule=schedule,
+            fmpy_input=schedule.fmpy_input(),
+            starts={**scenario.parameters, **scenario.start, **sweep.start},
+            **common,
+        )
     controller = Path(controller)
     if not controller.is_file():
-        raise FileNotFoundError(f"{controller}: no such controller FMU (build it with "
-                                f"`twip-fmu build-controller -o {controller}`)")
+        raise FileNotFoundError(
+            f"{controller}: no such controller FMU (build it with "
+            f"`twip-fmu build-controller -o {controller}`)"
+        )
     starts = {**scenario.plant_starts(), **sweep.start}
     from fmpy import read_model_description
 
     own = built_parameters(read_model_description(str(fmu)))
     # The nominal design, as `twip-fmu closed-loop` makes it for the scenario's robot.
-    nominal = design_lqr(parameters_from(starts, own), mode=scenario.mode,
-                         weights=scenario.weights, tau_max=scenario.tau_max)
-    return RunPlan(scenario=scenario, starts=starts, controller=FmuFile.read(controller),
-                   design=sweep.design, controller_starts=nominal.fmu_start_values(),
-                   plant_parameters=own, **common)
+    nominal = design_lqr(
+        parameters_from(starts, own),
+        mode=scenario.mode,
+        weights=scenario.weights,
+        tau_max=scenario.tau_max,
+    )
+    return RunPlan(
+        scenario=scenario,
+        starts=starts,
+        controller=FmuFile.read(controller),
+        design=sweep.design,
+        controller_starts=nominal.fmu_start_values(),
+        plant_parameters=own,
+        **common,
+    )
 
 
-def run_serial(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, *, progress: bool = False,
-               runner: Runner | None = None,
-               controller: str | Path = DEFAULT_CONTROLLER) -> SweepResult:
+def run_serial(
+    sweep: Sweep,
+    fmu: str | Path = DEFAULT_FMU,
+    *,
+    progress: bool = False,
+    runner: Runner | None = None,
+    controller: str | Path = DEFAULT_CONTROLLER,
+) -> SweepResult:
     """The same cases one after the other in this process, without Dask. A run that exceeds
     its time limit is a failed row, but its thread (a daemon) cannot be stopped and stays in
     this process: :func:`run_sweep` restarts the worker instead."""
@@ -135,8 +180,11 @@ def run_serial(sweep: Sweep, fmu: str | Path = DEFAULT_FMU, *, progress: bool = 
                 rows.append(_timed_out(case, plan.time_limit) if row is None else row)
                 bar.update(1)
     except KeyboardInterrupt:
-        raise SweepInterrupted(SweepResult(sweep, tuple(rows), perf_counter() - start, 1,
-                                           "this process", complete=False)) from None
+        raise SweepInterrupted(
+            SweepResult(
+                sweep, tuple(rows), perf_counter() - start, 1, "this process", complete=False
+            )
+        ) from None
     return SweepResult(sweep, tuple(rows), perf_counter() - start, 1, "this process")
 
 
@@ -206,6 +254,9 @@ def run_sweep(
         raise SweepError(f"workers must be >= 1, not {workers}")
     if batch is not None and batch < 1:
         raise SweepError(f"batch must be >= 1, not {batch}")
+    import dask
+    from distributed import LocalCluster
+
     plan = make_plan(sweep, fmu, runner, controller)
     cases = sweep.cases()
     rows: dict[int, RunRow] = {}
@@ -221,22 +272,38 @@ def run_sweep(
             else:
                 cluster = stack.enter_context(local_cluster(workers))
                 client = stack.enter_context(Client(cluster))
+            if isinstance(getattr(client, "cluster", None), LocalCluster):
+                stack.enter_context(
+                    dask.config.set(
+                        {"distributed.deploy.lost-worker-timeout": _LOCAL_LOST_WORKER_TIMEOUT}
+                    )
+                )
+            try:
+                client.wait_for_workers(1, timeout=WORKER_START_GRACE)
+            except TimeoutError:
+                raise SweepError(
+                    f"no worker joined the cluster at {where} within "
+                    f"{WORKER_START_GRACE:g} s; start workers for it, or run "
+                    "without --scheduler for a local cluster"
+                ) from None
             # Task slots, not workers: a worker of an existing cluster may run several threads.
             size = batch or _batch_size(len(cases), sum(client.nthreads().values()))
             start = perf_counter()
             with _progress(sweep, len(cases), progress) as bar:
                 tasks = _Tasks(client, plan, rows, bar)
                 try:
-                    _run_all(tasks, [cases[i:i + size] for i in range(0, len(cases), size)])
+                    _run_all(tasks, [cases[i : i + size] for i in range(0, len(cases), size)])
                 finally:
                     tasks.close()
             count = len(client.nthreads())
     except KeyboardInterrupt:
         done = tuple(rows[c.run] for c in cases if c.run in rows)
-        raise SweepInterrupted(SweepResult(sweep, done, perf_counter() - start, count, where,
-                                           complete=False)) from None
-    return SweepResult(sweep, tuple(rows[c.run] for c in cases), perf_counter() - start, count,
-                       where)
+        raise SweepInterrupted(
+            SweepResult(sweep, done, perf_counter() - start, count, where, complete=False)
+        ) from None
+    return SweepResult(
+        sweep, tuple(rows[c.run] for c in cases), perf_counter() - start, count, where
+    )
 
 
 def _run_all(tasks: _Tasks, batches: Sequence[Sequence[Case]]) -> None:
@@ -274,7 +341,7 @@ class _Suspect:
 
 class _Tasks:
     """The client's side of a sweep: the plan shared by the workers, the tasks in flight, the
-    rows collected."""
+    rows collected, and the watch over a sweep that stops making progress."""
 
     def __init__(self, client: Client, plan: RunPlan, rows: dict[int, RunRow], bar: Any) -> None:
         self.client = client
@@ -283,6 +350,10 @@ class _Tasks:
         self.bar = bar
         self.shared = self._share()
         self.futures: dict[Any, Sequence[Case]] = {}
+        # The watch, kept across collects: a cluster found without workers stays found so.
+        self.checked = monotonic()
+        self.no_worker_since: float | None = None
+        self.unknown: set[Any] = set()
 
     def _share(self) -> Any:
         # The plan (with the FMU's bytes) reaches each worker once, as the result of a task
@@ -303,38 +374,164 @@ class _Tasks:
 
     def collect(self, groups: Sequence[Sequence[Case]]) -> list[_Suspect]:
         """Run each group of cases as one task and enter their rows; return the cases whose
-        task failed without giving rows, with the error, for the caller to run again."""
-        from distributed import KilledWorker, as_completed
+        task failed without giving rows, with the error, for the caller to run again.
 
+        It never waits forever. Dask settles most failures itself (a task whose worker died is
+        retried or fails with ``KilledWorker``, a result lost with its worker is computed
+        again), but a task can also be left where nothing will ever end it: the cluster's last
+        worker gone for good, the task forgotten by the scheduler, a worker that stopped
+        answering. So, while no task finishes, :meth:`_watch` looks every ``CHECK_INTERVAL``:
+        a task the scheduler no longer knows is failed (its runs go again); after
+        ``WORKER_START_GRACE`` without a worker, or when no task has finished for longer than
+        the time limits of a batch's runs allow, the runs left are failed rows that say so."""
         if self.shared.status in ("error", "cancelled", "lost"):
             self.shared.release()
             self.shared = self._share()
-        self.futures = {self.client.submit(run_cases, self.shared, group, pure=False): group
-                        for group in groups}
+        self.futures = {
+            self.client.submit(run_cases, self.shared, group, pure=False): group for group in groups
+        }
+        # Done callbacks only wake this thread: the state of a future is read from the future,
+        # since a result can be lost after its callback ran (Dask then computes it again).
+        woken: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        for future in self.futures:
+            future.add_done_callback(woken.put)
         failed: list[_Suspect] = []
-        queue_ = as_completed(self.futures)
-        for future in queue_:
-            group = self.futures.pop(future)
+        waiting: set[Any] = set()
+        progress = monotonic()
+        while self.futures:
+            ready = list(waiting)
             try:
-                batch: Batch = future.result()
-            except (Exception, asyncio.CancelledError) as error:
-                # run_cases never raises: the task itself failed (a worker died under it, its
-                # result was lost with its worker, the plan could not be computed).
-                own = isinstance(error, KilledWorker) and error.task == future.key
-                failed.extend(_Suspect(case, f"{type(error).__name__}: {error}", own)
-                              for case in group)
-                continue
-            finally:
-                future.release()
-            for row in batch.rows:
-                self.enter(row)
-            if batch.hung_worker is not None:
-                self._restart(batch.hung_worker)
-            if batch.left:
-                again = self.client.submit(run_cases, self.shared, batch.left, pure=False)
-                self.futures[again] = batch.left
-                queue_.add(again)
+                ready.append(woken.get(timeout=0.5))
+                while True:
+                    ready.append(woken.get_nowait())
+            except queue.Empty:
+                pass
+            for future in ready:
+                if future not in self.futures:
+                    continue
+                outcome = _outcome(future)
+                if outcome is None:  # not finished after all, or its result is being recomputed
+                    waiting.add(future)
+                    continue
+                waiting.discard(future)
+                progress = monotonic()
+                self._take(future, outcome, failed, woken)
+            if monotonic() - progress >= CHECK_INTERVAL:
+                failed.extend(self._watch(progress))
         return failed
+
+    def _take(
+        self,
+        future: Any,
+        outcome: Batch | BaseException,
+        failed: list[_Suspect],
+        woken: queue.SimpleQueue[Any],
+    ) -> None:
+        from distributed import KilledWorker
+
+        group = self.futures.pop(future)
+        future.release()
+        if not isinstance(outcome, Batch):
+            # run_cases never raises: the task itself failed (a worker died under it, its
+            # result was lost with its worker, the plan could not be computed).
+            own = isinstance(outcome, KilledWorker) and outcome.task == future.key
+            failed.extend(
+                _Suspect(case, f"{type(outcome).__name__}: {outcome}", own) for case in group
+            )
+            return
+        for row in outcome.rows:
+            self.enter(row)
+        if outcome.hung_worker is not None:
+            self._restart(outcome.hung_worker)
+        if outcome.left:
+            again = self.client.submit(run_cases, self.shared, outcome.left, pure=False)
+            self.futures[again] = outcome.left
+            again.add_done_callback(woken.put)
+
+    def _watch(self, progress: float) -> list[_Suspect]:
+        """The checks of a collect that has made no progress since ``progress``: enters the
+        failed rows of the runs that cannot be done, returns the suspects to run again."""
+        now = monotonic()
+        if now - self.checked < CHECK_INTERVAL:
+            return []
+        self.checked = now
+        workers = self._ask("ncores")
+        if workers is not None:
+            if workers:
+                self.no_worker_since = None
+            elif self.no_worker_since is None:
+                self.no_worker_since = now
+        if self.no_worker_since is not None and now - self.no_worker_since > WORKER_START_GRACE:
+            self._abandon(
+                list(self.futures),
+                f"NoWorkers: the cluster has had no worker for "
+                f"{now - self.no_worker_since:.0f} s (they died and were not "
+                "replaced), so the run was not done; run the sweep again",
+            )
+            return []
+        states = self._ask("get_task_status", keys=[f.key for f in self.futures]) or {}
+        # A task the scheduler does not know, at two checks in a row (not one just submitted),
+        # will never finish: its runs go again as new tasks.
+        unknown = {f for f in self.futures if f.key in states and states[f.key] is None}
+        lost = unknown & self.unknown
+        self.unknown = unknown - lost
+        suspects = []
+        for future in lost:
+            group = self.futures.pop(future)
+            future.release()
+            suspects.extend(
+                _Suspect(
+                    case,
+                    "Lost: the scheduler forgot the task (its worker or its input was lost)",
+                    own=False,
+                )
+                for case in group
+            )
+        if self.futures:
+            longest = max(len(g) for g in self.futures.values())
+            limit = _stall_limit(self.plan.time_limit, longest)
+            if limit is not None and now - progress > limit:
+                stuck = {states.get(f.key) or f.status for f in self.futures}
+                self._restart_holders(list(self.futures))
+                self._abandon(
+                    list(self.futures),
+                    (
+                        f"Stalled: no task of the sweep finished for {now - progress:.0f} s, more "
+                        f"than {limit:.0f} s ({longest} run(s) of run_timeout = "
+                        f"{self.plan.time_limit:g} s, and {WORKER_START_GRACE:g} s for a worker to "
+                        f"start); the tasks were {', '.join(sorted(map(str, stuck)))} on "
+                        f"{len(workers or {})} worker(s), so the run was not done; raise "
+                        "run_timeout in the sweep spec if runs need longer"
+                    ),
+                )
+        return suspects
+
+    def _ask(self, handler: str, **arguments: Any) -> Any:
+        """The scheduler's answer to ``handler``, or None if it gave none in time."""
+        try:
+            return self.client.sync(
+                getattr(self.client.scheduler, handler), callback_timeout=_ASK_TIMEOUT, **arguments
+            )
+        except Exception:  # no answer: the stall limit still bounds the wait
+            return None
+
+    def _abandon(self, futures: Sequence[Any], message: str) -> None:
+        """Stop waiting for ``futures``: cancel them and enter a failed row for each run."""
+        try:
+            self.client.cancel(list(futures))
+        except Exception:  # the scheduler is gone too: nothing left to cancel there
+            pass
+        for future in futures:
+            for case in self.futures.pop(future):
+                self.enter(_error_row(case, message))
+
+    def _restart_holders(self, futures: Sequence[Any]) -> None:
+        """Restart the workers processing ``futures``: a task that stalls holds a thread."""
+        keys = {f.key for f in futures}
+        processing = self._ask("processing") or {}
+        for worker, held in processing.items():
+            if keys.intersection(held):
+                self._restart(worker)
 
     def _restart(self, worker: str) -> None:
         """Restart the worker whose thread still runs a run that timed out (its nanny starts a
@@ -342,15 +539,41 @@ class _Tasks:
         try:
             self.client.restart_workers([worker], timeout=60, raise_for_error=False)
         except Exception as error:  # no nanny, or it did not answer: the sweep goes on
-            print(f"twip-fmu: warning: could not restart worker {worker} after a run timed "
-                  f"out ({type(error).__name__}: {error}); it keeps running that run",
-                  file=sys.stderr)
+            print(
+                f"twip-fmu: warning: could not restart worker {worker} after a run timed "
+                f"out ({type(error).__name__}: {error}); it keeps running that run",
+                file=sys.stderr,
+            )
 
     def close(self) -> None:
         """Cancel what is still in flight (after Ctrl-C) and release the plan."""
         if self.futures:
             self.client.cancel(list(self.futures))
         self.shared.release()
+
+
+def _outcome(future: Any) -> Batch | BaseException | None:
+    """A task's batch or the error that ended it; None while it is not finished, and while its
+    result, lost with its worker, is computed again."""
+    if future.status in ("pending", "lost"):
+        return None
+    try:
+        return future.result(timeout=_FETCH_TIMEOUT)
+    except TimeoutError:
+        if future.status in ("pending", "lost", "finished"):
+            return None
+        return _outcome(future)
+    except (Exception, asyncio.CancelledError) as error:
+        return error
+
+
+def _stall_limit(time_limit: float | None, runs: int) -> float | None:
+    """[s] without any task finishing after which a sweep's tasks cannot be running any more:
+    a task's runs each end within the time limit, and a worker that replaces a dead one starts
+    within ``WORKER_START_GRACE``. None: the runs have no time limit."""
+    if time_limit is None:
+        return None
+    return runs * time_limit + WORKER_START_GRACE
 
 
 def _identity(plan: RunPlan) -> RunPlan:
@@ -368,9 +591,11 @@ def _batch_size(runs: int, slots: int) -> int:
 def _progress(sweep: Sweep, total: int, show: bool) -> Any:
     from tqdm import tqdm
 
-    return tqdm(total=total, desc=sweep.name, unit="run", file=sys.stderr, dynamic_ncols=True,
-                disable=not show)
-
-
-
-
+    return tqdm(
+        total=total,
+        desc=sweep.name,
+        unit="run",
+        file=sys.stderr,
+        dynamic_ncols=True,
+        disable=not show,
+    )
