@@ -13,7 +13,7 @@ TEST_STAMP := $(VENV)/.installed-test
 SOURCES := $(shell find twip_fmu -name '*.py' -o -name '*.c' -o -name '*.h') docs/importing.md
 FMUS := dist/TWIP.fmu dist/TWIP_LQR.fmu dist/TWIP.ssp dist/TWIP_closed_loop.ssp
 
-.PHONY: run test test-fast fmu native system-packages bench soak sweep bench-sweep bench-gym train-sb3 lint clean
+.PHONY: run test test-fast fmu native system-packages bench soak sweep bench-sweep bench-gym train-sb3 compat lint clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -62,6 +62,10 @@ dist/TWIP_closed_loop_native.ssp: dist/TWIP_native.fmu dist/TWIP_LQR_native.fmu
 
 # The native FMUs need a C compiler (gcc); make run builds only the Python ones.
 native: dist/TWIP_native.fmu dist/TWIP_fmi3.fmu dist/TWIP_LQR_native.fmu dist/TWIP_closed_loop_native.ssp
+
+# The compatibility-information package for fmi-standard.org (needs gcc for the C FMUs).
+compat: $(RUN_STAMP)
+	$(BIN)/python -m twip_fmu.build.compat -o out/compat
 
 # The scenarios and closed loops, the animations of the tilt test and the drive-and-turn, and
 # out/index.html, one page over all of it.
