@@ -8,10 +8,12 @@
 2. tilt: the paper's tilt test (phi0 = 1e-4 rad, zero torque) through the same path, against the
    same minimal floor and against ``TWIPFloor`` (the plant's slave with an empty doStep);
 3. closed loop: plant + LQR controller through ``twip_fmu.simulate.cosim.drive`` (the project's
-master),
-   against two do-nothing FMUs with the same interfaces through the same master;
+   master), against two do-nothing FMUs with the same interfaces through the same master: the
+   Python FMUs, the native plant with the Python controller, the native plant with the native
+   controller (``twip_fmu.build.native.controller``);
 4. sweep throughput: closed-loop runs per second per worker, ``sweep.run_case`` on the cases of
-   ``scenarios/sweeps/recovery_monte_carlo.toml`` in this process (what one Dask worker does);
+   ``scenarios/sweeps/recovery_monte_carlo.toml`` in this process (what one Dask worker does),
+   for the same three pairs; native plant + native controller against the Python FMUs;
 5. start-up: ``twip-fmu --help`` and ``python -c "import twip_fmu"``, wall time of a process;
 6. growth: the cost per step along one long run (an LQR law in the host keeps the robot up and
    changes the torques every step; windows of steps timed along the run) and with the number
@@ -44,6 +46,7 @@ from fmpy import extract, read_model_description, simulate_fmu
 from twip_fmu.build.controller import build_controller_fmu
 from twip_fmu.build.fmu import build_fmu
 from twip_fmu.build.native.build import build_native_fmu
+from twip_fmu.build.native.controller import build_native_controller_fmu
 from twip_fmu.control.lqr import design_lqr
 from twip_fmu.fmu.controller import Law, wheel_torques
 from twip_fmu.simulate.cosim import Port, drive
@@ -141,8 +144,9 @@ def fmpy_per_step(
 
 
 def instance(unzipped: str, md: Any, name: str) -> Any:
-    """An instance with fmpy's default callbacks (the native FMU needs their memory functions,
-    which ``cosim.instantiate`` leaves out), logging off."""
+    """An instance with fmpy's default callbacks (the native FMUs need their memory functions),
+    logging off: ``cosim.instantiate`` turns logging on, which the sweep needs for the slaves'
+    messages but a pythonfmu slave pays for in every call."""
     from fmpy.fmi2 import FMU2Slave
 
     fmu = FMU2Slave(
@@ -287,7 +291,7 @@ class Ratio:
     def line(self) -> str:
         low, high = min(self.rounds), max(self.rounds)
         return (
-            f"  {self.label:<52} {self.best:6.2f}x  {self.target:<8} "
+            f"  {self.label:<56} {self.best:6.2f}x  {self.target:<8} "
             f"(single rounds {low:.2f}-{high:.2f})"
         )
 
@@ -306,9 +310,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         plant_fmu = build_fmu(tmp / "TWIP.fmu")
         native_fmu = build_native_fmu(tmp / "TWIP_native.fmu")
         controller_fmu = build_controller_fmu(tmp / "TWIP_LQR.fmu")
+        native_controller_fmu = build_native_controller_fmu(
+            tmp / "TWIP_LQR_native.fmu", win64=False
+        )
         plant = extract(str(plant_fmu), str(tmp / "plant"))
         native = extract(str(native_fmu), str(tmp / "native"))
         controller = extract(str(controller_fmu), str(tmp / "controller"))
+        native_controller = extract(str(native_controller_fmu), str(tmp / "native_controller"))
         same_slave = extract(
             str(build_fmu(tmp / "floor.fmu", slave_class="TWIPFloor")), str(tmp / "same_slave")
         )
@@ -326,11 +334,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         controller_floor = build_floor(tmp, "ControllerFloor", interface_of(controller))
         mds = {
             u: read_model_description(u)
-            for u in (plant, native, controller, plant_floor, controller_floor)
+            for u in (plant, native, controller, native_controller, plant_floor, controller_floor)
         }
         python_loop = ((plant, mds[plant]), (controller, mds[controller]))
         floor_loop = ((plant_floor, mds[plant_floor]), (controller_floor, mds[controller_floor]))
         native_loop = ((native, mds[native]), (controller, mds[controller]))
+        all_native_loop = ((native, mds[native]), (native_controller, mds[native_controller]))
         loop_starts = {"phi": 0.1}
 
         per: dict[str, list[float]] = {}
@@ -350,6 +359,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             measure("floor_loop", lambda: loop_per_step(floor_loop, loop_starts, long, repeats))
             measure("python_loop", lambda: loop_per_step(python_loop, loop_starts, long, repeats))
             measure("native_loop", lambda: loop_per_step(native_loop, loop_starts, long, repeats))
+            measure(
+                "all_native_loop",
+                lambda: loop_per_step(all_native_loop, loop_starts, long, repeats),
+            )
 
         def ratio(a: str, b: str) -> tuple[float, list[float]]:
             return min(per[a]) / min(per[b]), [x / y for x, y in zip(per[a], per[b], strict=True)]
@@ -388,10 +401,23 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "(info)",
                 *ratio("native_loop", "floor_loop"),
             ),
+            Ratio(
+                "   closed loop: native plant + native LQR / do-nothing",
+                "(info)",
+                *ratio("all_native_loop", "floor_loop"),
+            ),
+            Ratio(
+                "   closed loop: Python FMUs / native plant + native LQR",
+                "(info)",
+                *ratio("python_loop", "all_native_loop"),
+            ),
         ]
         runs = 2 if quick else 5
-        rate_python = sweep_rate(plant_fmu, controller_fmu, runs)
-        rate_native = sweep_rate(native_fmu, controller_fmu, runs)
+        rates = {
+            "Python plant + Python LQR": sweep_rate(plant_fmu, controller_fmu, runs),
+            "native plant + Python LQR": sweep_rate(native_fmu, controller_fmu, runs),
+            "native plant + native LQR": sweep_rate(native_fmu, native_controller_fmu, runs),
+        }
         twip = shutil.which("twip-fmu", path=str(Path(sys.executable).parent)) or "twip-fmu"
         n_start = 3 if quick else 7
         help_time = startup([twip, "--help"], n_start)
@@ -408,23 +434,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"rounds{' (--quick)' if quick else ''}"
     )
     print("  us per step: " + ", ".join(f"{k} {v:.1f}" for k, v in us.items()))
-    print(f"  {'ratio':<52} {'best':>7}  {'target':<8}")
+    print(f"  {'ratio':<56} {'best':>7}  {'target':<8}")
     for r in table:
         print(r.line())
-    print(
-        "   closed loop: native plant + native controller          n/a (no native controller yet)"
-    )
-    print("4. sweep (recovery_monte_carlo, closed loop, one worker, this process):")
-    for label, rate in (
-        ("Python plant + Python LQR", rate_python),
-        ("native plant + Python LQR", rate_native),
-    ):
+    print(f"4. sweep (recovery_monte_carlo, closed loop, one worker, this process, {runs} runs):")
+    for label, rate in rates.items():
         text = f"{rate:6.2f} runs/s per worker" if isinstance(rate, float) else rate
         print(f"     {label} : {text}")
-    if isinstance(rate_python, float) and isinstance(rate_native, float):
+    python_rate = rates["Python plant + Python LQR"]
+    native_rate = rates["native plant + native LQR"]
+    if isinstance(python_rate, float) and isinstance(native_rate, float):
         print(
-            f"     native / Python: {rate_native / rate_python:.2f}x (target >= 5x with the "
-            "native controller too: n/a, no native controller yet)"
+            f"     native plant + native LQR / Python FMUs: {native_rate / python_rate:.2f}x "
+            "(target >= 5x)"
         )
     print("5. start-up (wall time of a process, best of", n_start, "):")
     print(f"     python -c pass            : {bare_time * 1e3:7.1f} ms")

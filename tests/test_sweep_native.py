@@ -1,0 +1,64 @@
+"""Closed-loop sweeps with the native controller FMU (``twip_fmu.build.native.controller``), in
+this process (``sweep.run_cases``, the task one worker runs, each run under the plan's time
+limit; no cluster): its instances are made, reset and refused through the same path as the
+Python controller's."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+
+import pytest
+
+from twip_fmu.build.native.controller import build_native_controller_fmu
+from twip_fmu.sweep.execute import make_plan
+from twip_fmu.sweep.runs import Case, RunRow, run_cases
+from twip_fmu.sweep.spec import load_sweep
+
+SWEEP = (
+    Path(__file__).resolve().parent.parent / "scenarios" / "sweeps" / "recovery_monte_carlo.toml"
+)
+
+
+@pytest.fixture(scope="module")
+def native_controller(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("native_controller")
+    return build_native_controller_fmu(folder / "TWIP_LQR_native.fmu", win64=False)
+
+
+def _same(a: Mapping[str, float], b: Mapping[str, float]) -> bool:
+    return a.keys() == b.keys() and all(
+        (math.isnan(a[k]) and math.isnan(b[k])) or a[k] == b[k] for k in a
+    )
+
+
+def _rows(plant: Path, controller: Path, cases: list[Case]) -> list[RunRow]:
+    plan = make_plan(load_sweep(SWEEP), plant, controller=controller)
+    batch = run_cases(plan, cases)  # a run that hangs is a TimedOut row and ends the batch
+    assert not batch.left, batch.rows[-1].error
+    return list(batch.rows)
+
+
+def test_native_controller_rows_equal_the_python_controllers(
+    native_fmu: Path, controller_fmu: Path, native_controller: Path
+) -> None:
+    """The native controller computes the Python controller's commands bit for bit, so on the
+    same plant every metric of every run is the same; the runs after the first reuse (reset)
+    the instances, and a refused torque limit fails its run alone."""
+    cases = load_sweep(SWEEP).cases()[:3]
+    refused = Case(len(cases), {**cases[0].values, "tau_max": -1.0})
+    cases = [cases[0], refused, *cases[1:]]
+    python = _rows(native_fmu, controller_fmu, cases)
+    native = _rows(native_fmu, native_controller, cases)
+    for p, n in zip(python, native, strict=True):
+        assert (n.run, n.status) == (p.run, p.status)
+        if n.run == refused.run:
+            assert n.status == "error"
+            assert n.error.startswith("controller:") and "tau_max" in n.error
+        else:
+            assert n.status == "ok", n.error
+            assert _same(n.metrics, p.metrics), (n.metrics, p.metrics)
+    # Not all the same run: the drawn robots and leans differ, and so do their metrics.
+    ok = [n for n in native if n.status == "ok"]
+    assert len({n.metrics["peak_phi"] for n in ok}) == len(ok)
