@@ -80,6 +80,7 @@ lint: $(TEST_STAMP)
 	$(BIN)/ruff format --check .
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports
+	$(BIN)/mypy
 
 test: $(TEST_STAMP) system-packages lint
 	$(BIN)/python -m pytest

@@ -172,6 +172,7 @@ class Linearization:
                         for k in ("states", "inputs", "outputs")
                     }
                 )
+            # numpy's stub types the keywords like allow_pickle's bool; these are all arrays.
             np.savez(path, **arrays)  # type: ignore[arg-type]
         else:
             raise ValueError(f"{path}: unknown format; use one of {', '.join(FORMATS)}")

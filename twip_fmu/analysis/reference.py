@@ -27,7 +27,7 @@ Accelerations = Callable[
 class Reference:
     """A dense reference trajectory, ending at ``t_end`` or at the fall, whichever is first."""
 
-    solution: object  # scipy OdeSolution
+    solution: Callable[[float | np.ndarray], np.ndarray]  # scipy OdeSolution
     t_end: float
     t_fall: float | None
 
@@ -35,11 +35,11 @@ class Reference:
         if np.max(t) > self.t_end * (1 + 1e-12):
             # Dense output would extrapolate silently past the fall.
             raise ValueError(f"t = {np.max(t)!r} is past the end of the reference, {self.t_end!r}")
-        return self.solution(t)  # type: ignore[operator]
+        return self.solution(t)
 
     def held(self, t: float | np.ndarray) -> np.ndarray:
         """The state at ``t``, held at its last value after ``t_end`` (the fall)."""
-        return np.asarray(self.solution(np.minimum(t, self.t_end)))  # type: ignore[operator]
+        return np.asarray(self.solution(np.minimum(t, self.t_end)))
 
     def state(self, t: float) -> dict[str, float]:
         return dict(zip(STATE_NAMES, (float(v) for v in self(t)), strict=True))
@@ -50,7 +50,7 @@ def initial_state(**values: float) -> State:
     unknown = set(values) - set(STATE_NAMES)
     if unknown:
         raise KeyError(f"unknown state(s) {sorted(unknown)}; valid: {STATE_NAMES}")
-    return tuple(float(values.get(n, 0.0)) for n in STATE_NAMES)  # type: ignore[return-value]
+    return tuple(float(values.get(n, 0.0)) for n in STATE_NAMES)  # type: ignore[return-value]  # 8 names
 
 
 def integrate(
@@ -62,7 +62,7 @@ def integrate(
     atol: float = 1e-14,
 ) -> Reference:
     """Integrate a model of the accelerations from ``y0`` at t = 0 to ``t_end`` or the fall."""
-    torque_of: Torques = torques if callable(torques) else (lambda _t, tq=torques: tq)
+    torque_of: Torques = torques if callable(torques) else (lambda _t: torques)
 
     def rhs(t: float, y: np.ndarray) -> tuple[float, ...]:
         a = accelerations(y[1], y[2], (y[3], y[4], y[5]), torque_of(t))
@@ -71,6 +71,7 @@ def integrate(
     def fall(_t: float, y: np.ndarray) -> float:
         return abs(y[2]) - math.pi / 2
 
+    # solve_ivp reads these attributes of an event function.
     fall.terminal = True  # type: ignore[attr-defined]
     fall.direction = 1  # type: ignore[attr-defined]
     sol = solve_ivp(
@@ -103,7 +104,7 @@ def physics_accelerations(params: Parameters = TABLE1) -> Accelerations:
 
 
 def simulate_reference(
-    y0: State,
+    y0: State | tuple[float, ...],
     t_end: float,
     params: Parameters = TABLE1,
     torques: tuple[float, float] | Torques = (0.0, 0.0),

@@ -49,9 +49,7 @@ def _scalar_variable(vr: int, var: Variable, start: float | bool) -> ET.Element:
     # FMI 2.0: a start value is required for inputs, parameters and initial="exact" and is not
     # allowed for initial="calculated".
     if var.initial != "calculated":
-        type_attrib["start"] = (
-            str(bool(start)).lower() if var.type == "Boolean" else _number(start)  # type: ignore[arg-type]
-        )
+        type_attrib["start"] = str(bool(start)).lower() if var.type == "Boolean" else _number(start)
     if var.type == "Real":
         if var.unit:
             type_attrib["unit"] = var.unit

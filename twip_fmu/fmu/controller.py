@@ -171,8 +171,8 @@ class TWIP_LQR(TableSlave):
         try:
             tau_L, tau_R, saturated = wheel_torques(
                 self._law,
-                [values[vr] for vr in _MEASURED_VR],  # type: ignore[misc]
-                [values[vr] for vr in _REFERENCE_VR],  # type: ignore[misc]
+                [values[vr] for vr in _MEASURED_VR],
+                [values[vr] for vr in _REFERENCE_VR],
             )
         except OverflowError as error:
             self._reject(f"{caller} failed at t = {self._time!r}: {error}")

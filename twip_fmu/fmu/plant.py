@@ -57,12 +57,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any
+from typing import Any, cast
 
 from pythonfmu.enums import Fmi2Status
 
 from ..model import _dop853
-from ..model.integrator import MIN_TOLERANCE, Dop853, IntegrationError
+from ..model.integrator import MIN_TOLERANCE, Dop853, IntegrationError, Rhs
 from ..model.physics import (
     STATE_NAMES,
     TABLE1,
@@ -116,10 +116,11 @@ def _fall_event(y: Sequence[float]) -> float:
     return abs(y[_PHI]) - _HALF_PI
 
 
-def _bind(k: Coefficients, tau_L: float, tau_R: float) -> Callable[[State], State]:
+def _bind(k: Coefficients, tau_L: float, tau_R: float) -> Rhs:
     """The right-hand side with the parameters and the held torques bound: a new object per
-    held input, which tells the solver that the inputs changed."""
-    return held_derivatives(k, tau_L, tau_R)
+    held input, which tells the solver that the inputs changed. Typed as the solver's ``Rhs``:
+    the solver only passes back the 8-state tuples it was started from."""
+    return cast(Rhs, held_derivatives(k, tau_L, tau_R))
 
 
 def _parameters_of(values: Sequence[float | bool]) -> Parameters:
@@ -178,6 +179,7 @@ class TWIP(TableSlave):
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
         self._tolerance = DEFAULT_TOLERANCE
+        # The 8 state slots hold floats: the table types them Real.
         self._y: State = tuple(self._values[vr] for vr in _STATE_VR)  # type: ignore[assignment]
         self._params = Parameters()
         self._k = Coefficients.of(self._params)
@@ -221,7 +223,7 @@ class TWIP(TableSlave):
                 if _STATE_SET.issuperset(vrs):  # only states: evaluate just those
                     return _dop853.evaluate_some(
                         pending[0],
-                        pending[1],  # type: ignore[no-any-return]
+                        pending[1],
                         [vr - _FIRST_STATE for vr in vrs],
                     )
             except TypeError:
@@ -280,11 +282,12 @@ class TWIP(TableSlave):
         self._rhs_inputs = (math.nan, math.nan)
         self._pending = self._vetted = None
         self._solver = Dop853(self._tolerance, self._tolerance)
+        # The 8 state slots hold floats: the table types them Real.
         y: State = tuple(values[vr] for vr in _STATE_VR)  # type: ignore[assignment]
         if abs(y[_PHI]) >= _HALF_PI:
             y = self._rest_on_ground(y)
         self._solver.start(self._time, y)
-        problem = _model_problem(self._k, y, values[_TAU_L], values[_TAU_R])  # type: ignore[arg-type]
+        problem = _model_problem(self._k, y, values[_TAU_L], values[_TAU_R])
         if problem is not None or not self._publish(y):
             self._reject(
                 f"exitInitializationMode: {problem or 'the outputs overflow'} at "
@@ -308,6 +311,7 @@ class TWIP(TableSlave):
                 return True
             self._materialize()  # a failing step must leave the last step's outputs
             try:
+                # The solver returns as many states as it was started with: 8.
                 y: State = solver.advance(  # type: ignore[assignment]
                     self._rhs, current_time, t_end, _fall_event
                 )
@@ -405,7 +409,7 @@ class TWIP(TableSlave):
                 self._rhs_inputs,
                 self._rhs,
                 self._y,
-            ) = restored  # type: ignore[assignment]
+            ) = restored  # type: ignore[assignment]  # y: 8 floats (_finite_list)
             self._pending = self._vetted = None
 
         return apply
@@ -425,6 +429,7 @@ class TWIP(TableSlave):
         if values[_FIRST_STATE : _LAST_STATE + 1] != y:
             raise ValueError("y: the states differ from the state outputs in values")
         theta = wheel_angles(params, y[0], y[1])
+        # y equals the 8 state slots (checked just above), so it is a State.
         if [values[_THETA_L], values[_THETA_R], values[_E]] != [*theta, energy(k, y)]:  # type: ignore[arg-type]
             raise ValueError("values: theta_L, theta_R or E is not what the states give")
         if solver.rtol != tolerance or solver.atol != tolerance:

@@ -126,7 +126,7 @@ class TableSlave(Fmi2Slave):
         var = self.TABLE[vr]
         why = self._settable(var)
         if why is None:
-            problem = var.check(value)  # type: ignore[arg-type]
+            problem = var.check(value)
             if problem is None:
                 self._values[vr] = value
                 return
@@ -159,13 +159,13 @@ class TableSlave(Fmi2Slave):
         values = self._values
         try:
             if self._real_vrs.issuperset(vrs):
-                return [values[vr] for vr in vrs]  # type: ignore[misc]
+                return [values[vr] for vr in vrs]
         except TypeError:
             pass
         self.log(
             f"getReal: value references {list(vrs)} include a non-Real variable", Fmi2Status.error
         )
-        return [values[vr] if vr in self._real_vrs else 0.0 for vr in vrs]  # type: ignore[misc]
+        return [values[vr] if vr in self._real_vrs else 0.0 for vr in vrs]
 
     def get_boolean(self, vrs: Iterable[int]) -> list[bool]:
         values = self._values

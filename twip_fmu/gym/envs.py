@@ -59,7 +59,8 @@ _HALF_PI = math.pi / 2
 class TwipEnv(gymnasium.Env[Observation, Action]):
     """What both tasks share: the FMU, the action, the episode clock, randomisation."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}
+    # A class variable (ruff RUF012); gymnasium.Env annotates it as an instance variable.
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": []}  # type: ignore[misc]
     action_space: spaces.Box
     observation_space: spaces.Box
 

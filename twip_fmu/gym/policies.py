@@ -46,7 +46,7 @@ class LqrPolicy:
         """The law's action for ``obs``, with no delay."""
         if self._drive:
             psi_error, phi, x_dot, psi_dot, phi_dot, v_ref, r_ref = (float(v) for v in obs)
-            measured = (0.0, psi_error, phi, x_dot, psi_dot - r_ref, phi_dot)
+            measured: tuple[float, ...] = (0.0, psi_error, phi, x_dot, psi_dot - r_ref, phi_dot)
             references = (0.0, v_ref, 0.0)
         else:
             measured = tuple(float(v) for v in obs)

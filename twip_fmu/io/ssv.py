@@ -262,7 +262,7 @@ class _Reader:
 
         allowed = {_q(SSV_NS, n) for n in ("Parameters", "Enumerations", "Units", "Annotations")}
         for child in root:
-            if child.tag is ET.Comment or child.tag is ET.ProcessingInstruction:
+            if _is_markup(child):
                 continue
             if child.tag not in allowed:
                 self.problems.append(
@@ -514,8 +514,15 @@ def _beyond_double(text: str) -> str:
     return " (it overflows double precision: |value| > 1.8e308)"
 
 
+def _is_markup(element: ET.Element) -> bool:
+    """A comment or processing instruction: its tag is the factory function, not a string
+    (typeshed types ``tag`` as ``str``, hence the ``object``)."""
+    tag: object = element.tag
+    return tag is ET.Comment or tag is ET.ProcessingInstruction
+
+
 def _elements(parent: ET.Element) -> list[ET.Element]:
-    return [c for c in parent if c.tag is not ET.Comment and c.tag is not ET.ProcessingInstruction]
+    return [c for c in parent if not _is_markup(c)]
 
 
 def _pretty(tag: str) -> str:

@@ -11,7 +11,7 @@ import math
 STATES = 8
 
 
-def step(f, y, k0, h, atol, rtol):  # type: ignore[no-untyped-def]
+def step(f, y, k0, h, atol, rtol):
     """One step of size ``h`` from ``y`` with ``k0 = f(y)``.
 
     Returns ``(y_new, error_norm, stages)``; ``stages[12]`` is ``f(y_new)`` and all 13
@@ -186,7 +186,7 @@ def step(f, y, k0, h, atol, rtol):  # type: ignore[no-untyped-def]
     return y_new, norm, stages
 
 
-def _step_any(f, y, k0, h, atol, rtol):  # type: ignore[no-untyped-def]
+def _step_any(f, y, k0, h, atol, rtol):
     """``step`` for any number of states, over lists."""
     c0 = h * 0.05260015195876773
     k1 = f([v + c0 * p0 for v, p0 in zip(y, k0)])
@@ -291,7 +291,7 @@ def _step_any(f, y, k0, h, atol, rtol):  # type: ignore[no-untyped-def]
     return y_new, norm, stages
 
 
-def dense(f, y0, y1, stages, h):  # type: ignore[no-untyped-def]
+def dense(f, y0, y1, stages, h):
     """Coefficients of the order-7 interpolant over the step ``y0 -> y1`` of size ``h``:
     one row ``(y0, F0, ..., F6)`` per state, for ``evaluate``. Costs three more
     evaluations of ``f``."""
@@ -382,7 +382,7 @@ def dense(f, y0, y1, stages, h):  # type: ignore[no-untyped-def]
     return tuple(rows)
 
 
-def evaluate(rows, x):  # type: ignore[no-untyped-def]
+def evaluate(rows, x):
     """The interpolant at ``x = (t - t0) / h`` in [0, 1], unrolled for ``STATES``."""
     z = 1.0 - x
     if len(rows) != STATES:
@@ -412,7 +412,7 @@ def evaluate(rows, x):  # type: ignore[no-untyped-def]
     return (v0, v1, v2, v3, v4, v5, v6, v7)
 
 
-def evaluate_some(rows, x, indices):  # type: ignore[no-untyped-def]
+def evaluate_some(rows, x, indices):
     """Components ``indices`` of ``evaluate(rows, x)``, to the last bit, as a list."""
     z = 1.0 - x
     return [
@@ -421,7 +421,7 @@ def evaluate_some(rows, x, indices):  # type: ignore[no-untyped-def]
     ]
 
 
-def step4(f, y, a, h, atol, rtol):  # type: ignore[no-untyped-def]
+def step4(f, y, a, h, atol, rtol):
     """One classical Runge-Kutta step of size ``h`` from ``y`` (``STATES`` components)
     with ``a = f(y)``. Returns ``(y_new, error_norm, f(y_new))``; the norm measures the
     embedded 3rd-order solution's distance, ``h (k4 - f(y_new)) / 6``, in the mixed

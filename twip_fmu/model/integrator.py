@@ -73,7 +73,7 @@ class Segment(NamedTuple):
     rows: tuple[tuple[float, ...], ...]
 
     def __call__(self, t: float) -> Vector:
-        return _dop853.evaluate(self.rows, (t - self.t0) / self.h)  # type: ignore[no-any-return]
+        return _dop853.evaluate(self.rows, (t - self.t0) / self.h)
 
 
 class Dop853:
@@ -248,7 +248,7 @@ class Dop853:
         if f is self._key and t_end < self.t and segment is not None:
             # The hot path: answered by the step already taken (Segment.__call__, inlined).
             t0, h, rows = segment
-            return _evaluate(rows, (t_end - t0) / h)  # type: ignore[no-any-return]
+            return _evaluate(rows, (t_end - t0) / h)
         if self.event_time is not None and t_end >= self.event_time:
             return self.y
         landing = f is not self._key
@@ -316,6 +316,7 @@ class Dop853:
             self.steps += 1
             fired = event is not None and event(y_new) >= 0.0
             if fired:
+                # fired implies an event function (mypy does not follow the bool).
                 h, y_new, stages = self._locate(f, y, k1, h, y_new, event)  # type: ignore[arg-type]
             if not landing:
                 self._segment = Segment(self.t, h, _dop853.dense(f, y, y_new, stages, h))
@@ -370,7 +371,7 @@ class Dop853:
         self.steps += 1
         self.t, self.y, self._k = t_end, y_new, k_end
         if e > 0.5:  # close to the tolerance: the next interval may need a shorter step
-            self.h = min(self.h, h * _SAFETY * e**-_EXPONENT_LOW)  # type: ignore[type-var]
+            self.h = min(self.h, h * _SAFETY * e**-_EXPONENT_LOW)
         return y_new
 
     def _reject_step(self, h: float, e: float, k1: Vector, y: Vector) -> None:

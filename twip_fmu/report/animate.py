@@ -299,9 +299,9 @@ class Scene:
         wx: list[float] = []
         wy: list[float] = []
         for end in ends:
-            a, b = end - p.R * ahead, end + p.R * ahead
-            wx += [a[0], b[0], math.nan]
-            wy += [a[1], b[1], math.nan]
+            back, front = end - p.R * ahead, end + p.R * ahead
+            wx += [back[0], front[0], math.nan]
+            wy += [back[1], front[1], math.nan]
         self.wheels.set_data(wx, wy)
         self.arrow.set_xy(_arrow(centre, ahead, left, self.arrow_length))
         g = centre + p.d * math.sin(phi) * ahead
@@ -337,8 +337,9 @@ def _fonts(dpi: int) -> dict[str, ImageFont.FreeTypeFont]:
     """matplotlib's own DejaVu fonts, sized in points at ``dpi`` as its text would be."""
     from matplotlib.font_manager import FontProperties, findfont
 
-    def font(size: float, **style: str) -> ImageFont.FreeTypeFont:
-        return ImageFont.truetype(findfont(FontProperties(**style)), round(size * dpi / 72))
+    def font(size: float, family: str, weight: str | None = None) -> ImageFont.FreeTypeFont:
+        properties = FontProperties(family=family, weight=weight)
+        return ImageFont.truetype(findfont(properties), round(size * dpi / 72))
 
     return {
         "label": font(10, family="DejaVu Sans Mono"),

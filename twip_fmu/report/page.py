@@ -135,7 +135,7 @@ def _settled_after(t: np.ndarray, phi: np.ndarray, start: float, band: float) ->
     return None if last + 1 >= len(t) else float(t[last + 1])
 
 
-def describe_time_series(entry: Entry, scenarios: Mapping[str, Any]) -> None:
+def describe_time_series(entry: Entry, scenarios: Mapping[tuple[str, str], Any]) -> None:
     """Fill ``entry`` from its CSV and, where there is one, the scenario file of its name."""
     from twip_fmu.control.lqr import PHI_SETTLED
 

@@ -43,7 +43,7 @@ from twip_fmu.simulate.cosim import (
     column_unit,
     largest_recoverable_tilt,
 )
-from twip_fmu.simulate.scenario import SCENARIO_DIR
+from twip_fmu.simulate.scenario import SCENARIO_DIR, column_names
 from twip_fmu.simulate.timegrid import TIME_TOL, grid_steps
 
 DEFAULT_OUT = Path("out") / "closed_loop"
@@ -194,7 +194,9 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
         if (why := var.check(starts[key])) is not None:
             problems.append(f"[start]: {why}")
 
-    parameter_file, parameters, warnings = None, {}, ()
+    parameter_file: Path | None = None
+    parameters: dict[str, float] = {}
+    warnings: tuple[str, ...] = ()
     if "parameters" in data:
         # Relative to this file, so that a copy elsewhere finds the set it names (or says so).
         parameter_file = relative_file(path, data["parameters"], "parameters", "a .ssv file")
@@ -408,7 +410,7 @@ def run_closed_loop(
     params_file = params if isinstance(params, ParameterFile) else None
     overrides = {
         k: float(v)
-        for k, v in (params_file.values if params_file is not None else params or {}).items()
+        for k, v in (params.values if isinstance(params, ParameterFile) else params or {}).items()
     }
     problems = []
     for key, value in overrides.items():
@@ -459,7 +461,7 @@ def run_closed_loop(
         except CosimError as error:
             raise CosimError(f"{error}; the scenario's most extreme values: {extremes()}") from None
     errors = [f"{fmu}: {text}" for fmu, status, text in run.messages if status >= _FMI2_ERROR]
-    if errors or not all(np.all(np.isfinite(run.result[c])) for c in run.result.dtype.names):
+    if errors or not all(np.all(np.isfinite(run.result[c])) for c in column_names(run.result)):
         raise CosimError(
             "the FMUs could not compute the run: "
             + (" | ".join(errors) or "non-finite results without an error status")
@@ -870,9 +872,10 @@ def run(args: argparse.Namespace) -> int:
 def run_recovery_limit(args: argparse.Namespace) -> int:
     if (why := _missing_fmu(args)) is not None:
         return _fail(why)
-    params = _read_params(args)
-    if isinstance(params, str):
-        return _fail(params)
+    read = _read_params(args)
+    if isinstance(read, str):
+        return _fail(read)
+    params = read  # a dict from here on, also inside the class below
 
     class WithParameters(ClosedLoop):
         """The loop with --params under every run's plant start values (the bisection sets

@@ -39,6 +39,7 @@ import zipfile
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import defusedxml.ElementTree as SafeET
 import numpy as np
@@ -138,9 +139,10 @@ def run_fmpy(fmu: Path, run: Run, outputs: Sequence[str] = REAL_OUTPUTS) -> Resu
     return _result(times, rows, outputs)
 
 
-def _fmpy_set(slave: object, values: Mapping[str, float]) -> None:
+def _fmpy_set(slave: Any, values: Mapping[str, float]) -> None:
+    """``values`` set on fmpy's ``FMU2Slave`` (fmpy has no type information: ``Any``)."""
     if values:
-        slave.setReal([VALUE_REFERENCE[n] for n in values], list(values.values()))  # type: ignore[attr-defined]
+        slave.setReal([VALUE_REFERENCE[n] for n in values], list(values.values()))
 
 
 # -- libcosim --------------------------------------------------------------------------------

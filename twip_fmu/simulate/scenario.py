@@ -521,7 +521,7 @@ def run_scenario(
     from fmpy import read_model_description, simulate_fmu
 
     params_file = params if isinstance(params, ParameterFile) else None
-    overrides = dict(params_file.values if params_file is not None else params or {})
+    overrides = dict(params.values if isinstance(params, ParameterFile) else params or {})
     problems = []
     for key, value in overrides.items():
         variable = SETTABLE.get(key)
@@ -607,7 +607,7 @@ def run_scenario(
         raise RuntimeError("fmpy did not step on the communication points the inputs assume")
 
     result = result_table(raw, schedule)
-    if not all(np.all(np.isfinite(result[n])) for n in result.dtype.names):
+    if not all(np.all(np.isfinite(result[n])) for n in column_names(result)):
         raise _run_error(fmu, "non-finite outputs without an error status", messages, given)
     try:
         outcome = _evaluate(
@@ -789,10 +789,20 @@ def _evaluate(
     )
 
 
+def column_names(table: np.ndarray) -> tuple[str, ...]:
+    """The field names of a structured array (numpy types them optional: a plain array has
+    none, and iterating them would fail)."""
+    names = table.dtype.names
+    if names is None:
+        raise TypeError(f"not a structured array: dtype {table.dtype}")
+    return names
+
+
 def result_table(raw: np.ndarray, schedule: InputSchedule) -> np.ndarray:
     """fmpy's result as float columns in table order, with the applied inputs (fmpy does not
     record inputs)."""
-    names = [*INPUT_NAMES, *(n for n in OUTPUT_NAMES if n in raw.dtype.names)]
+    recorded = column_names(raw)
+    names = [*INPUT_NAMES, *(n for n in OUTPUT_NAMES if n in recorded)]
     table = np.zeros(len(raw), dtype=[("time", np.float64)] + [(n, np.float64) for n in names])
     table["time"] = raw["time"]
     for name in names:
@@ -826,7 +836,7 @@ def _fall(
         return None
     i = int(fallen[0])
     logged = [float(m.group(1)) for _, text in messages if (m := FALL_LOG.search(text))]
-    state = {n: float(result[n][i]) for n in result.dtype.names if n != "time"}
+    state = {n: float(result[n][i]) for n in column_names(result) if n != "time"}
     step = (float(result["time"][max(i - 1, 0)]), float(result["time"][i]))
     return Fall(i, step, logged[0] if logged else None, reference_time, state)
 
@@ -877,9 +887,9 @@ def _summary_lines(r: ScenarioResult) -> list[str]:
     for check in r.paper:
         lines.append("  " + paper_text(check, fall_time, x_fall))
     for c in r.comparisons:
-        t = "no fall" if c.fall_time is None else f"falls at {c.fall_time:.6f} s"
+        when = "no fall" if c.fall_time is None else f"falls at {c.fall_time:.6f} s"
         d = "" if c.distance is None else f", x = {c.distance:+.6f} m"
-        lines.append(f"  {c.label}: {t}{d}")
+        lines.append(f"  {c.label}: {when}{d}")
         diffs = ", ".join(
             f"{n} {v:.1e}"
             for n, v in c.max_difference.items()
@@ -894,7 +904,7 @@ def _summary_lines(r: ScenarioResult) -> list[str]:
     if r.hypotheses:
         lines.append("  hypotheses (each integrated on the same test):")
     for i, h in enumerate(r.hypotheses, start=1):
-        t = (
+        when = (
             f"no fall in {HYPOTHESIS_HORIZON:g} s"
             if h.fall_time is None
             else f"falls at {h.fall_time:.3f} s"
@@ -907,7 +917,7 @@ def _summary_lines(r: ScenarioResult) -> list[str]:
             else "reproduces no reported result"
         )
         # Without the paper's test there is nothing to reproduce: no verdict.
-        lines.append(f"    {i:2d}. {h.label}: {t}{d}" + (f"; {verdict}" if r.paper else ""))
+        lines.append(f"    {i:2d}. {h.label}: {when}{d}" + (f"; {verdict}" if r.paper else ""))
     if s.note:
         lines += textwrap.wrap(
             " ".join(s.note.split()), width=98, initial_indent="  note: ", subsequent_indent="    "

@@ -25,7 +25,7 @@ from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from time import monotonic, perf_counter
-from typing import Any
+from typing import Any, TypedDict
 
 from twip_fmu.analysis.linearize import parameters_from
 from twip_fmu.control.lqr import design_lqr
@@ -37,7 +37,7 @@ from twip_fmu.simulate.scenario import (
 )
 from twip_fmu.simulate.timegrid import grid_steps
 from twip_fmu.sweep.instances import FmuFile
-from twip_fmu.sweep.metrics import METRICS
+from twip_fmu.sweep.metrics import METRICS, Metric
 from twip_fmu.sweep.runs import (
     RUNNERS,
     Batch,
@@ -100,6 +100,16 @@ def run_time_limit(sweep: Sweep) -> float:
     return RUN_TIMEOUT_BASE + RUN_TIMEOUT_PER_STEP * steps
 
 
+class _Common(TypedDict):
+    """The fields of a ``RunPlan`` that open and closed loop share."""
+
+    fmu: FmuFile
+    metrics: tuple[Metric, ...]
+    outputs: tuple[str, ...]
+    runner: Runner
+    time_limit: float | None
+
+
 def make_plan(
     sweep: Sweep,
     fmu: str | Path = DEFAULT_FMU,
@@ -114,7 +124,7 @@ def make_plan(
     scenario = sweep.scenario
     metrics = tuple(METRICS[m] for m in sweep.metrics)
     needed = {"fallen", *(n for m in metrics for n in m.needs)}
-    common = {
+    common: _Common = {
         "fmu": FmuFile.read(fmu),
         "metrics": metrics,
         "outputs": tuple(n for n in OUTPUT_NAMES if n in needed),
@@ -177,7 +187,11 @@ def run_serial(
         with _progress(sweep, len(cases), progress) as bar:
             for case in cases:
                 row = _guarded(plan, case)
-                rows.append(_timed_out(case, plan.time_limit) if row is None else row)
+                if row is None:
+                    # A row is None only if the run timed out, so there is a time limit.
+                    assert plan.time_limit is not None
+                    row = _timed_out(case, plan.time_limit)
+                rows.append(row)
                 bar.update(1)
     except KeyboardInterrupt:
         raise SweepInterrupted(
@@ -265,7 +279,8 @@ def run_sweep(
     try:
         with ExitStack() as stack:
             if client is not None:
-                where = str(client.scheduler.address)
+                # A client given connected has its scheduler.
+                where = str(client.scheduler.address)  # type: ignore[union-attr]
             elif scheduler is not None:
                 client = stack.enter_context(Client(scheduler))
                 where = scheduler
@@ -475,7 +490,7 @@ class _Tasks:
         unknown = {f for f in self.futures if f.key in states and states[f.key] is None}
         lost = unknown & self.unknown
         self.unknown = unknown - lost
-        suspects = []
+        suspects: list[_Suspect] = []
         for future in lost:
             group = self.futures.pop(future)
             future.release()

@@ -290,6 +290,7 @@ def run_cases(plan: RunPlan, cases: Sequence[Case]) -> Batch:
     for i, case in enumerate(cases):
         row = _guarded(plan, case)
         if row is None:
+            assert plan.time_limit is not None  # a run is stopped only under a time limit
             rows.append(_timed_out(case, plan.time_limit))
             return Batch(tuple(rows), tuple(cases[i + 1 :]), _worker_address())
         rows.append(row)

@@ -233,7 +233,6 @@ def _generator(seed: int | None, name: str) -> np.random.Generator:
     return np.random.default_rng([seed, zlib.crc32(name.encode())])
 
 
-_AnyScenario = TypeVar("_AnyScenario", Scenario, ClosedLoopScenario)
 _T = TypeVar("_T")
 
 _TOP_KEYS = (
@@ -432,14 +431,15 @@ def _scenario(
 
 
 def _timing(
-    scenario: _AnyScenario | None, data: Mapping[str, Any], problems: list[str]
-) -> _AnyScenario | None:
+    scenario: Scenario | ClosedLoopScenario | None, data: Mapping[str, Any], problems: list[str]
+) -> Scenario | ClosedLoopScenario | None:
     """The scenario with the spec's stop time and step; the grid is checked even when the
     scenario could not be read, if the spec gives both."""
-    given = {
+    checked = {
         k: _attempt(problems, finite_number, data[k], k) for k in ("stop_time", "step") if k in data
     }
-    if any(v is None for v in given.values()):
+    given = {k: v for k, v in checked.items() if v is not None}
+    if len(given) < len(checked):
         return None
     if scenario is None:
         if len(given) == 2:

@@ -148,6 +148,7 @@ def native_model_description(
     assert units is not None
     known = {u.get("name") for u in units}
     for der in DERIVATIVES:
+        # Every state has a unit (the table says so), hence a str.
         base = _base_per_second(next(v.unit for v in STATES if v.name == der.state))  # type: ignore[arg-type]
         if der.unit in BASE_UNITS:
             if BASE_UNITS[der.unit] != base:
