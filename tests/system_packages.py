@@ -37,6 +37,11 @@ def _library(name: str) -> Callable[[], bool]:
 
 
 NEEDS = (
+    Need(
+        "gcc",
+        "the native FMUs, the loader of the Python FMUs and the C hosts are compiled",
+        _program("gcc"),
+    ),
     Need("libtbb12", "Ecos (the ecospy importer tests) links Intel TBB", _library("tbb")),
     Need(
         "gcc-mingw-w64-x86-64",
