@@ -7,6 +7,7 @@ writes); the library's own wrapper for masters is ``twip_fmu.simulate.cosim.inst
 
 from __future__ import annotations
 
+import subprocess
 from pathlib import Path
 
 from fmpy import read_model_description
@@ -19,6 +20,7 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
 )
 
+from twip_fmu.build.native.build import C_DIR
 from twip_fmu.model.variables import VALUE_REFERENCE
 
 VR = VALUE_REFERENCE
@@ -80,3 +82,11 @@ class Harness(Logged):
 
     def get(self, name: str) -> float:
         return self.fmu.getReal([VR[name]])[0]
+
+
+def compile_c_host(source: Path, exe: Path, *flags: str) -> Path:
+    """A C host of the tests (it dlopens an FMU's binary; no Python), warnings as errors."""
+    warnings = ["-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+    command = ["gcc", "-std=c99", "-O2", *warnings, *flags, "-I", str(C_DIR), "-o", str(exe)]
+    subprocess.run([*command, str(source), "-ldl"], check=True, timeout=120)
+    return exe

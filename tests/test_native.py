@@ -35,7 +35,7 @@ from conftest import SANITIZED
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
-from harness import Harness, Logged
+from harness import Harness, Logged, compile_c_host
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -649,27 +649,8 @@ def test_ecos_runner_without_python(native_fmu: Path, tmp_path: Path) -> None:
 
 
 def _host_loop(tmp_path: Path) -> Path:
-    exe = tmp_path / "host_loop"
     source = Path(__file__).resolve().parents[1] / "benchmarks" / "host_loop.c"
-    subprocess.run(
-        [
-            "gcc",
-            "-std=c99",
-            "-O2",
-            "-Wall",
-            "-Wextra",
-            "-Wpedantic",
-            "-Werror",
-            "-I",
-            str(C_DIR),
-            "-o",
-            str(exe),
-            str(source),
-            "-ldl",
-        ],
-        check=True,
-    )
-    return exe
+    return compile_c_host(source, tmp_path / "host_loop")
 
 
 def _host_command(exe: Path, unzipped: Path, steps: int) -> list[str]:

@@ -28,10 +28,11 @@ from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi3 import FMU3Model, FMU3Slave
 from fmpy.validation import validate_fmu
+from harness import compile_c_host
 from test_native import AGREEMENT, CASES, CVODE_RTOL, Case, PiecewiseReference, assert_agrees
 
 from twip_fmu.analysis.reference import simulate_reference
-from twip_fmu.build.native.build import C_DIR, compile_binary
+from twip_fmu.build.native.build import compile_binary
 from twip_fmu.build.native.fmi3 import (
     C_FILES,
     FALL_INDICATOR_VR,
@@ -484,26 +485,7 @@ def test_bad_calls_are_refused(fmi3_unzipped: Path) -> None:
 def _host(tmp_path: Path, sanitize: bool = False) -> Path:
     exe = tmp_path / ("host_fmi3_asan" if sanitize else "host_fmi3")
     flags = ["-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-g"] if sanitize else []
-    subprocess.run(
-        [
-            "gcc",
-            "-std=c99",
-            "-O2",
-            "-Wall",
-            "-Wextra",
-            "-Wpedantic",
-            "-Werror",
-            *flags,
-            "-I",
-            str(C_DIR),
-            "-o",
-            str(exe),
-            str(HOST),
-            "-ldl",
-        ],
-        check=True,
-    )
-    return exe
+    return compile_c_host(HOST, exe, *flags)
 
 
 def _host_command(exe: Path, library: Path, token: str, mode: str, starts: str) -> list[str]:

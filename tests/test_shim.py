@@ -18,8 +18,8 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, fmi2LastSuccessfulTime
+from harness import compile_c_host
 
-from twip_fmu.build.native.build import C_DIR
 from twip_fmu.build.shim import INNER_SUFFIX
 from twip_fmu.build.ssp import COMPONENT, CONTROLLER_COMPONENT, build_closed_loop_ssp
 from twip_fmu.io.ssv import read_ssv, write_ssv
@@ -42,22 +42,7 @@ _ECOS_CSV_NS = "http://github.com/Ecos-platform/libecos/resources/schema/CsvConf
 @pytest.fixture(scope="module")
 def host_loop(tmp_path_factory: pytest.TempPathFactory) -> Path:
     exe = tmp_path_factory.mktemp("host") / "host_loop"
-    subprocess.run(
-        [
-            "gcc",
-            "-std=c99",
-            "-O2",
-            "-I",
-            str(C_DIR),
-            "-o",
-            str(exe),
-            str(ROOT / "benchmarks" / "host_loop.c"),
-            "-ldl",
-        ],
-        check=True,
-        timeout=120,
-    )
-    return exe
+    return compile_c_host(ROOT / "benchmarks" / "host_loop.c", exe)
 
 
 def _unzip(fmu: Path, folder: Path) -> tuple[Path, str, str]:
