@@ -18,8 +18,9 @@
    for the same three pairs; native plant + native controller against the Python FMUs;
 5. start-up: ``twip-fmu --help`` and ``python -c "import twip_fmu"``, wall time of a process;
 6. growth: the cost per step along one long run (an LQR law in the host keeps the robot up and
-   changes the torques every step; windows of steps timed along the run) and with the number
-   of instances stepped side by side in one process.
+   a to-and-fro yaw torque on top keeps it moving, so the torques change every step; windows of
+   steps timed along the run) and with the number of instances stepped side by side in one
+   process.
 
 Per-step figures remove fixed costs (instantiation, initialization): the difference between a
 long and a short run over the steps between them. Every figure is the best of interleaved
@@ -228,6 +229,11 @@ def startup(command: list[str], repeats: int) -> float:
     return best
 
 
+#: The growth runs' extra wheel torque (N m, opposite on the two wheels: the robot turns to and fro
+#: while the law holds it up) and its angular frequency (rad/s).
+GROWTH_PUSH, GROWTH_RATE = 0.05, 2.0
+
+
 def _stepper(unzipped: str, name: str) -> tuple[Any, Callable[[int], None]]:
     """An instance held up by the LQR law computed in the host, and ``advance(steps)``."""
     from twip_fmu.model.variables import VALUE_REFERENCE as VR
@@ -250,7 +256,10 @@ def _stepper(unzipped: str, name: str) -> tuple[Any, Callable[[int], None]]:
         first = state["k"]
         for k in range(first, first + steps):
             tau_L, tau_R, _ = wheel_torques(law, fmu.getReal(measured), refs)
-            fmu.setReal(torque, [tau_L, tau_R])
+            # A load that keeps the robot moving: without it the state decays to exactly 0 and
+            # the inputs stop changing (the plant answers from its dense output, a cheaper path).
+            push = GROWTH_PUSH * math.sin(k * STEP * GROWTH_RATE)
+            fmu.setReal(torque, [tau_L + push, tau_R - push])
             fmu.doStep(k * STEP, STEP)
         state["k"] = first + steps
 

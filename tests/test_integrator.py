@@ -69,3 +69,29 @@ def test_eighth_order_convergence() -> None:
             y = _dop853.step(f, y, f(y), h, 1.0, 1.0)[0]
         errors.append(max(abs(a - b) for a, b in zip(y, target, strict=True)))
     assert math.log2(errors[0] / errors[1]) > 7.0
+
+
+@pytest.mark.parametrize("landing", [False, True])
+def test_a_state_decaying_to_rest_becomes_zero_not_subnormal(landing: bool) -> None:
+    # y' = -40 y from 1: after 20 s the exact solution is e^-800 (1e-348), below the smallest
+    # subnormal double. Each accepted step zeroes components below the smallest normal double,
+    # so every node the solver steps from is 0 or normal, and it ends at exactly 0. ``landing``
+    # changes the right-hand side at every 1 ms request (the RK4(3) landing step under a
+    # controller); otherwise the solver steps on and answers from its dense output (its step
+    # capped at 1 ms: longer steps on this stiff-ish problem hover at the absolute tolerance).
+    def make() -> object:
+        return lambda y: tuple(-40.0 * c for c in y)
+
+    solver = Dop853(1e-10, 1e-10, h_max=1e-3)
+    solver.start(0.0, (1.0, -0.5, 0.0))
+    f = make()
+    seen_small = False
+    for k in range(20_000):
+        if landing:
+            f = make()
+        y = solver.advance(f, k * 1e-3, (k + 1) * 1e-3)  # type: ignore[arg-type]
+        for c in solver.y:  # the node the next step starts from
+            assert c == 0.0 or abs(c) >= 2.2250738585072014e-308, (k, c)
+        seen_small = seen_small or 0.0 < abs(y[0]) < 1e-250
+    assert seen_small  # the run did pass through tiny normal values on its way to 0
+    assert solver.y == (0.0, 0.0, 0.0) and y == (0.0, 0.0, 0.0)

@@ -25,6 +25,7 @@ accepted step pays for it), when the step size underflows, and when the budget r
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
@@ -60,6 +61,18 @@ DEFAULT_TOLERANCE = 1e-10
 #: step size cannot reach the end within the attempts left. The RK4(3) landing step adds at most
 #: one cheaper attempt per call.
 MAX_STEP_ATTEMPTS = 1_000_000
+
+#: The smallest normal double. A state component below it in magnitude (a subnormal number) is
+#: no information at any tolerance the solver accepts, and on x86 every operation on one takes a
+#: microcode assist: a plant held at rest by a controller decays into subnormal numbers after a
+#: few hundred seconds and then cost about 35 % more a step (benchmarks/bench_workloads.py,
+#: growth). An accepted step sets such components, and those of the derivative and the dense
+#: output it keeps, to 0 (an interpolated value may still come out subnormal; none is kept).
+_TINY = sys.float_info.min
+#: Only a step whose error norm is below this is scanned for subnormal components: a state
+#: decaying to rest (the case above) gives such norms long before it becomes subnormal, and the
+#: scan then costs nothing on the steps of a state in motion.
+_SCAN_BELOW = 1e-250
 
 
 class IntegrationError(ArithmeticError):
@@ -314,10 +327,16 @@ class Dop853:
             if fired:
                 # fired implies an event function (mypy does not follow the bool).
                 h, y_new, stages = self._locate(f, y, k1, h, y_new, event)  # type: ignore[arg-type]
+            k_end, tiny = stages[12], e < _SCAN_BELOW
+            if tiny:
+                y_new, k_end = _flushed(y_new), _flushed(k_end)
             if not landing:
-                self._segment = Segment(self.t, h, _dop853.dense(f, y, y_new, stages, h))
+                rows = _dop853.dense(f, y, y_new, stages, h)
+                if tiny:
+                    rows = tuple(_flushed(row) for row in rows)
+                self._segment = Segment(self.t, h, rows)
             self.t = t_end if h == remaining else self.t + h
-            self.y, self._k = y_new, stages[12]
+            self.y, self._k = y_new, k_end
             if fired:
                 self.event_time = self.t
                 break
@@ -365,6 +384,8 @@ class Dop853:
         if event is not None and event(y_new) >= 0.0:
             return None  # DOP853 locates the fall within the step
         self.steps += 1
+        if e < _SCAN_BELOW:
+            y_new, k_end = _flushed(y_new), _flushed(k_end)
         self.t, self.y, self._k = t_end, y_new, k_end
         if e > 0.5:  # close to the tolerance: the next interval may need a shorter step
             self.h = min(self.h, h * _SAFETY * e**-_EXPONENT_LOW)
@@ -440,6 +461,11 @@ _SNAPSHOT_FIELDS = (
     "k",
     "segment",
 )
+
+
+def _flushed(v: Vector) -> Vector:
+    """``v`` with its subnormal components set to 0."""
+    return tuple(0.0 if -_TINY < c < _TINY else c for c in v)
 
 
 def _real(fields: dict[str, Any], name: str) -> float:

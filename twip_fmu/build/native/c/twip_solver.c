@@ -1,6 +1,7 @@
 /* DOP853 driver: a port of twip_fmu/integrator.py (class Dop853). Comparisons and min/max are
    written as the Python code evaluates them (Python's max(a, b) is b only if b > a), so that
    both FMUs make the same step-size decisions. */
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -11,6 +12,19 @@
 
 static double py_max(double a, double b) { return b > a ? b : a; }
 static double py_min(double a, double b) { return b < a ? b : a; }
+
+/* integrator.py's _SCAN_BELOW and _flushed: an accepted step whose error norm is this small sets
+   the components of its state, derivative and dense output below the smallest normal double to
+   0 (arithmetic on subnormal numbers is slow: a plant held at rest ran 4 times slower a step). */
+#define SCAN_BELOW 1e-250
+
+static void flush(double *v, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i) {
+        if (fabs(v[i]) < DBL_MIN) v[i] = 0.0; /* NaN compares false and stays */
+    }
+}
 
 static double fall_event(const double *y)
 {
@@ -104,7 +118,7 @@ int twip_solver_advance(twip_solver *s, const twip_rhs *f, double rhs_id, double
                         size_t error_size)
 {
     twip_stages k;
-    int landing, attempts = 0;
+    int landing, tiny, attempts = 0;
     if (s->has_key && s->key == rhs_id && t_end < s->t && s->has_segment) {
         segment_at(s, t_end, out); /* the hot path: answered by the step already taken */
         return 0;
@@ -194,8 +208,11 @@ int twip_solver_advance(twip_solver *s, const twip_rhs *f, double rhs_id, double
         s->steps += 1.0;
         fired = with_event && fall_event(y_new) >= 0.0;
         if (fired) h = locate(s, f, s->y, h, y_new, k);
+        tiny = e < SCAN_BELOW;
+        if (tiny) flush(y_new, TWIP_N_STATES);
         if (!landing) {
             twip_dop853_dense(f, s->y, y_new, h, k, s->rows);
+            if (tiny) flush(&s->rows[0][0], TWIP_N_STATES * TWIP_DOP853_ROWS);
             s->segment_t0 = s->t;
             s->segment_h = h;
             s->has_segment = 1.0;
@@ -203,6 +220,7 @@ int twip_solver_advance(twip_solver *s, const twip_rhs *f, double rhs_id, double
         s->t = h == remaining ? t_end : s->t + h;
         memcpy(s->y, y_new, sizeof y_new);
         memcpy(s->k, k[TWIP_DOP853_F_NEW], sizeof s->k);
+        if (tiny) flush(s->k, TWIP_N_STATES);
         s->has_k = 1.0;
         if (fired) {
             s->event_time = s->t;
