@@ -110,23 +110,16 @@ class _Model:
         self.P_R = self.C_R.locatenew("P_R", -R * self.A.z)
 
         axial, diametral = m_W * R**2 / 2, m_W * R**2 / 4
+
+        def wheel(name: str, centre: me.Point, frame: me.ReferenceFrame) -> me.RigidBody:
+            inertia = me.inertia(frame, diametral, axial, diametral)
+            return me.RigidBody(name, centre, frame, m_W, (inertia, centre))
+
         self.body = me.RigidBody(
             "body", self.G, self.B, m_B, (me.inertia(self.B, I_1, I_3, I_2), self.G)
         )
-        self.wheel_L = me.RigidBody(
-            "wheel_L",
-            self.C_L,
-            self.W_L,
-            m_W,
-            (me.inertia(self.W_L, diametral, axial, diametral), self.C_L),
-        )
-        self.wheel_R = me.RigidBody(
-            "wheel_R",
-            self.C_R,
-            self.W_R,
-            m_W,
-            (me.inertia(self.W_R, diametral, axial, diametral), self.C_R),
-        )
+        self.wheel_L = wheel("wheel_L", self.C_L, self.W_L)
+        self.wheel_R = wheel("wheel_R", self.C_R, self.W_R)
         self.bodies: tuple[me.RigidBody, ...] = (self.body, self.wheel_L, self.wheel_R)
 
         down = -g * self.N.z

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
+from twip_fmu.io.options import add_file_option, add_params_option
 from twip_fmu.model.physics import TABLE1, Parameters
 
 FULL_STATES = ("x", "psi", "phi", "x_dot", "psi_dot", "phi_dot")
@@ -297,39 +298,24 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         description="Linearise the Kane-derived equations about the upright equilibrium and "
         "print A, B (C = I, D = 0) of the full, pitch and yaw models.",
     )
-    parser.add_argument(
-        "--params",
-        type=Path,
-        metavar="FILE.ssv",
-        help="SSP parameter set (default: the paper's Table 1)",
-    )
-    parser.add_argument(
-        "--out",
-        type=Path,
-        metavar="FILE",
-        help="also write the models: .json or .npz by the suffix",
-    )
+    add_params_option(parser, "SSP parameter set (default: the paper's Table 1)")
+    add_file_option(parser, "--out", "also write the models: .json or .npz by the suffix")
     parser.set_defaults(run=run)
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
-    import sys
-
+    from twip_fmu.io.console import fail
     from twip_fmu.io.ssv import SsvError, read_params_option
 
     if args.out is not None and args.out.suffix not in FORMATS:
-        print(
-            f"twip-fmu: error: --out {args.out}: use a {' or '.join(FORMATS)} file", file=sys.stderr
-        )
-        return 2
+        return fail(f"--out {args.out}: use a {' or '.join(FORMATS)} file")
     params = TABLE1
     if args.params is not None:
         try:
             params = parameters_from(read_params_option(args.params))
         except (SsvError, OSError) as error:
-            print(f"twip-fmu: error: {error}", file=sys.stderr)
-            return 2
+            return fail(str(error))
     model = linearize(params)
     print(model.text())
     if args.out is not None:

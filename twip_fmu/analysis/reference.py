@@ -13,6 +13,7 @@ import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -61,6 +62,39 @@ class Reference:
         return dict(zip(self.names, (float(v) for v in self(t)), strict=True))
 
 
+def _fall(_t: float, y: np.ndarray) -> float:
+    """The fall, |phi| = pi/2, as an event of ``solve_ivp`` (phi is the third state of both the
+    plant's and the robot's state vectors)."""
+    return abs(y[2]) - math.pi / 2
+
+
+# solve_ivp reads these attributes of an event function: the fall ends the integration.
+_fall.terminal = True  # type: ignore[attr-defined]
+_fall.direction = 1  # type: ignore[attr-defined]
+
+
+def _solve(
+    rhs: Callable[[float, np.ndarray], Sequence[float]],
+    span: tuple[float, float],
+    y0: Sequence[float],
+    rtol: float,
+    atol: float,
+) -> Any:
+    """``rhs`` integrated by DOP853 over ``span`` with dense output, stopping at the fall; the
+    scipy result (``OdeResult``), or ``RuntimeError`` naming where the integration failed."""
+    sol = solve_ivp(
+        rhs, span, y0, method="DOP853", rtol=rtol, atol=atol, events=_fall, dense_output=True
+    )
+    if sol.status < 0:
+        raise RuntimeError(f"reference integration failed at t = {span[0]!r}: {sol.message}")
+    return sol
+
+
+def _fall_time(sol: Any) -> float | None:
+    """When the integration ``sol`` stopped at the fall, or ``None`` if it did not fall."""
+    return float(sol.t_events[0][0]) if len(sol.t_events[0]) else None
+
+
 def initial_state(**values: float) -> State:
     """A state tuple from keyword values, zero for the rest (``initial_state(phi=1e-4)``)."""
     unknown = set(values) - set(STATE_NAMES)
@@ -84,26 +118,8 @@ def integrate(
         a = accelerations(y[1], y[2], (y[3], y[4], y[5]), torque_of(t))
         return (y[3], y[4], y[5], *a, y[3] * math.cos(y[1]), y[3] * math.sin(y[1]))
 
-    def fall(_t: float, y: np.ndarray) -> float:
-        return abs(y[2]) - math.pi / 2
-
-    # solve_ivp reads these attributes of an event function.
-    fall.terminal = True  # type: ignore[attr-defined]
-    fall.direction = 1  # type: ignore[attr-defined]
-    sol = solve_ivp(
-        rhs,
-        (0.0, t_end),
-        list(y0),
-        method="DOP853",
-        rtol=rtol,
-        atol=atol,
-        events=fall,
-        dense_output=True,
-    )
-    if sol.status < 0:
-        raise RuntimeError(f"reference integration failed: {sol.message}")
-    t_fall = float(sol.t_events[0][0]) if len(sol.t_events[0]) else None
-    return Reference(sol.sol, float(sol.t[-1]), t_fall)
+    sol = _solve(rhs, (0.0, t_end), list(y0), rtol, atol)
+    return Reference(sol.sol, float(sol.t[-1]), _fall_time(sol))
 
 
 def physics_accelerations(params: Parameters = TABLE1) -> Accelerations:
@@ -188,37 +204,19 @@ def simulate_robot(
             return held
 
     bounds = [0.0, *sorted(t for t in set(changes) if 0.0 < t < t_end), t_end]
-
-    def fall(_t: float, y: np.ndarray) -> float:
-        return abs(y[2]) - math.pi / 2
-
-    fall.terminal = True  # type: ignore[attr-defined]
-    fall.direction = 1  # type: ignore[attr-defined]
     y = [float(v) for v in y0]
     if len(y) != len(ROBOT_STATE_NAMES):
         raise ValueError(f"y0 has {len(y)} values; valid: one per state {ROBOT_STATE_NAMES}")
     starts: list[float] = []
     pieces: list[Callable[..., np.ndarray]] = []
-    t_fall = None
+    t_fall: float | None = None
     end = 0.0
     for t0, t1 in itertools.pairwise(bounds):
-        sol = solve_ivp(
-            _time_free(held_derivatives(k, input_of(t0))),
-            (t0, t1),
-            y,
-            method="DOP853",
-            rtol=rtol,
-            atol=atol,
-            events=fall,
-            dense_output=True,
-        )
-        if sol.status < 0:
-            raise RuntimeError(f"reference integration failed at t = {t0!r}: {sol.message}")
+        sol = _solve(_time_free(held_derivatives(k, input_of(t0))), (t0, t1), y, rtol, atol)
         starts.append(t0)
         pieces.append(sol.sol)
         end = float(sol.t[-1])
-        if len(sol.t_events[0]):
-            t_fall = float(sol.t_events[0][0])
+        if (t_fall := _fall_time(sol)) is not None:
             break
         y = [float(v) for v in sol.y[:, -1]]
     return Reference(_Pieces(starts, pieces), end, t_fall, ROBOT_STATE_NAMES)

@@ -53,9 +53,8 @@ parameters dataclass. A development tool, not bundled in the FMUs: it may import
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 
-import numpy as np
 import sympy as sp
 from sympy.physics import mechanics as me
 
@@ -250,28 +249,46 @@ def _load_values(loads: Mapping[str, float]) -> tuple[float, ...]:
     return tuple(float(loads.get(name, 0.0)) for name in LOAD_NAMES)
 
 
+#: ``(params, psi, phi, speeds, loads) -> (x_ddot, psi_ddot, phi_ddot)``: ``params`` holds
+#: ``ROBOT_PARAMETER_NAMES`` (others are ignored), ``loads`` any of ``LOAD_NAMES`` (missing ones
+#: are zero), ``speeds = (x_dot, psi_dot, phi_dot)``.
+RobotAccelerations = Callable[
+    [Mapping[str, float], float, float, Speeds, Mapping[str, float]], Accelerations
+]
+
+
+def _by_name(compiled: Callable[[], dv.LagrangeSolver], doc: str) -> RobotAccelerations:
+    """A compiled model of the accelerations, which takes the parameters and loads as values
+    in their symbols' order, called instead with them by name (:data:`RobotAccelerations`)."""
+
+    def accelerations(
+        params: Mapping[str, float],
+        psi_value: float,
+        phi_value: float,
+        speeds: Speeds,
+        loads: Mapping[str, float],
+    ) -> Accelerations:
+        return compiled()(
+            _parameter_values(params), psi_value, phi_value, speeds, _load_values(loads)
+        )
+
+    accelerations.__doc__ = doc
+    return accelerations
+
+
 @functools.lru_cache(maxsize=1)
-def _kane_numeric() -> Callable[..., np.ndarray]:
+def _kane_numeric() -> dv.LagrangeSolver:
     args = (*ROBOT_PARAMETER_SYMBOLS, psi, phi, *SPEEDS, *LOAD_SYMBOLS)
-    return sp.lambdify(args, robot_accelerations(), modules="numpy", cse=True)
+    solve = sp.lambdify(args, robot_accelerations(), modules="numpy", cse=True)
 
+    def kane(
+        values: Sequence[float], angle: float, tilt: float, rates: Speeds, loads: Sequence[float]
+    ) -> Accelerations:
+        # lambdify returns the 3x1 matrix as an array of one column.
+        x_ddot, psi_ddot, phi_ddot = solve(*values, angle, tilt, *rates, *loads)[:, 0]
+        return float(x_ddot), float(psi_ddot), float(phi_ddot)
 
-def robot_kane_accelerations(
-    params: Mapping[str, float],
-    psi_value: float,
-    phi_value: float,
-    speeds: Speeds,
-    loads: Mapping[str, float],
-) -> Accelerations:
-    """``(x_ddot, psi_ddot, phi_ddot)`` of the Kane-derived robot equations, numerically.
-
-    ``params`` holds ``ROBOT_PARAMETER_NAMES`` (others are ignored), ``loads`` any of
-    ``LOAD_NAMES`` (missing ones are zero), ``speeds = (x_dot, psi_dot, phi_dot)``.
-    """
-    out = _kane_numeric()(
-        *_parameter_values(params), psi_value, phi_value, *speeds, *_load_values(loads)
-    )
-    return float(out[0, 0]), float(out[1, 0]), float(out[2, 0])
+    return kane
 
 
 @functools.lru_cache(maxsize=1)
@@ -279,23 +296,20 @@ def _lagrange_numeric() -> dv.LagrangeSolver:
     return dv.lagrange_solver(robot_lagrange(), ROBOT_PARAMETER_SYMBOLS, LOAD_SYMBOLS)
 
 
-def robot_lagrange_accelerations(
-    params: Mapping[str, float],
-    psi_value: float,
-    phi_value: float,
-    speeds: Speeds,
-    loads: Mapping[str, float],
-) -> Accelerations:
+robot_kane_accelerations = _by_name(
+    _kane_numeric,
+    """``(x_ddot, psi_ddot, phi_ddot)`` of the Kane-derived robot equations, numerically
+    (arguments: :data:`RobotAccelerations`).""",
+)
+robot_lagrange_accelerations = _by_name(
+    _lagrange_numeric,
     """``(x_ddot, psi_ddot, phi_ddot)`` from Lagrange's equations with multipliers.
 
     The 9x9 system is solved numerically, as ``derivation.lagrange_accelerations`` does; ``X``,
     ``Y`` and the wheel angles are set to 0 (gravity is uniform, the discs and rotors are
-    axisymmetric: any value gives the same accelerations). Arguments as for
-    ``robot_kane_accelerations``.
-    """
-    return _lagrange_numeric()(
-        _parameter_values(params), psi_value, phi_value, speeds, _load_values(loads)
-    )
+    axisymmetric: any value gives the same accelerations). Arguments: :data:`RobotAccelerations`.
+    """,
+)
 
 
 @functools.lru_cache(maxsize=1)

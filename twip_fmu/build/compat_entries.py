@@ -8,6 +8,7 @@ package's layout and the input rule).
 
 from __future__ import annotations
 
+import importlib
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -203,58 +204,29 @@ class Entry:
         return f"{self.model} ({self.fmi_version} {self.fmi_type})"
 
 
-def _python_plant(path: Path) -> Path:
-    from twip_fmu.build.fmu import build_fmu
+def _builder(target: str, **options: int) -> Callable[[Path], Path]:
+    """The build function ``module:function``, called with a path and ``options``; imported at
+    the build, not here: the builders load the code generators and the native toolchain's
+    wrappers, which only a package build needs."""
 
-    return build_fmu(path)
+    def build(path: Path) -> Path:
+        module, function = target.split(":")
+        built: Path = getattr(importlib.import_module(module), function)(path, **options)
+        return built
 
-
-def _native_plant(path: Path) -> Path:
-    from twip_fmu.build.native.build import build_native_fmu
-
-    return build_native_fmu(path, fmi_version=2)
-
-
-def _fmi3_plant(path: Path) -> Path:
-    from twip_fmu.build.native.fmi3 import build_fmi3_fmu
-
-    return build_fmi3_fmu(path)
+    return build
 
 
-def _python_controller(path: Path) -> Path:
-    from twip_fmu.build.controller import build_controller_fmu
-
-    return build_controller_fmu(path)
-
-
-def _native_controller(path: Path) -> Path:
-    from twip_fmu.build.native.controller import build_native_controller_fmu
-
-    return build_native_controller_fmu(path)
-
-
-def _fmi3_controller(path: Path) -> Path:
-    from twip_fmu.build.native.controller import build_native_controller_fmu
-
-    return build_native_controller_fmu(path, fmi_version=3)
-
-
-def _python_motor(path: Path) -> Path:
-    from twip_fmu.build.robot import build_motor_fmu
-
-    return build_motor_fmu(path)
-
-
-def _native_motor(path: Path) -> Path:
-    from twip_fmu.build.native.motor import build_motor_native_fmu
-
-    return build_motor_native_fmu(path)
-
-
-def _python_motor_controller(path: Path) -> Path:
-    from twip_fmu.build.motor_controller import build_motor_controller_fmu
-
-    return build_motor_controller_fmu(path)
+_python_plant = _builder("twip_fmu.build.fmu:build_fmu")
+_native_plant = _builder("twip_fmu.build.native.build:build_native_fmu", fmi_version=2)
+_fmi3_plant = _builder("twip_fmu.build.native.fmi3:build_fmi3_fmu")
+_python_controller = _builder("twip_fmu.build.controller:build_controller_fmu")
+_NATIVE_CONTROLLER = "twip_fmu.build.native.controller:build_native_controller_fmu"
+_native_controller = _builder(_NATIVE_CONTROLLER)
+_fmi3_controller = _builder(_NATIVE_CONTROLLER, fmi_version=3)
+_python_motor = _builder("twip_fmu.build.robot:build_motor_fmu")
+_native_motor = _builder("twip_fmu.build.native.motor:build_motor_native_fmu")
+_python_motor_controller = _builder("twip_fmu.build.motor_controller:build_motor_controller_fmu")
 
 
 _PYTHON_NOTE = (

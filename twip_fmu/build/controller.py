@@ -12,6 +12,7 @@ import numpy as np
 from twip_fmu.build.documentation import controller_documentation_html
 from twip_fmu.build.fmu import add_out_option
 from twip_fmu.control.lqr import MODES, LqrDesign, design_lqr
+from twip_fmu.io.options import add_file_option, add_params_option
 from twip_fmu.model.controller_variables import (
     CONTROLLER_VARIABLES,
     DEFAULT_TAU_MAX,
@@ -75,12 +76,7 @@ def build_controller_fmu(
 def add_design_arguments(parser: argparse.ArgumentParser) -> None:
     """``--params``, ``--mode`` and ``--tau-max``: the options of the LQR design, which
     ``build-controller`` and the native controller's ``main`` both take."""
-    parser.add_argument(
-        "--params",
-        type=Path,
-        metavar="FILE.ssv",
-        help="design for this SSP parameter set (default: Table 1)",
-    )
+    add_params_option(parser, "design for this SSP parameter set (default: Table 1)")
     parser.add_argument(
         "--mode",
         choices=MODES,
@@ -108,12 +104,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         parser, f"FMU to write (default {DEFAULT_CONTROLLER_FMU})", default=DEFAULT_CONTROLLER_FMU
     )
     add_design_arguments(parser)
-    parser.add_argument(
-        "--json",
-        type=Path,
-        metavar="FILE",
-        help="also write the design (gains, poles, weights) as JSON",
-    )
+    add_file_option(parser, "--json", "also write the design (gains, poles, weights) as JSON")
     parser.set_defaults(run=run)
     return parser
 

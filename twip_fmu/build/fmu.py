@@ -19,6 +19,7 @@ from pathlib import Path
 
 from twip_fmu import __version__
 from twip_fmu.build.model_description import Experiment, build_model_description, to_bytes
+from twip_fmu.io.options import add_params_option
 from twip_fmu.model.integrator import DEFAULT_TOLERANCE
 from twip_fmu.model.variables import START_VALUES_FILE, VARIABLES, Variable
 
@@ -29,6 +30,8 @@ PACKAGE_DIR = Path(__file__).resolve().parents[1]
 BUNDLED_PACKAGES = ("model", "fmu")
 MODEL_NAME = "TWIP"
 DEFAULT_OUTPUT = Path("dist") / f"{MODEL_NAME}.fmu"
+#: The help of a plant build's ``--params`` (``build_fmu.py``, ``twip-fmu build``).
+PARAMS_HELP = "SSP parameter set whose values become the FMU's start values"
 
 
 # pythonfmu 0.7.0 executes this script again at every fmi2Instantiate, in the module's namespace,
@@ -207,13 +210,18 @@ def check_output_file(path: Path, what: str = "FMU") -> str | None:
     return None
 
 
-def read_params_file(path: Path) -> dict[str, float]:
-    """The values of ``--params path``; a file that cannot be read or is not a valid parameter
-    set raises ``ValueError`` with the one message a command prints."""
+def read_params_file(
+    path: Path | None, variables: Sequence[Variable] = VARIABLES
+) -> dict[str, float]:
+    """The values of ``--params path``, checked against ``variables`` (the FMU's table); none
+    without the option. A file that cannot be read or is not a valid parameter set raises
+    ``ValueError`` with the one message a command prints."""
+    if path is None:
+        return {}
     from twip_fmu.io.ssv import SsvError, read_params_option
 
     try:
-        return read_params_option(path)
+        return read_params_option(path, variables)
     except SsvError as error:
         raise ValueError(str(error)) from error
     except IsADirectoryError as error:
@@ -240,22 +248,15 @@ def add_arguments(parser: argparse.ArgumentParser, default_output: Path = DEFAUL
     """The options of ``build_fmu.py`` (``twip-fmu build`` declares the same ones), and of its
     ``--native`` form, whose FMU is ``default_output`` unless ``--out`` names another."""
     add_out_option(parser, f"FMU to write (default {default_output})")
-    parser.add_argument(
-        "--params",
-        type=Path,
-        metavar="FILE.ssv",
-        help="SSP parameter set whose values become the FMU's start values",
-    )
+    add_params_option(parser, PARAMS_HELP)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from twip_fmu.io.console import script_main
+
     parser = argparse.ArgumentParser(prog="build_fmu.py", description=__doc__)
     add_arguments(parser)
-    status = run(parser.parse_args(argv))
-    if status != 0:
-        # A script's convention, as argparse's own errors: the status leaves as SystemExit.
-        raise SystemExit(status)
-    return 0
+    return script_main(parser, run, argv)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -263,12 +264,10 @@ def run(args: argparse.Namespace) -> int:
     error prints one message and returns 2 before anything is written."""
     from twip_fmu.io.console import fail
 
-    starts: dict[str, float] = {}
-    if args.params is not None:
-        try:
-            starts = read_params_file(args.params)
-        except ValueError as error:
-            return fail(str(error))
+    try:
+        starts = read_params_file(args.params)
+    except ValueError as error:
+        return fail(str(error))
     output = Path(args.out) if args.out is not None else DEFAULT_OUTPUT
     ssp_output = output.with_suffix(".ssp")
     for target, what in ((output, "FMU"), (ssp_output, "SSP package")):

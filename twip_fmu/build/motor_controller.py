@@ -10,12 +10,14 @@ from typing import Any
 
 import numpy as np
 
+from twip_fmu.build.fmu import add_out_option
 from twip_fmu.control.voltage_lqr import (
     NXT_SAMPLE_TIME,
     VoltageLqrDesign,
     design_voltage_lqr,
     robot_parameters_from,
 )
+from twip_fmu.io.options import add_params_option
 from twip_fmu.model.motor_controller_variables import (
     MOTOR_CONTROLLER_BY_NAME,
     MOTOR_CONTROLLER_VARIABLES,
@@ -98,20 +100,15 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         "with the motor FMU's table), print it and build the controller FMU TWIP_motor_LQR "
         "with its gains, the robot's R, L and enc_cpr as start values.",
     )
-    parser.add_argument(
-        "-o",
-        "--out",
-        type=Path,
+    add_out_option(
+        parser,
+        f"FMU to write (default {DEFAULT_MOTOR_CONTROLLER_FMU})",
         default=DEFAULT_MOTOR_CONTROLLER_FMU,
-        metavar="FILE.fmu",
-        help=f"FMU to write (default {DEFAULT_MOTOR_CONTROLLER_FMU})",
     )
-    parser.add_argument(
-        "--params",
-        type=Path,
-        metavar="FILE.ssv",
-        help="design for this parameter set of the motor FMU (default: its defaults, Table 1 "
-        "with the assumed motor)",
+    add_params_option(
+        parser,
+        "design for this parameter set of the motor FMU (default: its defaults, Table 1 with the "
+        "assumed motor)",
     )
     parser.add_argument(
         "--v-max", type=float, metavar="V", help="voltage limit (default: the robot's V_max)"
@@ -129,23 +126,16 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Every user error exits 2 with one message before anything is written."""
-    from twip_fmu.build.fmu import check_output_file
+    from twip_fmu.build.fmu import check_output_file, read_params_file
     from twip_fmu.io.console import fail
-    from twip_fmu.io.ssv import SsvError, read_params_option
     from twip_fmu.model.robot_variables import ROBOT_VARIABLES
 
     if (why := check_output_file(args.out, "FMU")) is not None:
         return fail(why)
-    values: dict[str, float] = {}
-    if args.params is not None:
-        try:
-            values = dict(read_params_option(args.params, ROBOT_VARIABLES))
-        except SsvError as error:
-            return fail(str(error))
-        except OSError as error:
-            return fail(
-                f"--params {args.params}: cannot read it ({error.strerror}); give a .ssv file"
-            )
+    try:
+        values = read_params_file(args.params, ROBOT_VARIABLES)
+    except ValueError as error:
+        return fail(str(error))
     estimator = {"enc_cpr": values["enc_cpr"]} if "enc_cpr" in values else {}
     try:
         design = design_voltage_lqr(

@@ -9,8 +9,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from twip_fmu.build.fmu import build_fmu, check_output_file
+from twip_fmu.build.fmu import add_out_option, build_fmu, check_output_file, read_params_file
 from twip_fmu.build.model_description import Experiment
+from twip_fmu.io.options import add_params_option
 from twip_fmu.model.integrator import DEFAULT_TOLERANCE
 from twip_fmu.model.robot_variables import ROBOT_VARIABLES
 
@@ -37,20 +38,15 @@ def build_motor_fmu(
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "-o",
-        "--out",
-        type=Path,
+    add_out_option(
+        parser,
+        f"FMU to write (default {DEFAULT_MOTOR_FMU}); its SSP package goes beside it",
         default=DEFAULT_MOTOR_FMU,
-        metavar="FILE.fmu",
-        help=f"FMU to write (default {DEFAULT_MOTOR_FMU}); its SSP package goes beside it",
     )
-    parser.add_argument(
-        "--params",
-        type=Path,
-        metavar="FILE.ssv",
-        help="parameter set of the motor FMU (e.g. scenarios/params/nxtway_gs.ssv) whose "
-        "values become its start values",
+    add_params_option(
+        parser,
+        "parameter set of the motor FMU (e.g. scenarios/params/nxtway_gs.ssv) whose values "
+        "become its start values",
     )
 
 
@@ -71,19 +67,11 @@ def run(args: argparse.Namespace) -> int:
     before anything is written."""
     from twip_fmu.build.ssp import build_ssp
     from twip_fmu.io.console import fail
-    from twip_fmu.io.ssv import SsvError, read_params_option
 
-    starts: dict[str, float] = {}
-    if args.params is not None:
-        try:
-            starts = read_params_option(args.params, ROBOT_VARIABLES)
-        except SsvError as error:
-            return fail(str(error))
-        except OSError as error:
-            return fail(
-                f"--params {args.params}: cannot read it ({error.strerror}); give an existing "
-                ".ssv file"
-            )
+    try:
+        starts = read_params_file(args.params, ROBOT_VARIABLES)
+    except ValueError as error:
+        return fail(str(error))
     output = Path(args.out)
     for target, what in ((output, "FMU"), (output.with_suffix(".ssp"), "SSP package")):
         if (why := check_output_file(target, what)) is not None:
@@ -99,12 +87,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from twip_fmu.io.console import script_main
+
     parser = argparse.ArgumentParser(prog="python -m twip_fmu.build.robot", description=__doc__)
     add_arguments(parser)
-    status = run(parser.parse_args(argv))
-    if status != 0:
-        raise SystemExit(status)
-    return 0
+    return script_main(parser, run, argv)
 
 
 if __name__ == "__main__":

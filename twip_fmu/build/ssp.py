@@ -108,6 +108,7 @@ from twip_fmu.build.ssp_closed_loop import (
     loop_connections,
     motor_controller_parameters,
 )
+from twip_fmu.io.options import add_params_option
 from twip_fmu.io.ssv import SsvError
 from twip_fmu.model.variables import VARIABLES
 
@@ -227,12 +228,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "or, native, dist/TWIP_motor_closed_loop_native.ssp)",
         metavar="FILE.ssp",
     )
-    parser.add_argument(
-        "--params",
-        type=Path,
-        metavar="FILE.ssv",
-        help="parameter set to bind to the plant (default: Table 1)",
-    )
+    add_params_option(parser, "parameter set to bind to the plant (default: Table 1)")
     parser.set_defaults(run=run)
 
 

@@ -12,16 +12,13 @@ from pathlib import Path
 from typing import Any
 
 from twip_fmu.io.console import display_problem, fail
+from twip_fmu.io.options import add_params_option
 from twip_fmu.io.shipped import examples_dir
 
 
 def _parser(subparsers: Any, name: str, description: str) -> argparse.ArgumentParser:
     parser: argparse.ArgumentParser = subparsers.add_parser(name, description=description)
     return parser
-
-
-def _params_option(parser: argparse.ArgumentParser, what: str) -> None:
-    parser.add_argument("--params", type=Path, metavar="FILE.ssv", help=what)
 
 
 def report_option(parser: argparse.ArgumentParser) -> None:
@@ -51,7 +48,7 @@ def write_report(out_dir: Path) -> int:
 
 
 def add_build(subparsers: Any) -> None:
-    from twip_fmu.build.fmu import add_out_option
+    from twip_fmu.build.fmu import PARAMS_HELP, add_out_option
 
     parser = _parser(
         subparsers,
@@ -64,7 +61,7 @@ def add_build(subparsers: Any) -> None:
     add_out_option(
         parser, "FMU to write (default dist/TWIP.fmu, with --native dist/TWIP_native.fmu)"
     )
-    _params_option(parser, "SSP parameter set whose values become the FMU's start values")
+    add_params_option(parser, PARAMS_HELP)
     native = parser.add_argument_group("the native FMU")
     native.add_argument("--native", action="store_true", help="build the C FMU instead")
     native.add_argument(
@@ -143,7 +140,7 @@ def _run_options(parser: argparse.ArgumentParser) -> None:
         default=None,
         help=f'the motor FMU, for the scenarios with plant = "motor" (default {MOTOR.default_fmu})',
     )
-    _params_option(parser, "SSP parameter set applied as start values, over the scenario's")
+    add_params_option(parser, "SSP parameter set applied as start values, over the scenario's")
     parser.add_argument(
         "--out",
         type=Path,
@@ -288,7 +285,7 @@ def add_ssv_write(subparsers: Any) -> None:
         "value is checked against the FMU's variable table before anything is written.",
     )
     parser.add_argument("output", type=Path, metavar="OUT.ssv")
-    _params_option(parser, "start from this parameter file's values instead of Table 1's")
+    add_params_option(parser, "start from this parameter file's values instead of Table 1's")
     parser.add_argument(
         "--set",
         action="append",

@@ -4,6 +4,7 @@ Shared by the ``twip-fmu`` commands, whichever layer implements them."""
 
 from __future__ import annotations
 
+import argparse
 import signal
 import sys
 import threading
@@ -43,6 +44,19 @@ def run_command(
     finally:
         if previous is not None:
             signal.signal(signal.SIGINT, previous)
+
+
+def script_main(
+    parser: argparse.ArgumentParser,
+    run: Callable[[argparse.Namespace], int],
+    argv: Sequence[str] | None = None,
+) -> int:
+    """``run`` of ``parser``'s reading of ``argv``, for a ``python -m`` script's ``main``: 0, or
+    the status leaves as ``SystemExit`` (a script's convention, as argparse's own errors)."""
+    status = run(parser.parse_args(argv))
+    if status != 0:
+        raise SystemExit(status)
+    return 0
 
 
 def fail(message: str) -> int:
