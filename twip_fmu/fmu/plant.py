@@ -278,12 +278,10 @@ class TWIP(PlantSlave):
                     self._vetted, self._pending = rows, (rows, (t_end - t0) / h)
                     return True
             self._materialize()  # a failing step must leave the last step's outputs
-            taken = self._advance(solver, self._rhs, (current_time, step_size), _fall_event)
-            if taken is None:
+            span = (current_time, step_size)
+            y = self._advance(solver, self._rhs, span, _fall_event, _state_of, self._rest_on_ground)
+            if y is None:
                 return False
-            y = _state_of(taken[0])
-            if taken[1]:
-                y = self._rest_on_ground(y)
             if not self._publish(y):
                 self._reject(
                     f"doStep({current_time!r}, {step_size!r}) failed: the outputs "

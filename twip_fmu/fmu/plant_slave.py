@@ -10,13 +10,17 @@ Bundled inside the FMUs: standard library, pythonfmu and sibling modules only.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from typing import TypeVar
 
 from pythonfmu.enums import Fmi2Status
 
 from ..model.integrator import DEFAULT_TOLERANCE, Dop853, Event, IntegrationError, Rhs, Vector
 from .table_slave import INSTANTIATED, TableSlave
 from .tolerance import solver_tolerance
+
+#: A plant's state tuple.
+_S = TypeVar("_S")
 
 #: A parameter this many times larger or smaller than its default (a state or input this large
 #: in SI units) is named as a likely cause when the equations overflow.
@@ -74,11 +78,13 @@ class PlantSlave(TableSlave):
         rhs: Rhs,
         span: tuple[float, float],
         event: Event,
-    ) -> tuple[Vector, bool] | None:
-        """``(y, landed)`` over ``span = (current_time, step_size)``: the solver's state at the
-        step's end and whether the body reached the ground by then (logged). ``None`` if the
-        integration fails: the step is then rejected with the cause, where the solver stood and
-        ``_extreme(y)`` there."""
+        state_of: Callable[[Vector], _S],
+        rest_on_ground: Callable[[_S], _S],
+    ) -> _S | None:
+        """The state (``state_of`` the solver's) at the end of ``span = (current_time,
+        step_size)``; on the ground (``rest_on_ground``, the fall logged) if the body reached
+        it by then. ``None`` if the integration fails: the step is then rejected with the
+        cause, where the solver stood and ``_extreme(y)`` there."""
         current_time, step_size = span
         t_end = current_time + step_size
         try:
@@ -89,11 +95,11 @@ class PlantSlave(TableSlave):
                 f"t = {error.t!r} (tolerance = {self._tolerance!r}), {self._extreme(error.y)}"
             )
             return None
-        landed = solver.event_time is not None and solver.event_time <= t_end
-        if landed:
-            self.log(
-                f"the body reached the ground at t = {solver.event_time!r} s; the states stay "
-                "there",
-                Fmi2Status.ok,
-            )
-        return y, landed
+        state = state_of(y)
+        if solver.event_time is None or solver.event_time > t_end:
+            return state
+        self.log(
+            f"the body reached the ground at t = {solver.event_time!r} s; the states stay there",
+            Fmi2Status.ok,
+        )
+        return rest_on_ground(state)

@@ -241,13 +241,13 @@ class TWIP_motor(PlantSlave):  # the class name is the FMU's model identifier
             if inputs != self._inputs:  # NaN before the first step: never equal
                 self._inputs = inputs
                 self._rhs = cast(Rhs, held_derivatives(self._k, inputs))
-            solver = self._solver
-            taken = self._advance(solver, self._rhs, (current_time, step_size), _fall_event)
+            span = (current_time, step_size)
+            taken = self._advance(
+                self._solver, self._rhs, span, _fall_event, _robot_state_of, self._rest_on_ground
+            )
             if taken is None:
                 return False
-            y = _robot_state_of(taken[0])
-            if taken[1]:
-                y = self._rest_on_ground(y)
+            y = taken
         self._sample += 1
         if not self._publish(quasi_static(self._k, y, inputs), inputs):
             self._sample -= 1

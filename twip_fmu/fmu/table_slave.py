@@ -27,7 +27,7 @@ import itertools
 import json
 import math
 from collections.abc import Callable, Iterable, Sequence
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple, TypeVar
 
 from pythonfmu import (
     Boolean,
@@ -42,6 +42,8 @@ from pythonfmu.enums import Fmi2Status
 
 from ..model.variables import Variable, load_start_values
 from .exit_guard import guard
+
+_T = TypeVar("_T")
 
 # FMI 2.0 co-simulation states of an instance (spec section 4.2.4).
 INSTANTIATED, INITIALIZING, STEPPING, TERMINATED = range(4)
@@ -166,30 +168,36 @@ class TableSlave(Fmi2Slave):
             why = problem
         self._reject(f"{function} rejected: {why}")
 
-    def set_real(self, vrs: Iterable[int], values: Iterable[float]) -> None:
+    def _set_all(
+        self,
+        function: str,
+        kind: str,
+        allowed: frozenset[int],
+        coerce: Callable[[Any], float | bool | int],
+        vrs: Iterable[int],
+        values: Iterable[Any],
+    ) -> None:
+        """``function`` (``setReal``, ...) setting ``vrs`` to ``values``, the variables of
+        ``allowed`` (those of FMI type ``kind``), each value made that type by ``coerce``."""
         for vr, value in zip(vrs, values, strict=False):
-            if vr in self._real_vrs:
-                self._set(vr, value)
+            if vr in allowed:
+                self._set(vr, coerce(value), function)
+            elif not allowed:
+                self._reject(f"{function} rejected: value reference {vr}: this FMU has no {kind}")
             else:
-                self._reject(f"setReal rejected: value reference {vr} is not a Real variable")
+                article = "an" if kind[0] in "AEIOU" else "a"
+                self._reject(
+                    f"{function} rejected: value reference {vr} is not {article} {kind} variable"
+                )
+
+    def set_real(self, vrs: Iterable[int], values: Iterable[float]) -> None:
+        self._set_all("setReal", "Real", self._real_vrs, float, vrs, values)
 
     def set_boolean(self, vrs: Iterable[int], values: Iterable[bool]) -> None:
-        for vr, value in zip(vrs, values, strict=False):
-            if vr in self._boolean_vrs:
-                self._set(vr, bool(value), "setBoolean")
-            else:
-                self._reject(f"setBoolean rejected: value reference {vr} is not a Boolean variable")
+        self._set_all("setBoolean", "Boolean", self._boolean_vrs, bool, vrs, values)
 
     def set_integer(self, vrs: Iterable[int], values: Iterable[int]) -> None:
-        for vr, value in zip(vrs, values, strict=False):
-            if vr in self._integer_vrs:
-                self._set(vr, int(value), "setInteger")
-            elif not self._integer_vrs:
-                self._reject(f"setInteger rejected: value reference {vr}: this FMU has no Integer")
-            else:
-                self._reject(
-                    f"setInteger rejected: value reference {vr} is not an Integer variable"
-                )
+        self._set_all("setInteger", "Integer", self._integer_vrs, int, vrs, values)
 
     def set_string(self, vrs: Iterable[int], values: Iterable[str]) -> None:
         for vr in vrs:
@@ -208,23 +216,30 @@ class TableSlave(Fmi2Slave):
         )
         return [values[vr] if vr in self._real_vrs else 0.0 for vr in vrs]
 
-    def get_boolean(self, vrs: Iterable[int]) -> list[bool]:
+    def _get_all(
+        self,
+        function: str,
+        kind: str,
+        allowed: frozenset[int],
+        coerce: Callable[[Any], _T],
+        vrs: Iterable[int],
+    ) -> list[_T]:
+        """``function`` (``getBoolean``, ...) reading ``vrs``, the variables of ``allowed``
+        (those of FMI type ``kind``), each value made that type by ``coerce``; another value
+        reference is logged as an error and reads as the type's zero."""
         values = self._values
-        if not self._boolean_vrs.issuperset(vrs):
+        if not allowed.issuperset(vrs):
             self.log(
-                f"getBoolean: value references {list(vrs)} include a non-Boolean variable",
+                f"{function}: value references {list(vrs)} include a non-{kind} variable",
                 Fmi2Status.error,
             )
-        return [bool(values[vr]) if vr in self._boolean_vrs else False for vr in vrs]
+        return [coerce(values[vr] if vr in allowed else 0) for vr in vrs]
+
+    def get_boolean(self, vrs: Iterable[int]) -> list[bool]:
+        return self._get_all("getBoolean", "Boolean", self._boolean_vrs, bool, vrs)
 
     def get_integer(self, vrs: Iterable[int]) -> list[int]:
-        values = self._values
-        if not self._integer_vrs.issuperset(vrs):
-            self.log(
-                f"getInteger: value references {list(vrs)} include a non-Integer variable",
-                Fmi2Status.error,
-            )
-        return [int(values[vr]) if vr in self._integer_vrs else 0 for vr in vrs]
+        return self._get_all("getInteger", "Integer", self._integer_vrs, int, vrs)
 
     def get_string(self, vrs: Iterable[int]) -> list[str]:
         self.log(

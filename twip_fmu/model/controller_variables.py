@@ -20,7 +20,9 @@ This module is bundled inside the controller FMU: it imports only the standard l
 
 from __future__ import annotations
 
-from .variables import BY_NAME, Variable
+from collections.abc import Callable
+
+from .variables import BY_NAME, SIDES, Variable
 
 #: The plant's states the controller measures, in the plant's order; its inputs of these names.
 MEASURED = ("x", "psi", "phi", "x_dot", "psi_dot", "phi_dot")
@@ -45,99 +47,75 @@ _GAIN_TEXT = {
 def _gain(name: str) -> Variable:
     command, error, unit = _GAIN_TEXT[name]
     term = f"{name} ({error})" if " - " in error else f"{name} {error}"
-    return Variable(
+    return Variable.parameter(
         name,
-        "parameter",
-        "fixed",
         0.0,
+        unit,
         f"State-feedback gain [{unit}]: {command} = -(... + {term} + ...); the default is the "
         "build's LQR design",
-        unit,
+    )
+
+
+def command_outputs(
+    prefix: str, unit: str, describe: Callable[[str, str], str], limit: str
+) -> tuple[Variable, ...]:
+    """A controller's outputs: its commands ``prefix_L``, ``prefix_R`` (``describe(name,
+    "left")``), held between samples, and ``saturated``, whether the last was cut to ``limit``."""
+    return (
+        *(
+            Variable.output(f"{prefix}_{s}", unit, describe(f"{prefix}_{s}", w), discrete=True)
+            for s, w in SIDES
+        ),
+        Variable.output(
+            "saturated", None, f"True when the last command was limited by {limit}", type="Boolean"
+        ),
     )
 
 
 def _measured(name: str) -> Variable:
     plant = BY_NAME[name]
-    return Variable(
-        name,
-        "input",
-        "continuous",
-        0.0,
-        f"Measured {name}, from the plant output of that name: {plant.description}",
-        plant.unit,
-        min=plant.min,
-        max=plant.max,
+    return Variable.fed_by(
+        plant, f"Measured {name}, from the plant output of that name: {plant.description}"
     )
 
 
 CONTROLLER_VARIABLES: tuple[Variable, ...] = (
-    Variable(
+    Variable.parameter(
         "tau_max",
-        "parameter",
-        "fixed",
         DEFAULT_TAU_MAX,
+        "N.m",
         "Torque limit of each wheel (> 0): the commands are saturated to +-tau_max; the yaw "
         "part yields first, so balance keeps the torque it needs",
-        "N.m",
         min=0.0,
         min_exclusive=True,
     ),
-    Variable(
+    Variable.parameter(
         "track_speed",
-        "parameter",
-        "fixed",
         False,
+        None,
         "false: track the position x_ref (with v_ref as its rate, 0 for a set point); "
         "true: track the speed v_ref, x and x_ref are ignored (use a speed design, K_x = 0)",
         type="Boolean",
     ),
     *(_gain(name) for name in GAINS),
     *(_measured(name) for name in MEASURED),
-    Variable(
-        "x_ref",
-        "input",
-        "continuous",
-        0.0,
-        "Position reference along the heading (used when track_speed is false)",
-        "m",
+    Variable.input(
+        "x_ref", "m", "Position reference along the heading (used when track_speed is false)"
     ),
-    Variable(
+    Variable.input(
         "v_ref",
-        "input",
-        "continuous",
-        0.0,
-        "Forward speed reference: tracked when track_speed is true, else the rate of x_ref",
         "m/s",
+        "Forward speed reference: tracked when track_speed is true, else the rate of x_ref",
     ),
-    Variable("psi_ref", "input", "continuous", 0.0, "Yaw reference; > 0 is to the left", "rad"),
-    Variable(
-        "tau_L",
-        "output",
-        "discrete",
-        0.0,
-        "Torque command for the left wheel (connect to the plant's tau_L), "
-        "|tau_L| <= tau_max; held over each communication step",
+    Variable.input("psi_ref", "rad", "Yaw reference; > 0 is to the left"),
+    *command_outputs(
+        "tau",
         "N.m",
-        initial="calculated",
-    ),
-    Variable(
-        "tau_R",
-        "output",
-        "discrete",
-        0.0,
-        "Torque command for the right wheel (connect to the plant's tau_R), "
-        "|tau_R| <= tau_max; held over each communication step",
-        "N.m",
-        initial="calculated",
-    ),
-    Variable(
-        "saturated",
-        "output",
-        "discrete",
-        False,
-        "True when the last command was limited by tau_max",
-        type="Boolean",
-        initial="calculated",
+        lambda name, wheel: (
+            f"Torque command for the {wheel} wheel (connect to the plant's "
+            f"{name}), |{name}| <= tau_max; held over each communication step"
+        ),
+        "tau_max",
     ),
 )
 

@@ -15,6 +15,7 @@ Bundled inside the FMU: standard library and sibling modules only.
 
 from __future__ import annotations
 
+from .controller_variables import command_outputs
 from .robot import ROBOT_DEFAULTS, SensorParameters
 from .robot_variables import ROBOT_BY_NAME
 from .variables import Variable
@@ -28,16 +29,6 @@ MOTOR_GAINS = (*PITCH_GAINS, *YAW_GAINS)
 SENSED = ("gyro_y", "gyro_z", "acc_x", "acc_z", "enc_L", "enc_R")
 MOTOR_REFERENCES = ("x_ref", "psi_ref")
 VOLTAGES = ("v_L", "v_R")
-#: The estimate outputs, in ``estimator.Estimate``'s order of the states, then the gyro bias.
-ESTIMATES = (
-    "x_est",
-    "psi_est",
-    "phi_est",
-    "x_dot_est",
-    "psi_dot_est",
-    "phi_dot_est",
-    "gyro_bias_est",
-)
 #: The estimator's constants that a scenario may set (``[controller] estimator``).
 ESTIMATOR_PARAMETERS = ("enc_cpr", "tilt_time", "speed_time", "yaw_gyro")
 
@@ -59,81 +50,28 @@ _GAIN_TEXT = {
 
 def _gain(name: str) -> Variable:
     command, error, unit = _GAIN_TEXT[name]
-    return Variable(
+    return Variable.parameter(
         name,
-        "parameter",
-        "fixed",
         0.0,
+        unit,
         f"Gain: the next {command} = -(... + {name} {error} + ...); the default is the "
         "build's voltage LQR design",
-        unit,
-    )
-
-
-def _parameter(
-    name: str,
-    start: float,
-    unit: str | None,
-    description: str,
-    *,
-    min: float | None = None,
-    max: float | None = None,
-    min_exclusive: bool = False,
-) -> Variable:
-    return Variable(
-        name,
-        "parameter",
-        "fixed",
-        start,
-        description,
-        unit,
-        min=min,
-        max=max,
-        min_exclusive=min_exclusive,
     )
 
 
 def _sensed(name: str) -> Variable:
     plant = ROBOT_BY_NAME[name]
-    integer = plant.type == "Integer"
-    return Variable(
-        name,
-        "input",
-        "discrete" if integer else "continuous",
-        0 if integer else 0.0,
-        f"From the motor FMU's output {name}: {plant.description}",
-        plant.unit,
-        type=plant.type,
-    )
+    return Variable.fed_by(plant, f"From the motor FMU's output {name}: {plant.description}")
 
 
 def _estimate(name: str, unit: str, what: str) -> Variable:
-    return Variable(
-        name,
-        "output",
-        "discrete",
-        0.0,
-        f"Estimate of {what} from the sensors, at the last sample",
-        unit,
-        initial="calculated",
-    )
-
-
-def _voltage(name: str, side: str) -> Variable:
-    return Variable(
-        name,
-        "output",
-        "discrete",
-        0.0,
-        f"Voltage command for the {side} motor (connect to the motor FMU's {name}), "
-        "|value| <= V_max; computed from the sample at t, output from t + h",
-        "V",
-        initial="calculated",
+    return Variable.output(
+        name, unit, f"Estimate of {what} from the sensors, at the last sample", discrete=True
     )
 
 
 MOTOR_CONTROLLER_VARIABLES: tuple[Variable, ...] = (
-    _parameter(
+    Variable.parameter(
         "V_max",
         ROBOT_DEFAULTS.V_max,
         "V",
@@ -143,8 +81,10 @@ MOTOR_CONTROLLER_VARIABLES: tuple[Variable, ...] = (
         min_exclusive=True,
     ),
     *(_gain(name) for name in MOTOR_GAINS),
-    _parameter("R", ROBOT_DEFAULTS.R, "m", "Wheel radius (> 0)", min=0.0, min_exclusive=True),
-    _parameter(
+    Variable.parameter(
+        "R", ROBOT_DEFAULTS.R, "m", "Wheel radius (> 0)", min=0.0, min_exclusive=True
+    ),
+    Variable.parameter(
         "L",
         ROBOT_DEFAULTS.L,
         "m",
@@ -152,17 +92,16 @@ MOTOR_CONTROLLER_VARIABLES: tuple[Variable, ...] = (
         min=0.0,
         min_exclusive=True,
     ),
-    Variable(
+    Variable.parameter(
         "enc_cpr",
-        "parameter",
-        "fixed",
         SensorParameters().enc_cpr,
+        None,
         "Encoder counts per wheel turn against the body (>= 1), the motor FMU's enc_cpr",
         type="Integer",
         min=1.0,
         max=2.0**30,
     ),
-    _parameter(
+    Variable.parameter(
         "tilt_time",
         DEFAULT_TILT_TIME,
         "s",
@@ -171,14 +110,14 @@ MOTOR_CONTROLLER_VARIABLES: tuple[Variable, ...] = (
         min=0.0,
         min_exclusive=True,
     ),
-    _parameter(
+    Variable.parameter(
         "speed_time",
         DEFAULT_SPEED_TIME,
         "s",
         "Time constant of the low-pass on the encoders' rates (>= 0; 0: the raw difference)",
         min=0.0,
     ),
-    _parameter(
+    Variable.parameter(
         "yaw_gyro",
         0.0,
         None,
@@ -187,19 +126,18 @@ MOTOR_CONTROLLER_VARIABLES: tuple[Variable, ...] = (
         max=1.0,
     ),
     *(_sensed(name) for name in SENSED),
-    Variable("x_ref", "input", "continuous", 0.0, "Position reference along the heading", "m"),
-    Variable("psi_ref", "input", "continuous", 0.0, "Yaw reference; > 0 is to the left", "rad"),
-    _voltage("v_L", "left"),
-    _voltage("v_R", "right"),
-    Variable(
-        "saturated",
-        "output",
-        "discrete",
-        False,
-        "True when the last command was limited by V_max",
-        type="Boolean",
-        initial="calculated",
+    Variable.input("x_ref", "m", "Position reference along the heading"),
+    Variable.input("psi_ref", "rad", "Yaw reference; > 0 is to the left"),
+    *command_outputs(
+        "v",
+        "V",
+        lambda name, motor: (
+            f"Voltage command for the {motor} motor (connect to the motor "
+            f"FMU's {name}), |value| <= V_max; computed from the sample at t, output from t + h"
+        ),
+        "V_max",
     ),
+    # In ``estimator.Estimate``'s order of the states, then the gyro bias (``ESTIMATES``).
     _estimate("x_est", "m", "x, the distance along the heading"),
     _estimate("psi_est", "rad", "psi, the yaw"),
     _estimate("phi_est", "rad", "phi, the tilt"),
@@ -209,5 +147,7 @@ MOTOR_CONTROLLER_VARIABLES: tuple[Variable, ...] = (
     _estimate("gyro_bias_est", "rad/s", "the gyro's bias about b_y"),
 )
 
+#: The estimate outputs, in ``estimator.Estimate``'s order of the states, then the gyro bias.
+ESTIMATES = tuple(v.name for v in MOTOR_CONTROLLER_VARIABLES if v.name.endswith("_est"))
 MOTOR_CONTROLLER_BY_NAME: dict[str, Variable] = {v.name: v for v in MOTOR_CONTROLLER_VARIABLES}
 MOTOR_CONTROLLER_VR: dict[str, int] = {v.name: i for i, v in enumerate(MOTOR_CONTROLLER_VARIABLES)}

@@ -14,9 +14,11 @@ import math
 from dataclasses import fields
 
 from .robot import ROBOT_DEFAULTS, ROBOT_STATE_NAMES, RobotParameters, SensorParameters
-from .variables import BY_NAME, Variable
+from .variables import BY_NAME, SIDES, Variable
 
 _SENSORS = SensorParameters()
+#: The body axes a sensor reads along, in the order of their variables.
+_AXES = ("x", "y", "z")
 
 
 def _parameter(
@@ -32,13 +34,11 @@ def _parameter(
     default = getattr(ROBOT_DEFAULTS, name) if hasattr(ROBOT_DEFAULTS, name) else None
     if default is None:
         default = getattr(_SENSORS, name)
-    return Variable(
-        name=name,
-        causality="parameter",
-        variability="fixed",
-        start=default,
-        description=description,
-        unit=unit,
+    return Variable.parameter(
+        name,
+        default,
+        unit,
+        description,
         type="Integer" if integer else "Real",
         min=low,
         max=high,
@@ -46,21 +46,8 @@ def _parameter(
     )
 
 
-def _input(name: str, unit: str, description: str) -> Variable:
-    return Variable(name, "input", "continuous", 0.0, description, unit)
-
-
 def _output(name: str, unit: str | None, description: str, *, integer: bool = False) -> Variable:
-    return Variable(
-        name,
-        "output",
-        "discrete" if integer else "continuous",
-        0 if integer else 0.0,
-        description,
-        unit,
-        type="Integer" if integer else "Real",
-        initial="calculated",
-    )
+    return Variable.output(name, unit, description, type="Integer" if integer else "Real")
 
 
 _BODY = tuple(BY_NAME[f.name] for f in fields(ROBOT_DEFAULTS) if f.name in BY_NAME)
@@ -131,15 +118,11 @@ SENSOR_PARAMETERS: tuple[Variable, ...] = (
     _parameter("imu_x", "m", "IMU position along the body's forward axis b_x from the axle centre"),
     _parameter("imu_y", "m", "IMU position along the body's left axis b_y (the axle)"),
     _parameter("imu_z", "m", "IMU position along the body's up axis b_z"),
-    _parameter("gyro_bias_x", "rad/s", "Gyro bias about b_x"),
-    _parameter("gyro_bias_y", "rad/s", "Gyro bias about b_y"),
-    _parameter("gyro_bias_z", "rad/s", "Gyro bias about b_z"),
+    *(_parameter(f"gyro_bias_{a}", "rad/s", f"Gyro bias about b_{a}") for a in _AXES),
     _parameter(
         "gyro_noise", "rad/s", "Gyro white noise, standard deviation per sample (>= 0)", low=0.0
     ),
-    _parameter("acc_bias_x", "m/s2", "Accelerometer bias along b_x"),
-    _parameter("acc_bias_y", "m/s2", "Accelerometer bias along b_y"),
-    _parameter("acc_bias_z", "m/s2", "Accelerometer bias along b_z"),
+    *(_parameter(f"acc_bias_{a}", "m/s2", f"Accelerometer bias along b_{a}") for a in _AXES),
     _parameter(
         "acc_noise",
         "m/s2",
@@ -171,79 +154,88 @@ SENSOR_PARAMETERS: tuple[Variable, ...] = (
 )
 
 INPUTS: tuple[Variable, ...] = (
-    _input(
-        "v_L", "V", "Voltage commanded to the left motor, clamped to +-V_max; > 0 drives forward"
+    *(
+        Variable.input(
+            f"v_{s}",
+            "V",
+            f"Voltage commanded to the {w} motor, clamped to +-V_max; > 0 drives forward",
+        )
+        for s, w in SIDES
     ),
-    _input(
-        "v_R", "V", "Voltage commanded to the right motor, clamped to +-V_max; > 0 drives forward"
-    ),
-    _input(
+    Variable.input(
         "F_push",
         "N",
         "Push on the body at h_push, along the heading and parallel to the ground; > 0 forward",
     ),
-    _input("tau_yaw", "N.m", "Yaw torque on the body about the ground's normal; > 0 turns left"),
+    Variable.input(
+        "tau_yaw", "N.m", "Yaw torque on the body about the ground's normal; > 0 turns left"
+    ),
 )
-
-
-def _current(name: str, side: str) -> Variable:
-    return Variable(
-        name,
-        "output",
-        "continuous",
-        0.0,
-        f"Armature current of the {side} motor; a state when L_a > 0 (its start value is the "
-        "initial current), else (v_app - back-EMF) / R_a and its start value is ignored",
-        "A",
-        initial="exact",
-    )
 
 
 STATES: tuple[Variable, ...] = (
     *(BY_NAME[n] for n in ROBOT_STATE_NAMES[:8]),
-    _current("i_L", "left"),
-    _current("i_R", "right"),
+    *(
+        Variable.output(
+            f"i_{s}",
+            "A",
+            f"Armature current of the {w} motor; a state when L_a > 0 (its start value is the "
+            "initial current), else (v_app - back-EMF) / R_a and its start value is ignored",
+            initial="exact",
+        )
+        for s, w in SIDES
+    ),
 )
 
 OUTPUTS: tuple[Variable, ...] = (
     BY_NAME["theta_L"],
     BY_NAME["theta_R"],
-    Variable(
+    _output(
         "E",
-        "output",
-        "continuous",
-        0.0,
+        "J",
         "Mechanical energy (body, wheels and rotors, gravity on the slope), zero potential with "
         "G at axle height over the origin",
-        "J",
-        initial="calculated",
     ),
     BY_NAME["fallen"],
-    _output("v_app_L", "V", "Voltage applied to the left motor: v_L clamped to +-V_max"),
-    _output("v_app_R", "V", "Voltage applied to the right motor: v_R clamped to +-V_max"),
-    _output("tau_L", "N.m", "Left motor's torque on its wheel, n_g k_t i_L (friction excluded)"),
-    _output("tau_R", "N.m", "Right motor's torque on its wheel, n_g k_t i_R (friction excluded)"),
+    *(
+        _output(f"v_app_{s}", "V", f"Voltage applied to the {w} motor: v_{s} clamped to +-V_max")
+        for s, w in SIDES
+    ),
+    *(
+        _output(
+            f"tau_{s}",
+            "N.m",
+            f"{w.capitalize()} motor's torque on its wheel, n_g k_t i_{s} (friction excluded)",
+        )
+        for s, w in SIDES
+    ),
     _output("P_el", "W", "Electrical power into both motors, v_app_L i_L + v_app_R i_R"),
-    _output("gyro_x", "rad/s", "Gyro about b_x (roll rate), sampled at communication points"),
-    _output("gyro_y", "rad/s", "Gyro about b_y (tilt rate), sampled at communication points"),
-    _output("gyro_z", "rad/s", "Gyro about b_z (yaw rate), sampled at communication points"),
-    _output("acc_x", "m/s2", "Accelerometer along b_x: specific force, gravity included"),
-    _output("acc_y", "m/s2", "Accelerometer along b_y: specific force, gravity included"),
-    _output("acc_z", "m/s2", "Accelerometer along b_z: specific force, reads +g upright at rest"),
-    _output(
-        "enc_L",
-        None,
-        "Left encoder: floor((theta_L - phi) enc_cpr / (2 pi)), zero at x = psi = phi = 0",
-        integer=True,
+    *(
+        _output(
+            f"gyro_{a}", "rad/s", f"Gyro about b_{a} ({rate} rate), sampled at communication points"
+        )
+        for a, rate in zip(_AXES, ("roll", "tilt", "yaw"))
     ),
-    _output(
-        "enc_R",
-        None,
-        "Right encoder: floor((theta_R - phi) enc_cpr / (2 pi)), zero at x = psi = phi = 0",
-        integer=True,
+    *(
+        _output(f"acc_{a}", "m/s2", f"Accelerometer along b_{a}: specific force, {reading}")
+        for a, reading in zip(
+            _AXES, ("gravity included", "gravity included", "reads +g upright at rest")
+        )
     ),
-    _output("enc_angle_L", "rad", "The angle the left encoder's counts represent"),
-    _output("enc_angle_R", "rad", "The angle the right encoder's counts represent"),
+    *(
+        _output(
+            f"enc_{s}",
+            None,
+            f"{w.capitalize()} encoder: floor((theta_{s} - phi) enc_cpr / (2 pi)), zero at "
+            "x = psi = phi = 0",
+            integer=True,
+        )
+        for s, w in SIDES
+    ),
+    *(
+        _output(f"enc_angle_{s}", "rad", f"The angle the {w} encoder's counts represent")
+        for s, w in SIDES
+    ),
 )
 
 ROBOT_VARIABLES: tuple[Variable, ...] = (

@@ -25,6 +25,7 @@ _INT_MAX = 2**31 - 1
 
 Causality = Literal["parameter", "input", "output"]
 Variability = Literal["fixed", "continuous", "discrete"]
+VariableType = Literal["Real", "Boolean", "Integer"]
 
 
 @dataclass(frozen=True)
@@ -35,7 +36,7 @@ class Variable:
     start: float | bool | int
     description: str
     unit: str | None = None
-    type: Literal["Real", "Boolean", "Integer"] = "Real"
+    type: VariableType = "Real"
     #: ``"exact"`` for states (their start value is the initial condition), ``"calculated"`` for
     #: outputs computed from the states; ``None`` where FMI 2.0 allows no ``initial`` attribute.
     initial: Literal["exact", "calculated"] | None = None
@@ -79,23 +80,113 @@ class Variable:
         high = "" if self.max is None else f" <= {self.max:g}"
         return f"{low}{self.name}{high}{unit}{' (an integer)' if integer else ''}"
 
+    # The builders below are how every table declares its rows: the FMI rules that tie the
+    # attributes together (a parameter is fixed, an Integer or Boolean is discrete, a start of
+    # the type's zero) are written here once instead of in each table.
+
+    @classmethod
+    def parameter(
+        cls,
+        name: str,
+        start: float | bool | int,
+        unit: str | None,
+        description: str,
+        *,
+        type: VariableType = "Real",
+        min: float | None = None,
+        max: float | None = None,
+        min_exclusive: bool = False,
+    ) -> Variable:
+        """A fixed parameter."""
+        return cls(
+            name,
+            "parameter",
+            "fixed",
+            start,
+            description,
+            unit,
+            type=type,
+            min=min,
+            max=max,
+            min_exclusive=min_exclusive,
+        )
+
+    @classmethod
+    def input(
+        cls,
+        name: str,
+        unit: str | None,
+        description: str,
+        *,
+        type: VariableType = "Real",
+        min: float | None = None,
+        max: float | None = None,
+    ) -> Variable:
+        """An input starting at zero; continuous if Real, else discrete."""
+        variability: Variability = "continuous" if type == "Real" else "discrete"
+        return cls(
+            name, "input", variability, _ZERO[type], description, unit, type, min=min, max=max
+        )
+
+    @classmethod
+    def fed_by(cls, output: Variable, description: str) -> Variable:
+        """The input that another FMU's ``output`` feeds: same name, unit, type and range, so
+        that connecting the two is by equal names."""
+        return cls.input(
+            output.name,
+            output.unit,
+            description,
+            type=output.type,
+            min=output.min,
+            max=output.max,
+        )
+
+    @classmethod
+    def output(
+        cls,
+        name: str,
+        unit: str | None,
+        description: str,
+        *,
+        type: VariableType = "Real",
+        discrete: bool = False,
+        initial: Literal["exact", "calculated"] = "calculated",
+        min: float | None = None,
+        max: float | None = None,
+    ) -> Variable:
+        """An output starting at zero: a state (``initial="exact"``) or calculated; discrete
+        if ``discrete`` (held between samples) or not Real."""
+        variability: Variability = "discrete" if discrete or type != "Real" else "continuous"
+        return cls(
+            name,
+            "output",
+            variability,
+            _ZERO[type],
+            description,
+            unit,
+            type,
+            initial=initial,
+            min=min,
+            max=max,
+        )
+
+
+#: The start value of a zero-started input or output, by FMI type.
+_ZERO: dict[str, float | bool | int] = {"Real": 0.0, "Boolean": False, "Integer": 0}
+
 
 def _parameter(name: str, unit: str, description: str, positive: bool = True) -> Variable:
-    return Variable(
-        name=name,
-        causality="parameter",
-        variability="fixed",
-        start=getattr(TABLE1, name),
-        description=description,
-        unit=unit,
-        min=0.0,
-        min_exclusive=positive,
+    return Variable.parameter(
+        name, getattr(TABLE1, name), unit, description, min=0.0, min_exclusive=positive
     )
 
 
 def _state(name: str, unit: str, description: str) -> Variable:
-    return Variable(name, "output", "continuous", 0.0, description, unit, initial="exact")
+    return Variable.output(name, unit, description, initial="exact")
 
+
+#: The wheels' suffixes and names: ``tau_L`` is the left wheel's torque.
+SIDES = (("L", "left"), ("R", "right"))
 
 #: The suffix of the initial-state parameters: ``phi_0`` sets the initial tilt.
 INITIAL_SUFFIX = "_0"
@@ -104,15 +195,13 @@ INITIAL_SUFFIX = "_0"
 def _initial(state: str, unit: str, bound: float | None = None) -> Variable:
     """The parameter that offsets the initial value of ``state``, for hosts that set only
     parameters and inputs (the FMU Compliance Checker's input files, many tools' dialogs)."""
-    return Variable(
+    return Variable.parameter(
         state + INITIAL_SUFFIX,
-        "parameter",
-        "fixed",
         0.0,
+        unit,
         f"Initial {state} for hosts that set only parameters: at exitInitializationMode the "
         f"state starts at {state} (its start value) + {state}{INITIAL_SUFFIX}; 0 leaves the "
         f"start value of {state} as it is",
-        unit,
         min=None if bound is None else -bound,
         max=bound,
     )
@@ -139,31 +228,20 @@ VARIABLES: tuple[Variable, ...] = (
     _parameter(
         "d", "m", "Distance from the axle centre C to the centre of gravity G (> 0), paper Table 1"
     ),
-    Variable(
-        "tau_L",
-        "input",
-        "continuous",
-        0.0,
-        "Motor torque on the left wheel, reacting on the body; > 0 drives forward",
-        "N.m",
-    ),
-    Variable(
-        "tau_R",
-        "input",
-        "continuous",
-        0.0,
-        "Motor torque on the right wheel, reacting on the body; > 0 drives forward",
-        "N.m",
+    *(
+        Variable.input(
+            f"tau_{side}",
+            "N.m",
+            f"Motor torque on the {wheel} wheel, reacting on the body; > 0 drives forward",
+        )
+        for side, wheel in SIDES
     ),
     _state("x", "m", "Distance travelled by the axle centre along its heading"),
     _state("psi", "rad", "Yaw; > 0 is a left turn (counter-clockwise seen from above)"),
-    Variable(
+    Variable.output(
         "phi",
-        "output",
-        "continuous",
-        0.0,
-        "Tilt of the body from upright; > 0 leans forward (+x); +-pi/2 is on the ground",
         "rad",
+        "Tilt of the body from upright; > 0 leans forward (+x); +-pi/2 is on the ground",
         initial="exact",
         min=-math.pi / 2,
         max=math.pi / 2,
@@ -173,43 +251,21 @@ VARIABLES: tuple[Variable, ...] = (
     _state("phi_dot", "rad/s", "Tilt rate"),
     _state("X", "m", "Ground-plane position of the axle centre, along the initial heading"),
     _state("Y", "m", "Ground-plane position of the axle centre, left of the initial heading"),
-    Variable(
-        "theta_L",
-        "output",
-        "continuous",
-        0.0,
-        "Rolling angle of the left wheel, zero at x = psi = 0 (an encoder on the body reads "
-        "theta_L - phi)",
-        "rad",
-        initial="calculated",
+    *(
+        Variable.output(
+            f"theta_{side}",
+            "rad",
+            f"Rolling angle of the {wheel} wheel, zero at x = psi = 0 (an encoder on the body "
+            f"reads theta_{side} - phi)",
+        )
+        for side, wheel in SIDES
     ),
-    Variable(
-        "theta_R",
-        "output",
-        "continuous",
-        0.0,
-        "Rolling angle of the right wheel, zero at x = psi = 0 (an encoder on the body reads "
-        "theta_R - phi)",
-        "rad",
-        initial="calculated",
-    ),
-    Variable(
-        "E",
-        "output",
-        "continuous",
-        0.0,
-        "Total mechanical energy, zero potential at axle height",
-        "J",
-        initial="calculated",
-    ),
-    Variable(
+    Variable.output("E", "J", "Total mechanical energy, zero potential at axle height"),
+    Variable.output(
         "fallen",
-        "output",
-        "discrete",
-        False,
+        None,
         "True once the body has reached the ground (|phi| = pi/2); the motion then stops",
         type="Boolean",
-        initial="calculated",
     ),
     # Appended after every other variable, so that no value reference before them changes.
     _initial("x", "m"),

@@ -34,7 +34,7 @@ import math
 import shutil
 import sys
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,7 +42,9 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from twip_fmu.model.physics import TABLE1, Parameters
+from twip_fmu.report.command import add_out_file, command_main, fail, wrote
 
+PROG = "twip-fmu animate"
 FORMATS = (".gif", ".mp4", ".png")
 DEFAULT_FPS = 25
 DEFAULT_DPI = 80
@@ -524,13 +526,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "result", type=Path, metavar="RESULT.csv", help="a scenario's or closed loop's result CSV"
     )
-    parser.add_argument(
-        "-o",
-        "--out",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="output file: .gif, .mp4 (needs ffmpeg) or .png (one frame); default RESULT.gif",
+    add_out_file(
+        parser, "output file: .gif, .mp4 (needs ffmpeg) or .png (one frame); default RESULT.gif"
     )
     parser.add_argument(
         "--speed",
@@ -566,8 +563,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``twip-fmu animate`` on parsed arguments; a user error prints and returns 2."""
     target = args.out if args.out is not None else args.result.with_suffix(".gif")
     if not 10 <= args.dpi <= 400:
-        print(f"twip-fmu animate: error: --dpi {args.dpi} must be in 10 to 400", file=sys.stderr)
-        return 2
+        return fail(PROG, f"--dpi {args.dpi} must be in 10 to 400")
     try:
         written = animate(
             args.result,
@@ -579,18 +575,12 @@ def run(args: argparse.Namespace) -> int:
             at=args.at,
         )
     except AnimationError as error:
-        print(f"twip-fmu animate: error: {error}", file=sys.stderr)
-        return 2
+        return fail(PROG, error)
     what = "a still" if written.frames == 1 else f"{written.frames} frames, {written.seconds:.2f} s"
-    print(f"wrote {written.path} ({what}, {written.size / 1024:.0f} KiB)")
-    return 0
+    return wrote(written.path, written.size, what)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``twip-fmu animate RESULT.csv -o FILE``."""
-    parser = argparse.ArgumentParser(prog="twip-fmu animate", description=__doc__.split("\n")[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+main = command_main(PROG, __doc__, add_arguments, run)
 
 
 if __name__ == "__main__":

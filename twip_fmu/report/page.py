@@ -37,6 +37,7 @@ from typing import Any
 
 from twip_fmu.report.animate import AnimationError
 from twip_fmu.report.assets import _PAGE, _SCRIPT, _STYLE
+from twip_fmu.report.command import add_out_file, command_main, fail, wrote
 from twip_fmu.report.entries import (
     CHART_POINTS,
     Entry,
@@ -47,6 +48,7 @@ from twip_fmu.report.entries import (
     find_results,
 )
 
+PROG = "twip-fmu report"
 DEFAULT_NAME = "index.html"
 
 #: The page's public names, those of ``entries`` (what a result says) included: callers import
@@ -291,14 +293,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="OUT",
         help="an output folder of `make run`, `simulate`, `closed-loop` or `sweep`",
     )
-    parser.add_argument(
-        "-o",
-        "--out",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help=f"the page to write (default OUT/{DEFAULT_NAME})",
-    )
+    add_out_file(parser, f"the page to write (default OUT/{DEFAULT_NAME})")
     parser.add_argument(
         "--scenarios",
         type=Path,
@@ -319,11 +314,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``twip-fmu report`` on parsed arguments; a user error prints and returns 2."""
     for option in (args.scenarios, args.closed_loop_scenarios):
         if option is not None and not option.is_dir():
-            print(
-                f"twip-fmu report: error: {option}: no such folder of scenario files",
-                file=sys.stderr,
-            )
-            return 2
+            return fail(PROG, f"{option}: no such folder of scenario files")
     try:
         report = build_report(
             args.folder,
@@ -332,17 +323,11 @@ def run(args: argparse.Namespace) -> int:
             closed_loop_dir=args.closed_loop_scenarios,
         )
     except ReportError as error:
-        print(f"twip-fmu report: error: {error}", file=sys.stderr)
-        return 2
-    print(f"wrote {report.path} ({report.results} results, {report.size / 1024:.0f} KiB)")
-    return 0
+        return fail(PROG, error)
+    return wrote(report.path, report.size, f"{report.results} results")
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """``twip-fmu report OUT [-o FILE]``."""
-    parser = argparse.ArgumentParser(prog="twip-fmu report", description=__doc__.split("\n")[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
+main = command_main(PROG, __doc__, add_arguments, run)
 
 
 if __name__ == "__main__":

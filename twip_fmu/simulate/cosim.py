@@ -69,6 +69,7 @@ import numpy as np
 from twip_fmu.analysis.linearize import parameters_from
 from twip_fmu.control.lqr import (
     LOOP_COLUMNS,
+    PHI_SETTLED,
     LqrDesign,
     Signal,
     settling_time,
@@ -304,6 +305,34 @@ def _compiled_steps(
     return out[:rows]
 
 
+def fall_time_of(table: np.ndarray) -> float | None:
+    """The first time of a loop's result ``table`` at which the plant reports ``fallen``."""
+    fallen = np.flatnonzero(table["fallen"])
+    return float(table["time"][fallen[0]]) if len(fallen) else None
+
+
+def settled_time_of(
+    table: np.ndarray, start: float, threshold: float = PHI_SETTLED
+) -> float | None:
+    """The settling time of the tilt of a loop's result ``table`` (``settling_time`` after
+    ``start``); ``None`` if the plant fell or never settled."""
+    if np.any(table["fallen"]):
+        return None
+    return settling_time(table["time"], table["phi"], threshold=threshold, start=start)
+
+
+def peak_of(table: np.ndarray, *names: str) -> tuple[float, float]:
+    """``(time, value)`` of the largest magnitude among the columns ``names`` of a loop's
+    result ``table`` (on a tie, the first column's and the earliest)."""
+    peak = (0.0, 0.0)
+    for i, name in enumerate(names):
+        values = table[name]
+        at = int(np.argmax(np.abs(values)))
+        if i == 0 or abs(values[at]) > abs(peak[1]):
+            peak = (float(table["time"][at]), float(values[at]))
+    return peak
+
+
 @dataclass(frozen=True)
 class CosimResult:
     """A co-simulation: ``result`` has ``time`` and ``COLUMNS`` (Booleans as 0.0/1.0), one row
@@ -317,8 +346,7 @@ class CosimResult:
     @property
     def fall_time(self) -> float | None:
         """The first communication point at which the plant reports ``fallen``."""
-        fallen = np.flatnonzero(self.result["fallen"])
-        return float(self.result["time"][fallen[0]]) if len(fallen) else None
+        return fall_time_of(self.result)
 
 
 def built_parameters(plant_md: Any) -> Parameters:

@@ -48,7 +48,7 @@ from typing import Any
 
 import numpy as np
 
-from twip_fmu.control.lqr import Signal, settling_time
+from twip_fmu.control.lqr import Signal
 from twip_fmu.control.voltage_lqr import (
     VoltageLqrDesign,
     VoltageWeights,
@@ -65,6 +65,7 @@ from twip_fmu.model.motor_controller_variables import (
 )
 from twip_fmu.model.robot_variables import ROBOT_BY_NAME, ROBOT_INPUT_NAMES
 from twip_fmu.simulate.closed_loop import common
+from twip_fmu.simulate.cosim import fall_time_of, peak_of, settled_time_of
 from twip_fmu.simulate.instance import FMI2_ERROR, Port, logged_errors
 from twip_fmu.simulate.timegrid import grid_steps
 
@@ -176,16 +177,9 @@ def parse_motor_scenario(
     """The scenario of ``data`` (a closed-loop file with ``plant = "motor"``, the values
     :data:`SCHEMA` checked); problems that do not stop the parse are appended to ``problems``,
     others raise ``ValueError``."""
-    from twip_fmu.io.files import check_name
     from twip_fmu.model.robot_variables import ROBOT_VARIABLES
 
-    name = check_name(data.get("name", path.stem))
-    stop_time, step = data["stop_time"], data["step"]
-    grid_steps(stop_time, step)
-
-    variables = common.start_variables(ROBOT_VARIABLES)
-    starts = common.parse_starts(data["start"], variables, "the motor FMU", problems)
-    parameter_file, parameters, _ = common.parse_parameter_file(data, path, ROBOT_VARIABLES)
+    loop, _ = common.parse_loop_fields(data, path, ROBOT_VARIABLES, "the motor FMU", problems)
 
     controller = data["controller"]
     v_max = controller.get("v_max")
@@ -197,33 +191,20 @@ def parse_motor_scenario(
         if (why := MOTOR_CONTROLLER_BY_NAME[key].check(value)) is not None:
             problems.append(f"[controller] estimator: {why}")
 
-    references = common.parse_signals(
-        data, "references", MOTOR_REFERENCES, stop_time, step, problems
-    )
-    disturbance = common.parse_signals(
-        data, "disturbance", MOTOR_DISTURBED, stop_time, step, problems
-    )
+    signals = common.parse_loop_signals(data, MOTOR_REFERENCES, MOTOR_DISTURBED, loop, problems)
     panels = common.parse_panels(
         data["plot"], MOTOR_COLUMNS, MOTOR_COLUMNS, column_unit, MotorPanel
     )
     summary = data["summary"]
-    settle_from, phi_band = summary["settle_from"], summary["phi_band"]
     return MotorLoopScenario(
-        name=name,
-        title=common.scenario_title(data["title"], variables, parameters, starts),
-        stop_time=stop_time,
-        step=step,
-        start=starts,
-        parameter_file=parameter_file,
-        parameters=parameters,
+        **loop,
+        **signals,
         v_max=v_max,
         weights=weights,
         estimator=estimator,
-        references=references,
-        disturbance=disturbance,
         plots=panels or _DEFAULT_PANELS,
-        settle_from=settle_from,
-        phi_band=phi_band,
+        settle_from=summary["settle_from"],
+        phi_band=summary["phi_band"],
         note=common.note_of(data),
         source=path,
     )
@@ -337,26 +318,19 @@ class MotorLoopResult:
 
     @property
     def fall_time(self) -> float | None:
-        fallen = np.flatnonzero(self.result["fallen"])
-        return float(self.result["time"][fallen[0]]) if len(fallen) else None
+        return fall_time_of(self.result)
 
     def settling_time(self) -> float | None:
         """From ``settle_from``: ``|phi| < phi_band`` from then on (the true tilt)."""
-        r = self.result
-        if np.any(r["fallen"]):
-            return None
         s = self.scenario
-        return settling_time(r["time"], r["phi"], threshold=s.phi_band, start=s.settle_from)
+        return settled_time_of(self.result, s.settle_from, s.phi_band)
 
     def peak(self, name: str) -> tuple[float, float]:
-        values = self.result[name]
-        i = int(np.argmax(np.abs(values)))
-        return float(self.result["time"][i]), float(values[i])
+        return peak_of(self.result, name)
 
     def peak_voltage(self) -> tuple[float, float]:
         """``(time, value)`` of the largest voltage command on either motor."""
-        left, right = self.peak("v_L"), self.peak("v_R")
-        return left if abs(left[1]) >= abs(right[1]) else right
+        return peak_of(self.result, "v_L", "v_R")
 
     def saturated_fraction(self) -> float:
         return float(np.mean(self.result["saturated"]))

@@ -11,6 +11,7 @@ from twip_fmu.io.files import (
     OutputError,
 )
 from twip_fmu.simulate.cosim import DEFAULT_CONTROLLER
+from twip_fmu.simulate.options import add_out_folder
 from twip_fmu.simulate.scenario import (
     DEFAULT_FMU,
     DEFAULT_OUT,
@@ -62,12 +63,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         metavar="N",
         help="worker processes of the local cluster (default: one per core)",
     )
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=DEFAULT_OUT,
-        help=f"folder for the table and plot (default {DEFAULT_OUT}/)",
-    )
+    add_out_folder(parser, DEFAULT_OUT, "the table and plot")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
     return parser

@@ -270,27 +270,26 @@ def _mark_failed(ax: Any, x: np.ndarray, values: np.ndarray, ok: np.ndarray, mis
     does not apply (``missing``: "no fall") as grey ticks on the top edge."""
     edge = ax.get_xaxis_transform()  # x in data, y in axes units
     failed, none = x[~ok], x[ok & np.isnan(values)]
-    if len(failed):
-        ax.plot(
-            failed,
-            np.zeros_like(failed),
-            "x",
-            color="tab:red",
-            transform=edge,
-            clip_on=False,
-            label=f"failed run ({len(failed)})",
-        )
-    if len(none):
-        ax.plot(
+    marks = (
+        (failed, 0.0, f"failed run ({len(failed)})", {"marker": "x", "color": "tab:red"}),
+        (
             none,
-            np.ones_like(none),
-            "|",
-            color="grey",
-            markersize=10,
-            transform=edge,
-            clip_on=False,
-            label=f"{missing} ({len(none)} runs)",
-        )
+            1.0,
+            f"{missing} ({len(none)} runs)",
+            {"marker": "|", "color": "grey", "markersize": 10},
+        ),
+    )
+    for at, edge_y, label, style in marks:
+        if len(at):
+            ax.plot(
+                at,
+                np.full_like(at, edge_y),
+                linestyle="none",
+                transform=edge,
+                clip_on=False,
+                label=label,
+                **style,
+            )
     if len(failed) or len(none):
         ax.legend(fontsize="x-small")
 

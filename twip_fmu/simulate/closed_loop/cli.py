@@ -27,6 +27,7 @@ from twip_fmu.simulate.cosim import (
     CosimResult,
     largest_recoverable_tilt,
 )
+from twip_fmu.simulate.options import add_out_folder
 from twip_fmu.simulate.timegrid import grid_steps
 
 if TYPE_CHECKING:
@@ -55,12 +56,7 @@ def add_parser(subparsers: Any) -> None:
         help=f"scenario files or folders (default {examples_dir() / 'closed_loop'})",
     )
     _fmu_options(closed)
-    closed.add_argument(
-        "--out",
-        type=Path,
-        default=DEFAULT_OUT,
-        help=f"folder for the CSV and PNG files (default {DEFAULT_OUT}/)",
-    )
+    add_out_folder(closed, DEFAULT_OUT, "the CSV and PNG files")
     closed.add_argument("--show", action="store_true", help="also open the plots in a window")
     closed.add_argument(
         "--motor-fmu",

@@ -11,12 +11,13 @@ plant's variable table or names, so that a problem is reported in the same words
 from __future__ import annotations
 
 from collections.abc import Callable, Collection, Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import fields
 from pathlib import Path
 from typing import Any, TypeVar
 
 from twip_fmu.io.files import (
     check_keys,
+    check_name,
     finite_number,
     format_title,
     relative_file,
@@ -24,19 +25,12 @@ from twip_fmu.io.files import (
 )
 from twip_fmu.io.schema import Key, Schema
 from twip_fmu.model.variables import Variable
-from twip_fmu.simulate.timegrid import TIME_TOL
+from twip_fmu.simulate.scenario import ScenarioBase, panels_key
+from twip_fmu.simulate.timegrid import TIME_TOL, grid_steps
 
-PLOT_KEY = Key(
-    "plot",
-    "tables",
-    "one panel each",
-    default=[],
-    keys=Schema(
-        (
-            Key("variables", "any", "columns of one unit"),
-            Key("title", "any", "the panel's title", default=""),
-        )
-    ),
+PLOT_KEY = panels_key(
+    Key("variables", "any", "columns of one unit"),
+    Key("title", "any", "the panel's title", default=""),
 )
 SETTLE_FROM_KEY = Key("settle_from", "number", "settling counted from [s]", default=0.0)
 
@@ -75,22 +69,9 @@ def loop_keys(
 _Panel = TypeVar("_Panel")
 
 
-@dataclass(frozen=True)
-class LoopScenario:
-    """The fields a closed-loop scenario of either plant starts with (each plant's class adds
-    its controller's, signals' and panels' after them)."""
-
-    name: str
-    title: str
-    stop_time: float
-    step: float
-    start: Mapping[str, float] = field(default_factory=dict)
-    parameter_file: Path | None = None
-    parameters: Mapping[str, float] = field(default_factory=dict)
-
-    def plant_starts(self) -> dict[str, float]:
-        """The plant's start values: the parameter file's, under ``[start]``."""
-        return {**self.parameters, **self.start}
+#: The fields a closed-loop scenario of either plant starts with (each plant's class adds its
+#: controller's, signals' and panels' after them): those of every scenario.
+LoopScenario = ScenarioBase
 
 
 def start_variables(table: Sequence[Variable]) -> dict[str, Variable]:
@@ -131,6 +112,47 @@ def parse_parameter_file(
     parameter_file = relative_file(path, data["parameters"], "parameters", "a .ssv file")
     read = read_parameter_file(parameter_file, table)
     return parameter_file, dict(read.values), read.warnings
+
+
+def parse_loop_fields(
+    data: Mapping[str, Any], path: Path, table: Sequence[Variable], owner: str, problems: list[str]
+) -> tuple[dict[str, Any], tuple[str, ...]]:
+    """The fields of :class:`LoopScenario` from ``data`` (the schema checked), as keyword
+    arguments of either plant's scenario class, and the parameter file's warnings: the name,
+    the time grid, ``[start]`` (checked against ``table``, ``owner`` named in a problem), the
+    parameter file and the title filled with the run's values."""
+    name = check_name(data.get("name", path.stem))
+    stop_time, step = data["stop_time"], data["step"]
+    grid_steps(stop_time, step)
+    variables = start_variables(table)
+    starts = parse_starts(data["start"], variables, owner, problems)
+    parameter_file, parameters, warnings = parse_parameter_file(data, path, table)
+    return {
+        "name": name,
+        "title": scenario_title(data["title"], variables, parameters, starts),
+        "stop_time": stop_time,
+        "step": step,
+        "start": starts,
+        "parameter_file": parameter_file,
+        "parameters": parameters,
+    }, warnings
+
+
+def parse_loop_signals(
+    data: Mapping[str, Any],
+    references: Sequence[str],
+    disturbed: Sequence[str],
+    fields: Mapping[str, Any],
+    problems: list[str],
+) -> dict[str, Any]:
+    """The ``references`` and ``disturbance`` fields (keyword arguments, as
+    :func:`parse_loop_fields`'): the signals of ``references`` and of the ``disturbed`` inputs,
+    on the time grid of ``fields``."""
+    stop_time, step = fields["stop_time"], fields["step"]
+    return {
+        "references": parse_signals(data, "references", references, stop_time, step, problems),
+        "disturbance": parse_signals(data, "disturbance", disturbed, stop_time, step, problems),
+    }
 
 
 def scenario_title(

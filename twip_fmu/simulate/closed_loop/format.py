@@ -9,13 +9,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from twip_fmu.control.lqr import MODES, Mode, Signal, Weights
-from twip_fmu.io.files import check_name, problem_report, read_toml
+from twip_fmu.io.files import problem_report, read_toml
 from twip_fmu.io.schema import SCENARIO_KEYS, Key, Schema, parse_checked
 from twip_fmu.model.controller_variables import CONTROLLER_BY_NAME, DEFAULT_TAU_MAX, REFERENCES
 from twip_fmu.simulate.closed_loop import common
 from twip_fmu.simulate.cosim import COLUMNS, DISTURBED, column_unit
 from twip_fmu.simulate.scenario import SCENARIO_DIR
-from twip_fmu.simulate.timegrid import grid_steps
 
 if TYPE_CHECKING:
     # Only for the annotation: motor_loop imports this package's common module, so this
@@ -152,15 +151,7 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
     """The scenario of ``data``, the values :data:`SCHEMA` checked."""
     from twip_fmu.model.variables import VARIABLES
 
-    name = check_name(data.get("name", path.stem))
-    stop_time, step = data["stop_time"], data["step"]
-    grid_steps(stop_time, step)
-
-    variables = common.start_variables(VARIABLES)
-    starts = common.parse_starts(data["start"], variables, "the plant", problems)
-    parameter_file, parameters, warnings = common.parse_parameter_file(data, path, VARIABLES)
-    title = common.scenario_title(data["title"], variables, parameters, starts)
-
+    loop, warnings = common.parse_loop_fields(data, path, VARIABLES, "the plant", problems)
     controller = data["controller"]
     mode = controller["mode"]
     if mode not in MODES:
@@ -170,27 +161,18 @@ def _parse(data: dict[str, Any], path: Path, problems: list[str]) -> ClosedLoopS
         problems.append(f"[controller]: {why}")
     weights = Weights(**controller["weights"])
 
-    references = common.parse_signals(data, "references", REFERENCES, stop_time, step, problems)
-    disturbance = common.parse_signals(data, "disturbance", DISTURBED, stop_time, step, problems)
+    signals = common.parse_loop_signals(data, REFERENCES, DISTURBED, loop, problems)
     panels = common.parse_panels(data["plot"], ("time", *COLUMNS), COLUMNS, column_unit, Panel)
-    settle_from = data["summary"]["settle_from"]
     return ClosedLoopScenario(
-        name=name,
-        title=title,
+        **loop,
+        **signals,
         title_template=data["title"],
         parameter_warnings=warnings,
-        stop_time=stop_time,
-        step=step,
-        start=starts,
-        parameter_file=parameter_file,
-        parameters=parameters,
         mode=mode,
         tau_max=tau_max,
         weights=weights,
-        references=references,
-        disturbance=disturbance,
         plots=panels or _DEFAULT_PANELS,
-        settle_from=settle_from,
+        settle_from=data["summary"]["settle_from"],
         note=common.note_of(data),
         source=path,
     )

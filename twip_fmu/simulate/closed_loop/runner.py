@@ -26,8 +26,10 @@ from twip_fmu.simulate.cosim import (
     ClosedLoop,
     CosimError,
     CosimResult,
+    peak_of,
+    settled_time_of,
 )
-from twip_fmu.simulate.scenario import column_names
+from twip_fmu.simulate.scenario import column_names, record_head, signal_record, values_record
 from twip_fmu.simulate.timegrid import grid_steps
 
 
@@ -53,10 +55,7 @@ class ClosedLoopResult:
         return self.run.result
 
     def settling_time(self) -> float | None:
-        r = self.result
-        if np.any(r["fallen"]):
-            return None
-        return settling_time(r["time"], r["phi"], start=self.scenario.settle_from)
+        return settled_time_of(self.result, self.scenario.settle_from)
 
     def predicted_settling_time(self) -> float | None:
         p = self.prediction
@@ -64,14 +63,11 @@ class ClosedLoopResult:
 
     def peak(self, name: str) -> tuple[float, float]:
         """``(time, value)`` of the largest ``|name|``."""
-        values = self.result[name]
-        i = int(np.argmax(np.abs(values)))
-        return float(self.result["time"][i]), float(values[i])
+        return peak_of(self.result, name)
 
     def peak_torque(self) -> tuple[float, float]:
         """``(time, value)`` of the largest controller torque on either wheel."""
-        left, right = self.peak("tau_L"), self.peak("tau_R")
-        return left if abs(left[1]) >= abs(right[1]) else right
+        return peak_of(self.result, "tau_L", "tau_R")
 
     def final_errors(self) -> dict[str, float]:
         """At the stop time: ``x - x_ref`` (position mode) or ``x`` against the path of
@@ -278,41 +274,18 @@ def _identities(loop: ClosedLoop) -> dict[str, Any]:
     }
 
 
-def _signal_record(signal: Any) -> dict[str, Any]:
-    return {"shape": type(signal).__name__.lower(), **asdict(signal)}
-
-
 def _record(
     r: ClosedLoopResult, fmus: Mapping[str, Any], params_file: ParameterFile | None
 ) -> dict[str, Any]:
     """What a closed-loop run used, as ``<name>.json`` records it beside the CSV: the plant's
     parameters and start values (unit, source, the FMU's own value), the controller's design and
     start values, the reference and disturbance signals, the parameter files, both FMUs."""
-    from twip_fmu import __version__
     from twip_fmu.model.variables import BY_NAME
 
     s = r.scenario
     return {
-        "scenario": s.name,
-        "title": s.title,
-        "source": None if s.source is None else str(s.source.resolve()),
-        "twip_fmu_version": __version__,
-        "fmus": dict(fmus),
-        "stop_time": s.stop_time,
-        "step": s.step,
-        "parameter_files": {
-            "parameters": None if s.parameter_file is None else str(s.parameter_file),
-            "--params": None if params_file is None else str(params_file.path.resolve()),
-        },
-        "values": {
-            n: {
-                "value": v,
-                "unit": BY_NAME[n].unit,
-                "source": r.sources.get(n, "FMU"),
-                "fmu_default": r.fmu_defaults.get(n),
-            }
-            for n, v in r.applied.items()
-        },
+        **record_head(s, s.source, params_file, fmus=dict(fmus)),
+        "values": values_record(r.applied, r.sources, r.fmu_defaults, BY_NAME),
         "controller": {
             "mode": s.mode,
             "tau_max": s.tau_max,
@@ -323,8 +296,8 @@ def _record(
                 for k, v in r.design.fmu_start_values().items()
             },
         },
-        "references": {n: _signal_record(x) for n, x in s.references.items()},
-        "disturbance": {n: _signal_record(x) for n, x in s.disturbance.items()},
+        "references": {n: signal_record(x) for n, x in s.references.items()},
+        "disturbance": {n: signal_record(x) for n, x in s.disturbance.items()},
         "notes": list(r.notes),
         "csv": r.csv.name,
         "png": r.png.name,

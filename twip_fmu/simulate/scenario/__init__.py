@@ -117,7 +117,9 @@ from twip_fmu.simulate.scenario.format import (
     TITLE_FIELDS,
     Panel,
     Scenario,
+    ScenarioBase,
     load_scenario,
+    panels_key,
     scenario_files,
 )
 from twip_fmu.simulate.scenario.plants import (
@@ -135,7 +137,13 @@ from twip_fmu.simulate.scenario.plants import (
     unit_of,
 )
 from twip_fmu.simulate.scenario.result import FALL_LOG, Fall, ReferenceCheck, ScenarioResult
-from twip_fmu.simulate.scenario.run import run_record, run_scenario
+from twip_fmu.simulate.scenario.run import (
+    record_head,
+    run_record,
+    run_scenario,
+    signal_record,
+    values_record,
+)
 from twip_fmu.simulate.scenario.schedule import (
     InputSchedule,
     column_names,
@@ -163,6 +171,7 @@ __all__ = [
     "Panel",
     "ReferenceCheck",
     "Scenario",
+    "ScenarioBase",
     "ScenarioError",
     "ScenarioResult",
     "ScenarioRunError",
@@ -170,11 +179,15 @@ __all__ = [
     "extreme_values",
     "input_schedule",
     "load_scenario",
+    "panels_key",
+    "record_head",
     "reference_check",
     "result_table",
     "run_record",
     "run_scenario",
     "scenario_files",
+    "signal_record",
     "simulate_reference",
     "unit_of",
+    "values_record",
 ]

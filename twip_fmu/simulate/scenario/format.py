@@ -70,7 +70,10 @@ class Panel:
 
 
 @dataclass(frozen=True)
-class Scenario:
+class ScenarioBase:
+    """The fields every scenario starts with, of this format and of the closed loops'
+    (``closed_loop.common.LoopScenario``): each format's class adds its own after them."""
+
     name: str
     title: str
     stop_time: float
@@ -79,6 +82,14 @@ class Scenario:
     parameter_file: Path | None = None
     #: The values read from ``parameter_file`` (table units).
     parameters: Mapping[str, float] = field(default_factory=dict)
+
+    def plant_starts(self) -> dict[str, float]:
+        """The plant's start values: the parameter file's, under ``[start]``."""
+        return {**self.parameters, **self.start}
+
+
+@dataclass(frozen=True)
+class Scenario(ScenarioBase):
     inputs: Mapping[str, InputSignal] = field(default_factory=dict)
     outputs: tuple[str, ...] = OUTPUT_NAMES
     plots: tuple[Panel, ...] = (Panel(("phi",)), Panel(("x",)))
@@ -116,6 +127,12 @@ class Scenario:
         return tuple(n for n in self.kind.output_names if n in wanted)
 
 
+def panels_key(*keys: Key) -> Key:
+    """The key ``plot``: the figure's panels, an array of tables of ``keys``; the closed-loop
+    formats' too (``closed_loop.common``), whose panels have no ``x`` or ``right``."""
+    return Key("plot", "tables", "one panel each", default=[], keys=Schema(keys))
+
+
 #: The scenario file's keys (the semantic checks, against the plant's variables, are
 #: :func:`_parse`'s).
 SCHEMA = Schema(
@@ -137,19 +154,11 @@ SCHEMA = Schema(
         Key("paper", "any", "the paper's results to compare with (torque plant)"),
         Key("compare", "any", "models integrated on the same test and overlaid (torque plant)"),
         Key("inputs", "table", "input signals, or rows: table = [[time, ...], ...]", default={}),
-        Key(
-            "plot",
-            "tables",
-            "one panel each",
-            default=[],
-            keys=Schema(
-                (
-                    Key("variables", "any", "the left y axis: variables of one unit"),
-                    Key("title", "string", "the panel's title", default=""),
-                    Key("x", "string", 'the x axis: "time" or a variable', default="time"),
-                    Key("right", "any", "a second y axis: variables of one other unit", default=[]),
-                )
-            ),
+        panels_key(
+            Key("variables", "any", "the left y axis: variables of one unit"),
+            Key("title", "string", "the panel's title", default=""),
+            Key("x", "string", 'the x axis: "time" or a variable', default="time"),
+            Key("right", "any", "a second y axis: variables of one other unit", default=[]),
         ),
         Key(
             "summary",

@@ -23,6 +23,7 @@ from twip_fmu.io.files import (
     write_json,
 )
 from twip_fmu.io.ssv import ParameterFile
+from twip_fmu.model.variables import Variable
 from twip_fmu.paper.hypotheses import (
     COMPARE_MODELS,
     PaperTest,
@@ -31,7 +32,7 @@ from twip_fmu.paper.hypotheses import (
     robot_differences,
 )
 from twip_fmu.simulate.scenario.check import _evaluate
-from twip_fmu.simulate.scenario.format import Scenario
+from twip_fmu.simulate.scenario.format import Scenario, ScenarioBase
 from twip_fmu.simulate.scenario.plants import (
     DEFAULT_OUT,
     MODELS,
@@ -267,8 +268,51 @@ def _notes(scenario: Scenario, params_file: ParameterFile | None, test: PaperTes
     return notes
 
 
-def _signal_record(signal: InputSignal) -> dict[str, Any]:
+def signal_record(signal: InputSignal) -> dict[str, Any]:
+    """A signal as ``<name>.json`` records it: its shape's name and its fields."""
     return {"shape": type(signal).__name__.lower(), **asdict(signal)}
+
+
+def record_head(
+    s: ScenarioBase, source: Path | None, params_file: ParameterFile | None, **identity: Any
+) -> dict[str, Any]:
+    """The entries every run's ``<name>.json`` starts with, a scenario's or a closed loop's:
+    the scenario and its file (``source``), the version, ``identity`` (the FMUs' entries), the
+    time grid and the parameter files."""
+    from twip_fmu import __version__
+
+    return {
+        "scenario": s.name,
+        "title": s.title,
+        "source": None if source is None else str(source.resolve()),
+        "twip_fmu_version": __version__,
+        **identity,
+        "stop_time": s.stop_time,
+        "step": s.step,
+        "parameter_files": {
+            "parameters": None if s.parameter_file is None else str(s.parameter_file),
+            "--params": None if params_file is None else str(params_file.path.resolve()),
+        },
+    }
+
+
+def values_record(
+    applied: Mapping[str, float],
+    sources: Mapping[str, str],
+    fmu_defaults: Mapping[str, float],
+    by_name: Mapping[str, Variable],
+) -> dict[str, dict[str, Any]]:
+    """Each value a run gave the plant with its unit (of ``by_name``), where it came from and
+    the FMU's own value, as ``<name>.json`` records them."""
+    return {
+        n: {
+            "value": v,
+            "unit": by_name[n].unit,
+            "source": sources.get(n, "FMU"),
+            "fmu_default": fmu_defaults.get(n),
+        }
+        for n, v in applied.items()
+    }
 
 
 def run_record(
@@ -278,33 +322,13 @@ def run_record(
     reads no header comment): every parameter and state with its unit, where it came from and
     the FMU's own value; the start values given to the FMU; the inputs; the parameter files and
     their warnings; the FMU's identity; the paper comparison made or why not."""
-    from twip_fmu import __version__
-
     s = r.scenario
     return {
-        "scenario": s.name,
-        "title": s.title,
-        "source": None if s.source is None else str(s.source.resolve()),
-        "twip_fmu_version": __version__,
-        "fmu": fmu_identity(fmu, md),
-        "stop_time": s.stop_time,
-        "step": s.step,
-        "parameter_files": {
-            "parameters": None if s.parameter_file is None else str(s.parameter_file),
-            "--params": None if params_file is None else str(params_file.path.resolve()),
-        },
+        **record_head(s, s.source, params_file, fmu=fmu_identity(fmu, md)),
         "plant": s.plant,
-        "values": {
-            n: {
-                "value": v,
-                "unit": s.kind.by_name[n].unit,
-                "source": r.sources.get(n, "FMU"),
-                "fmu_default": r.fmu_defaults.get(n),
-            }
-            for n, v in r.applied.items()
-        },
+        "values": values_record(r.applied, r.sources, r.fmu_defaults, s.kind.by_name),
         "start_values": {k: float(v) for k, v in r.starts.items()},
-        "inputs": {n: _signal_record(s.signal(n)) for n in s.kind.input_names},
+        "inputs": {n: signal_record(s.signal(n)) for n in s.kind.input_names},
         "paper": [c.reported.model for c in r.paper],
         "reference_check": None if r.reference_check is None else r.reference_check.record(),
         "notes": list(r.notes),
