@@ -205,7 +205,7 @@ and its valid range, and every later `fmi2DoStep` fails until `fmi2Reset`.
 
 `sources/` holds the C code (compile every `.c` file listed in `SourceFiles`, link the C math
 library) and the FMI 2.0 headers of the Modelica Association (BSD 2-clause, see
-`sources/LICENSE-fmi-standard.txt`).
+`sources/third_party/LICENSE-fmi-standard.txt`).
 
 ## Variables
 

@@ -11,6 +11,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
+from twip_fmu.build.native.options import add_native_options
 from twip_fmu.io.console import display_problem, fail
 from twip_fmu.io.options import add_params_option
 from twip_fmu.io.shipped import examples_dir
@@ -64,21 +65,7 @@ def add_build(subparsers: Any) -> None:
     add_params_option(parser, PARAMS_HELP)
     native = parser.add_argument_group("the native FMU")
     native.add_argument("--native", action="store_true", help="build the C FMU instead")
-    native.add_argument(
-        "--no-win64",
-        action="store_true",
-        help="do not cross-compile the Windows DLL even if MinGW is installed",
-    )
-    native.add_argument(
-        "--floor", action="store_true", help="build the do-nothing floor of the benchmarks instead"
-    )
-    native.add_argument(
-        "--fmi",
-        type=int,
-        choices=(2, 3),
-        default=2,
-        help="FMI version of the C FMU (3: dist/TWIP_fmi3.fmu; default 2)",
-    )
+    add_native_options(native)
     parser.set_defaults(run=_run_build)
 
 

@@ -19,7 +19,7 @@ energy and
   (a port of ``twip_fmu.model.integrator.Dop853``: PI step control, stepping ahead with dense
   output,
   restart on an input change, Illinois location of the fall), and the FMI 2.0 headers of
-  modelica/fmi-standard v2.0.5 (BSD 2-clause, ``c/LICENSE-fmi-standard.txt``).
+  modelica/fmi-standard v2.0.5 (BSD 2-clause, ``c/third_party/LICENSE-fmi-standard.txt``).
 * ``model_description``: ``twip_fmu.build.model_description.build_model_description`` with Model
   Exchange added (derivatives, ``ModelStructure/Derivatives``, one event indicator).
 

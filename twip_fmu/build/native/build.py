@@ -3,7 +3,8 @@
 The C model is generated from the derivation and the variable table
 (``twip_fmu.build.native.codegen``),
 the FMI adapter and the solver driver are hand-written (``twip_fmu/build/native/c/``), the FMI 2.0
-headers are the standard's (``modelica/fmi-standard``, tag v2.0.5, BSD 2-clause). The FMU holds:
+headers are the standard's (``modelica/fmi-standard``, tag v2.0.5, BSD 2-clause), unchanged in
+``c/third_party/``. The FMU holds:
 
 * ``binaries/linux64/TWIP_native.so``, compiled here with the system C compiler and every warning
   an error; ``binaries/win64/TWIP_native.dll``, cross-compiled with Debian's gcc-mingw-w64 when
@@ -32,32 +33,43 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from twip_fmu.build.documentation import native_documentation_html
-from twip_fmu.build.fmu import add_arguments, validated_starts
+from twip_fmu.build.fmu import add_arguments, read_params_file, validated_starts
 from twip_fmu.build.model_description import to_bytes
 from twip_fmu.build.native import codegen
 from twip_fmu.build.native.model_description import (
     DERIVATIVES,
     native_model_description,
 )
+from twip_fmu.build.native.options import FMI_VERSIONS, add_native_options
 from twip_fmu.model.integrator import DEFAULT_TOLERANCE
-from twip_fmu.model.variables import VARIABLES, Variable
+from twip_fmu.model.variables import VARIABLES
 
 MODEL_IDENTIFIER = "TWIP_native"
 #: The benchmarks' do-nothing twin: the same variables and calls, an empty doStep.
 FLOOR_IDENTIFIER = "TWIP_native_floor"
 DEFAULT_OUTPUT = Path("dist") / f"{MODEL_IDENTIFIER}.fmu"
 C_DIR = Path(__file__).resolve().parent / "c"
+#: The FMI 2.0 standard's headers and their licence, copied unchanged into ``c/third_party/``:
+#: ``sources/`` holds them at the same relative path, so that the adapters' includes
+#: (``"third_party/fmi2Functions.h"``) resolve in the tree and in the FMU alike.
+FMI2_HEADERS = tuple(
+    f"third_party/{name}"
+    for name in (
+        "fmi2Functions.h",
+        "fmi2FunctionTypes.h",
+        "fmi2TypesPlatform.h",
+        "LICENSE-fmi-standard.txt",
+    )
+)
 #: Copied into sources/ as they are: the hand-written C and the standard's headers.
 STATIC_FILES = (
     "twip_fmi2.c",
     "twip_fmi2_common.h",
     "twip_fmi2_common.c",
+    "twip_fmi2_optional.c",
     "twip_solver.c",
     "twip_solver.h",
-    "fmi2Functions.h",
-    "fmi2FunctionTypes.h",
-    "fmi2TypesPlatform.h",
-    "LICENSE-fmi-standard.txt",
+    *FMI2_HEADERS,
 )
 #: The translation units, as listed in SourceFiles.
 C_FILES = ("twip_fmi2.c", "twip_solver.c", "twip_dop853.c", "twip_model.c")
@@ -67,7 +79,6 @@ WARNINGS = ("-Wall", "-Wextra", "-Wpedantic", "-Werror")
 CFLAGS = ("-std=c99", "-O2", *WARNINGS, "-ffp-contract=off")
 _GUID_PLACEHOLDER = "@TWIP_GUID@"
 #: The FMI versions build_native_fmu writes: 2 (TWIP_native.fmu), 3 (TWIP_fmi3.fmu).
-FMI_VERSIONS = (2, 3)
 
 
 @dataclass(frozen=True)
@@ -146,6 +157,7 @@ def package_fmu(
         sources = stage / "sources"
         sources.mkdir()
         for name, content in files.items():
+            (sources / name).parent.mkdir(parents=True, exist_ok=True)
             (sources / name).write_bytes(content)
         binaries = [
             compile_binary(
@@ -172,29 +184,33 @@ def package_fmu(
     return output
 
 
+def package_fmi2_fmu(
+    output: Path,
+    identifier: str,
+    files: Mapping[str, bytes],
+    c_files: Sequence[str],
+    model_description: ET.Element,
+    win64: bool | None,
+    documentation: str,
+) -> Path:
+    """``package_fmu`` for an FMI 2.0 FMU: the ``linux64`` binary (and ``win64``, see
+    ``win64_targets``) and ``model_description`` as ``modelDescription.xml``."""
+    return package_fmu(
+        output,
+        identifier,
+        files,
+        c_files,
+        win64_targets(win64, LINUX64, WIN64),
+        metadata={"modelDescription.xml": to_bytes(model_description)},
+        documentation=documentation,
+    )
+
+
 def win64_targets(win64: bool | None, linux: Target, windows: Target) -> list[Target]:
     """``[linux]``, and ``windows`` if ``win64`` (``None``: if its compiler is installed)."""
     if win64 is None:
         win64 = shutil.which(windows.compiler) is not None
     return [linux, windows] if win64 else [linux]
-
-
-def read_starts(path: Path | None, variables: Sequence[Variable] = VARIABLES) -> dict[str, float]:
-    """The start values of the ``--params`` file ``path`` (none if ``None``), checked against
-    ``variables``; a file that cannot be read or is not a valid parameter set raises
-    ``ValueError`` with the message a command prints."""
-    if path is None:
-        return {}
-    from twip_fmu.io.ssv import SsvError, read_params_option
-
-    try:
-        return read_params_option(path, variables)
-    except SsvError as error:
-        raise ValueError(str(error)) from error
-    except OSError as error:
-        raise ValueError(
-            f"--params {path}: cannot read it ({error.strerror}); give an existing .ssv file"
-        ) from error
 
 
 def compile_binary(
@@ -291,15 +307,8 @@ def build_native_fmu(
     identifier = FLOOR_IDENTIFIER if do_nothing else MODEL_IDENTIFIER
     guid, files = generate_sources(identifier, starts, do_nothing=do_nothing)
     root = plant_model_description(identifier, guid, starts, C_FILES)
-    return package_fmu(
-        Path(output),
-        identifier,
-        files,
-        C_FILES,
-        win64_targets(win64, LINUX64, WIN64),
-        metadata={"modelDescription.xml": to_bytes(root)},
-        documentation=native_documentation_html(identifier),
-    )
+    documentation = native_documentation_html(identifier)
+    return package_fmi2_fmu(Path(output), identifier, files, C_FILES, root, win64, documentation)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -309,32 +318,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_arguments(parser, DEFAULT_OUTPUT)
-    parser.add_argument(
-        "--no-win64",
-        action="store_true",
-        help="do not cross-compile the Windows DLL even if MinGW is installed",
-    )
-    parser.add_argument(
-        "--floor", action="store_true", help="build the do-nothing floor of the benchmarks instead"
-    )
-    parser.add_argument(
-        "--fmi",
-        type=int,
-        choices=FMI_VERSIONS,
-        default=2,
-        help="FMI version: 2 (default, dist/TWIP_native.fmu) or 3 (dist/TWIP_fmi3.fmu)",
-    )
+    add_native_options(parser)
     return run(parser.parse_args(argv))
 
 
 def run(args: argparse.Namespace) -> int:
-    """Build the native FMU from parsed options (``out``, ``params``, ``no_win64``, ``floor``;
-    ``twip-fmu build --native`` declares the same ones); a user error returns 2."""
+    """Build the native FMU from parsed options (``out``, ``params``, ``no_win64``, ``floor``,
+    ``fmi``: ``add_native_options``); a user error returns 2."""
     from twip_fmu.build.fmu import check_output_file
     from twip_fmu.io.console import fail
 
     try:
-        starts = read_starts(args.params)
+        starts = read_params_file(args.params)
     except ValueError as error:
         return fail(str(error))
     fmi_version = getattr(args, "fmi", 2)  # absent where a caller declares no --fmi

@@ -150,6 +150,25 @@ def variable_table_declarations(*, integer_field: bool) -> list[str]:
     ]
 
 
+def variable_table_definitions(
+    rows: Sequence[str], input_vrs: Sequence[int], speeds: Sequence[int], *, integer_field: bool
+) -> list[str]:
+    """The lines of ``twip_model.c`` that define what ``variable_table_declarations`` declares:
+    the table (``rows``, one C initializer each), the inputs' value references and the speeds'
+    indices in y."""
+    integer = " integer," if integer_field else ""
+    return [
+        "const twip_variable twip_variables[TWIP_N_VARIABLES] = {",
+        f"    /* name, kind,{integer} index, start, has_min, has_max, min_exclusive, min, max,",
+        "       unit, valid range */",
+        *rows,
+        "};",
+        "",
+        "const int twip_input_vr[TWIP_N_INPUTS] = {" + ", ".join(map(str, input_vrs)) + "};",
+        "const int twip_speeds[TWIP_N_SPEEDS] = {" + ", ".join(map(str, speeds)) + "};",
+    ]
+
+
 def model_sources(identity: Identity, starts: Mapping[str, float] | None = None) -> dict[str, str]:
     """``twip_model.h`` and ``twip_model.c``; ``starts`` replace the table's start values."""
     from twip_fmu.fmu.table_slave import MAX_STEP_SIZE
@@ -246,16 +265,9 @@ def model_sources(identity: Identity, starts: Mapping[str, float] | None = None)
         "#include <math.h>",
         '#include "twip_model.h"',
         "",
-        "const twip_variable twip_variables[TWIP_N_VARIABLES] = {",
-        "    /* name, kind, index, start, has_min, has_max, min_exclusive, min, max, unit,",
-        "       valid range */",
-        *rows,
-        "};",
-        "",
-        "const int twip_input_vr[TWIP_N_INPUTS] = {"
-        + ", ".join(str(vr_of[s.name]) for s in plant.inputs)
-        + "};",
-        "const int twip_speeds[TWIP_N_SPEEDS] = {" + ", ".join(map(str, speeds)) + "};",
+        *variable_table_definitions(
+            rows, [vr_of[s.name] for s in plant.inputs], speeds, integer_field=False
+        ),
         "const int twip_initial_vr[TWIP_N_STATES] = {"
         + ", ".join(str(vr_of[v.name]) for v in INITIAL_STATE_PARAMETERS)
         + "};",

@@ -47,6 +47,7 @@ from twip_fmu import __version__
 from twip_fmu.build.documentation import controller_documentation_html
 from twip_fmu.build.model_description import Experiment, build_model_description, to_bytes
 from twip_fmu.build.native.build import (
+    FMI2_HEADERS,
     LINUX64,
     WIN64,
     hashed_sources,
@@ -59,11 +60,13 @@ from twip_fmu.build.native.fmi3 import (
     FMI3_HEADERS,
     LINUX64_FMI3,
     WIN64_FMI3,
-    add_second,
+    adopt_fmi2_sections,
+    build_description,
     fmi3_structure,
     fmi3_variables,
 )
 from twip_fmu.build.native.model_description import LOG_CATEGORIES
+from twip_fmu.build.native.options import FMI_VERSIONS, add_no_win64_option
 from twip_fmu.control.lqr import LqrDesign, design_lqr
 from twip_fmu.model.controller_variables import CONTROLLER_VARIABLES
 from twip_fmu.model.variables import Variable
@@ -74,10 +77,8 @@ DEFAULT_OUTPUT = Path("dist") / f"{MODEL_IDENTIFIER}.fmu"
 STATIC_FILES = (
     "twip_lqr.h",
     "twip_lqr_fmi2.c",
-    "fmi2Functions.h",
-    "fmi2FunctionTypes.h",
-    "fmi2TypesPlatform.h",
-    "LICENSE-fmi-standard.txt",
+    "twip_fmi2_optional.c",
+    *FMI2_HEADERS,
 )
 C_FILES = ("twip_lqr_fmi2.c", "twip_lqr_table.c")
 #: The FMI 3.0 controller: its own model identifier, sources and translation units.
@@ -86,7 +87,6 @@ DEFAULT_OUTPUT_FMI3 = Path("dist") / f"{MODEL_IDENTIFIER_FMI3}.fmu"
 STATIC_FILES_FMI3 = (*STATIC_FILES, "twip_lqr_fmi3.c", *FMI3_COMMON_FILES, *FMI3_HEADERS)
 C_FILES_FMI3 = ("twip_lqr_fmi3.c", "twip_lqr_table.c")
 #: The FMI versions build_native_controller_fmu writes.
-FMI_VERSIONS = (2, 3)
 #: FMI 3.0's independent variable, after the table's variables (LQR_VR_TIME in the C).
 TIME_VR = len(CONTROLLER_VARIABLES)
 #: The pythonfmu controller's default experiment: the 5 s balance test at 1 ms.
@@ -241,25 +241,9 @@ def fmi3_model_description(guid: str, starts: Mapping[str, float | bool]) -> ET.
         },
     )
     ET.SubElement(root, "CoSimulation", _CO_SIMULATION_FMI3)
-    for tag in ("UnitDefinitions", "LogCategories", "DefaultExperiment"):
-        element = fmi2.find(tag)
-        if element is None:
-            raise AssertionError(f"the FMI 2.0 controller's model description has no {tag}")
-        root.append(element)
-    add_second(root)
+    adopt_fmi2_sections(fmi2, root)
     vr_of_index = fmi3_variables(fmi2, ET.SubElement(root, "ModelVariables"), TIME_VR)
     fmi3_structure(fmi2, root, vr_of_index)
-    ET.indent(root)
-    return root
-
-
-def _build_description() -> ET.Element:
-    root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
-    config = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": MODEL_IDENTIFIER_FMI3})
-    files = ET.SubElement(config, "SourceFileSet", {"language": "C99"})
-    for name in C_FILES_FMI3:
-        ET.SubElement(files, "SourceFile", {"name": name})
-    ET.SubElement(config, "Library", {"name": "m"})
     ET.indent(root)
     return root
 
@@ -289,7 +273,9 @@ def build_native_controller_fmu(
     else:
         identifier, default, c_files = MODEL_IDENTIFIER_FMI3, DEFAULT_OUTPUT_FMI3, C_FILES_FMI3
         description = fmi3_model_description(guid, starts)
-        files["buildDescription.xml"] = to_bytes(_build_description())
+        files["buildDescription.xml"] = to_bytes(
+            build_description(MODEL_IDENTIFIER_FMI3, C_FILES_FMI3)
+        )
         targets = win64_targets(win64, LINUX64_FMI3, WIN64_FMI3)
     return package_fmu(
         Path(output) if output is not None else default,
@@ -307,7 +293,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     [--mode M] [--tau-max N] [--no-win64]``: user errors exit 2 with one message."""
     from twip_fmu.analysis.linearize import parameters_from
     from twip_fmu.build.controller import add_design_arguments
-    from twip_fmu.build.fmu import check_output_file
+    from twip_fmu.build.fmu import add_out_option, check_output_file
     from twip_fmu.io.console import fail
     from twip_fmu.io.ssv import SsvError, read_params_option
     from twip_fmu.model.physics import TABLE1
@@ -317,12 +303,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument(
-        "-o",
-        "--output",
-        type=Path,
-        default=None,
-        help=f"FMU to write (default {DEFAULT_OUTPUT}, with --fmi 3 {DEFAULT_OUTPUT_FMI3})",
+    add_out_option(
+        parser, f"FMU to write (default {DEFAULT_OUTPUT}, with --fmi 3 {DEFAULT_OUTPUT_FMI3})"
     )
     parser.add_argument(
         "--fmi",
@@ -332,15 +314,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="FMI version: 2 (default, TWIP_LQR_native) or 3 (TWIP_LQR_fmi3)",
     )
     add_design_arguments(parser)
-    parser.add_argument(
-        "--no-win64",
-        action="store_true",
-        help="do not cross-compile the Windows DLL even if MinGW is installed",
-    )
+    add_no_win64_option(parser)
     args = parser.parse_args(argv)
-    if args.output is None:
-        args.output = DEFAULT_OUTPUT_FMI3 if args.fmi == 3 else DEFAULT_OUTPUT
-    if (why := check_output_file(args.output)) is not None:
+    if args.out is None:
+        args.out = DEFAULT_OUTPUT_FMI3 if args.fmi == 3 else DEFAULT_OUTPUT
+    if (why := check_output_file(args.out)) is not None:
         return fail(why)
     try:
         params = parameters_from(read_params_option(args.params)) if args.params else TABLE1
@@ -353,7 +331,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         design = design_lqr(params, mode=args.mode, tau_max=args.tau_max)
         path = build_native_controller_fmu(
-            args.output, design, win64=False if args.no_win64 else None, fmi_version=args.fmi
+            args.out, design, win64=False if args.no_win64 else None, fmi_version=args.fmi
         )
     except (ValueError, ArithmeticError) as error:
         return fail(f"no controller for --tau-max {args.tau_max:g} and this parameter set: {error}")

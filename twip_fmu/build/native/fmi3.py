@@ -5,7 +5,7 @@ FMI 2.0 adapter, ``c/twip_fmi2.c``: ``c/twip_fmi3.c`` compiles it into its own t
 with its fmi2 functions renamed and hidden, and maps every FMI 3.0 call onto them, so the checks,
 refusals, messages, bounded work and state validation are one implementation for both FMUs. The
 FMI 3.0 headers are the standard's (as fmpy 0.3.32 ships them, BSD 2-clause,
-``c/LICENSE-fmi-standard.txt``).
+``c/third_party/LICENSE-fmi-standard.txt``).
 
 What FMI 3.0 adds, and how this FMU answers it:
 
@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import html
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -61,7 +61,11 @@ DEFAULT_OUTPUT = Path("dist") / f"{MODEL_IDENTIFIER}.fmu"
 #: FMI 3.0's platform tuples for the binaries/ folder.
 LINUX64_FMI3 = replace(LINUX64, platform="x86_64-linux")
 WIN64_FMI3 = replace(WIN64, platform="x86_64-windows")
-FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
+#: The FMI 3.0 standard's headers, beside the FMI 2.0 ones in c/third_party/.
+FMI3_HEADERS = tuple(
+    f"third_party/{name}"
+    for name in ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h")
+)
 #: twip_fmi2.c is among them: twip_fmi3.c includes it, and twip_fmi3_common.c (shared with the
 #: FMI 3.0 controller) at its end.
 FMI3_COMMON_FILES = ("twip_fmi3_common.h", "twip_fmi3_common.c")
@@ -146,13 +150,7 @@ def fmi3_model_description(fmi2: ET.Element, model_identifier: str) -> ET.Elemen
     )
     ET.SubElement(root, "ModelExchange", {"modelIdentifier": model_identifier, **_MODEL_EXCHANGE})
     ET.SubElement(root, "CoSimulation", {"modelIdentifier": model_identifier, **CO_SIMULATION})
-    for tag in ("UnitDefinitions", "LogCategories", "DefaultExperiment"):
-        element = fmi2.find(tag)
-        if element is None:
-            raise AssertionError(f"the FMI 2.0 model description has no {tag}")
-        root.append(element)
-
-    add_second(root)
+    adopt_fmi2_sections(fmi2, root)
     variables = ET.SubElement(root, "ModelVariables")
     vr_of_index = fmi3_variables(fmi2, variables, TIME_VR)
     phi = next(v for v in STATES if v.name == "phi")
@@ -177,6 +175,17 @@ def fmi3_model_description(fmi2: ET.Element, model_identifier: str) -> ET.Elemen
     )
     ET.indent(root)
     return root
+
+
+def adopt_fmi2_sections(fmi2: ET.Element, root: ET.Element) -> None:
+    """Append to the FMI 3.0 ``root`` the sections that FMI 2.0 and 3.0 write alike (units, log
+    categories, default experiment) from ``fmi2``, then the unit ``s`` of ``time``."""
+    for tag in ("UnitDefinitions", "LogCategories", "DefaultExperiment"):
+        element = fmi2.find(tag)
+        if element is None:
+            raise AssertionError(f"the FMI 2.0 model description has no {tag}")
+        root.append(element)
+    add_second(root)
 
 
 def add_second(root: ET.Element) -> None:
@@ -247,12 +256,13 @@ def fmi3_structure(
     return structure
 
 
-def build_description(model_identifier: str) -> ET.Element:
-    """``sources/buildDescription.xml``: the translation units and the math library."""
+def build_description(model_identifier: str, c_files: Sequence[str] = C_FILES) -> ET.Element:
+    """``sources/buildDescription.xml``: the translation units ``c_files`` (the plant's by
+    default) and the math library."""
     root = ET.Element("fmiBuildDescription", {"fmiVersion": "3.0"})
     config = ET.SubElement(root, "BuildConfiguration", {"modelIdentifier": model_identifier})
     files = ET.SubElement(config, "SourceFileSet", {"language": "C99"})
-    for name in C_FILES:
+    for name in c_files:
         ET.SubElement(files, "SourceFile", {"name": name})
     ET.SubElement(config, "Library", {"name": "m"})
     ET.indent(root)
@@ -312,7 +322,7 @@ event mode there). In Model Exchange the event indicator pi/2 - |phi| marks it.<
 and its valid range, and every later fmi3DoStep fails until fmi3Reset.</p>
 <p>sources/ holds the C code (sources/buildDescription.xml; link the C math library) and the
 FMI 2.0 and 3.0 headers of the Modelica Association (BSD 2-clause, see
-sources/LICENSE-fmi-standard.txt).</p>
+sources/third_party/LICENSE-fmi-standard.txt).</p>
 <table border="1" cellspacing="0" cellpadding="3">
 <tr><th>vr</th><th>name</th><th>causality</th><th>unit</th><th>description</th></tr>
 {rows}

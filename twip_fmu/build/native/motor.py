@@ -25,20 +25,18 @@ from pathlib import Path
 import sympy as sp
 
 from twip_fmu.analysis import derivation as dv
-from twip_fmu.build.fmu import validated_starts
-from twip_fmu.build.model_description import to_bytes
+from twip_fmu.build.fmu import add_out_option, read_params_file, validated_starts
 from twip_fmu.build.native import codegen
 from twip_fmu.build.native.build import (
     _GUID_PLACEHOLDER,
-    LINUX64,
-    WIN64,
+    FMI2_HEADERS,
     hashed_sources,
-    package_fmu,
-    read_starts,
-    win64_targets,
+    package_fmi2_fmu,
 )
 from twip_fmu.build.native.model_description import native_model_description
 from twip_fmu.build.native.motor_codegen import MOTOR_DERIVATIVES, motor_expressions
+from twip_fmu.build.native.options import add_no_win64_option
+from twip_fmu.io.options import add_params_option
 from twip_fmu.model.robot_variables import ROBOT_VARIABLES
 
 MOTOR_IDENTIFIER = "TWIP_motor_native"
@@ -48,14 +46,12 @@ MOTOR_STATIC_FILES = (
     "twip_motor_fmi2.c",
     "twip_fmi2_common.h",
     "twip_fmi2_common.c",
+    "twip_fmi2_optional.c",
     "twip_solver.c",
     "twip_solver.h",
     "twip_sensors.c",
     "twip_sensors.h",
-    "fmi2Functions.h",
-    "fmi2FunctionTypes.h",
-    "fmi2TypesPlatform.h",
-    "LICENSE-fmi-standard.txt",
+    *FMI2_HEADERS,
 )
 #: The translation units, as listed in SourceFiles.
 MOTOR_C_FILES = ("twip_motor_fmi2.c", "twip_solver.c", "twip_dop853.c", "twip_model.c",
@@ -183,14 +179,9 @@ def build_motor_native_fmu(
         description=MOTOR_DESCRIPTION,
         stop_time=5.0,
     )
-    return package_fmu(
-        Path(output),
-        MOTOR_IDENTIFIER,
-        files,
-        MOTOR_C_FILES,
-        win64_targets(win64, LINUX64, WIN64),
-        metadata={"modelDescription.xml": to_bytes(root)},
-        documentation=motor_documentation_html(),
+    documentation = motor_documentation_html()
+    return package_fmi2_fmu(
+        Path(output), MOTOR_IDENTIFIER, files, MOTOR_C_FILES, root, win64, documentation
     )
 
 
@@ -200,32 +191,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument(
-        "-o",
-        "--out",
-        type=Path,
-        default=DEFAULT_MOTOR_OUTPUT,
-        metavar="FILE.fmu",
-        help=f"FMU to write (default {DEFAULT_MOTOR_OUTPUT})",
+    add_out_option(
+        parser, f"FMU to write (default {DEFAULT_MOTOR_OUTPUT})", default=DEFAULT_MOTOR_OUTPUT
     )
-    parser.add_argument(
-        "--params",
-        type=Path,
-        metavar="FILE.ssv",
-        help="parameter set of the motor FMU (e.g. scenarios/params/nxtway_gs.ssv) whose values "
+    add_params_option(
+        parser,
+        "parameter set of the motor FMU (e.g. scenarios/params/nxtway_gs.ssv) whose values "
         "become its start values",
     )
-    parser.add_argument(
-        "--no-win64",
-        action="store_true",
-        help="do not cross-compile the Windows DLL even if MinGW is installed",
-    )
+    add_no_win64_option(parser)
     args = parser.parse_args(argv)
     from twip_fmu.build.fmu import check_output_file
     from twip_fmu.io.console import fail
 
     try:
-        starts = read_starts(args.params, ROBOT_VARIABLES)
+        starts = read_params_file(args.params, ROBOT_VARIABLES)
     except ValueError as error:
         return fail(str(error))
     if (why := check_output_file(Path(args.out))) is not None:

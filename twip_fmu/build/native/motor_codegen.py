@@ -24,7 +24,7 @@ in ``codegen``.
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from types import SimpleNamespace
 
@@ -44,6 +44,7 @@ from twip_fmu.build.native.codegen import (
     c_string,
     calculated_function,
     variable_table_declarations,
+    variable_table_definitions,
 )
 from twip_fmu.build.native.model_description import Derivative
 from twip_fmu.model import physics, robot
@@ -134,6 +135,20 @@ def _trig(states: tuple[sp.Symbol, ...]) -> dict[sp.Expr, sp.Symbol]:
         out[sp.sin(angle)] = sp.Symbol(f"sin_{angle.name}")
         out[sp.cos(angle)] = sp.Symbol(f"cos_{angle.name}")
     return out
+
+
+def _array_function(
+    signature: Sequence[str],
+    array: str,
+    exprs: Sequence[sp.Expr],
+    unpack: Sequence[tuple[str, str]],
+    trig: Mapping[sp.Expr, sp.Symbol],
+    first: int = 0,
+) -> list[str]:
+    """The lines of a C function (its ``signature`` lines) that sets ``array[first + i]`` to
+    each of ``exprs``, reading the locals ``unpack``."""
+    outputs = [(f"{array}[{first + i}] =", e) for i, e in enumerate(exprs)]
+    return [*signature, "{", *_function_body(outputs, unpack, trig), "}", ""]
 
 
 def _macro(name: str) -> str | None:
@@ -291,16 +306,9 @@ def motor_model_sources(
         "#include <math.h>",
         '#include "twip_model.h"',
         "",
-        "const twip_variable twip_variables[TWIP_N_VARIABLES] = {",
-        "    /* name, kind, integer, index, start, has_min, has_max, min_exclusive, min, max,",
-        "       unit, valid range */",
-        *rows,
-        "};",
-        "",
-        "const int twip_input_vr[TWIP_N_INPUTS] = {"
-        + ", ".join(str(vr_of[s.name]) for s in ex.inputs)
-        + "};",
-        "const int twip_speeds[TWIP_N_SPEEDS] = {" + ", ".join(map(str, speed_index)) + "};",
+        *variable_table_definitions(
+            rows, [vr_of[s.name] for s in ex.inputs], speed_index, integer_field=True
+        ),
         "",
         "void twip_coefficients(const double *values, double *k)",
         "{",
@@ -353,16 +361,17 @@ def motor_model_sources(
         "    e->P_el = e->v_L * e->i_L + e->v_R * e->i_R;",
         "}",
         "",
-        "static void accelerations(const double *k, const double *y, const double *loads,",
-        "                          double *dy)",
-        "{",
-        *_function_body(
-            [(f"dy[{3 + i}] =", e) for i, e in enumerate(acc_exprs)],
+        *_array_function(
+            [
+                "static void accelerations(const double *k, const double *y, const double *loads,",
+                "                          double *dy)",
+            ],
+            "dy",
+            acc_exprs,
             [*unpack_state, *unpack_loads],
             trig,
+            first=3,
         ),
-        "}",
-        "",
         "void twip_derivatives(const double *k, const double *y, const double *u, double *dy)",
         "{",
         "    twip_electrics e;",
@@ -381,21 +390,19 @@ def motor_model_sources(
         "}",
         "",
         *calculated_function(calc_exprs, vr_of, unpack_state, trig),
-        "void twip_encoder_angles(const double *k, const double *y, double *angles)",
-        "{",
-        *_function_body(
-            [(f"angles[{i}] =", e) for i, e in enumerate(enc_exprs)], unpack_state, trig
+        *_array_function(
+            ["void twip_encoder_angles(const double *k, const double *y, double *angles)"],
+            "angles",
+            enc_exprs,
+            unpack_state,
+            trig,
         ),
-        "}",
-        "",
-        "void twip_imu(const double *k, const double *y, const double *acc, double *out)",
-        "{",
-        *_function_body(
-            [(f"out[{i}] =", e) for i, e in enumerate(imu_exprs)],
+        *_array_function(
+            ["void twip_imu(const double *k, const double *y, const double *acc, double *out)"],
+            "out",
+            imu_exprs,
             [*unpack_state, *unpack_acc],
             trig,
         ),
-        "}",
-        "",
     ]
     return {"twip_model.h": "\n".join(header), "twip_model.c": "\n".join(source)}

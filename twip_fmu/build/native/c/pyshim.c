@@ -34,7 +34,7 @@
 #include <sys/stat.h>
 #include <wchar.h>
 
-#include "fmi2Functions.h"
+#include "third_party/fmi2Functions.h"
 
 #define EXPORT __attribute__((visibility("default")))
 #define INNER_SUFFIX ".pythonfmu.so"
@@ -383,52 +383,21 @@ fmi2Status fmi2Reset(fmi2Component c)
     return s;
 }
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Real v[])
-{
-    return inner.getReal(IN(c), vr, n, v);
-}
+/* The value calls: the inner FMU's, as they are. */
+#define FORWARD_VALUES(NAME, FIELD, TYPE)                                                      \
+    fmi2Status fmi2##NAME(fmi2Component c, const fmi2ValueReference vr[], size_t n, TYPE v[]) \
+    {                                                                                          \
+        return inner.FIELD(IN(c), vr, n, v);                                                   \
+    }
 
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                          fmi2Integer v[])
-{
-    return inner.getInteger(IN(c), vr, n, v);
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                          fmi2Boolean v[])
-{
-    return inner.getBoolean(IN(c), vr, n, v);
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                         fmi2String v[])
-{
-    return inner.getString(IN(c), vr, n, v);
-}
-
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                       const fmi2Real v[])
-{
-    return inner.setReal(IN(c), vr, n, v);
-}
-
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                          const fmi2Integer v[])
-{
-    return inner.setInteger(IN(c), vr, n, v);
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                          const fmi2Boolean v[])
-{
-    return inner.setBoolean(IN(c), vr, n, v);
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n,
-                         const fmi2String v[])
-{
-    return inner.setString(IN(c), vr, n, v);
-}
+FORWARD_VALUES(GetReal, getReal, fmi2Real)
+FORWARD_VALUES(GetInteger, getInteger, fmi2Integer)
+FORWARD_VALUES(GetBoolean, getBoolean, fmi2Boolean)
+FORWARD_VALUES(GetString, getString, fmi2String)
+FORWARD_VALUES(SetReal, setReal, const fmi2Real)
+FORWARD_VALUES(SetInteger, setInteger, const fmi2Integer)
+FORWARD_VALUES(SetBoolean, setBoolean, const fmi2Boolean)
+FORWARD_VALUES(SetString, setString, const fmi2String)
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 {

@@ -89,20 +89,16 @@ static fmi2Status publish_step(instance *m, const double *y_before, int fallen_b
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Integer value[])
 {
-    instance *m = (instance *)c;
-    size_t i;
-    if (m == NULL || (nvr > 0 && (vr == NULL || value == NULL))) return fmi2Error;
-    for (i = 0; i < nvr; ++i) value[i] = 0;
-    return none_of_type(m, "getInteger:", vr, nvr, "Integer");
+    if (unusable(c, vr, nvr, value)) return fmi2Error;
+    if (nvr > 0) memset(value, 0, nvr * sizeof *value);
+    return none_of_type(c, "getInteger:", vr, nvr, "Integer");
 }
 
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[])
 {
-    instance *m = (instance *)c;
     (void)value;
-    if (m == NULL || (nvr > 0 && vr == NULL)) return fmi2Error;
-    return none_of_type(m, "setInteger rejected:", vr, nvr, "Integer");
+    return none_of_type(c, "setInteger rejected:", vr, nvr, "Integer");
 }
 
 /* -- the shared FMI functions ------------------------------------------------------------- */

@@ -147,13 +147,16 @@ static fmi2Status refuse_call(fmi2Component c, fmi2Status status, const char *te
 
 /* Each of the nvr value references refused by call ("getString:", "setString rejected:"): the
    FMU has no variable of the type. A get is an error logged, a set a rejected value (the
-   instance is failed, as by any rejected value); fmi2Error unless nvr is 0. */
-static fmi2Status none_of_type(instance *m, const char *call, const fmi2ValueReference vr[],
+   instance is failed, as by any rejected value); fmi2Error unless nvr is 0. No instance or no
+   value references: fmi2Error, nothing logged. */
+static fmi2Status none_of_type(fmi2Component c, const char *call, const fmi2ValueReference vr[],
                                size_t nvr, const char *type)
 {
+    instance *m = (instance *)c;
     char message[TWIP_MESSAGE_SIZE];
     const int rejects = strncmp(call, "set", 3) == 0;
     size_t i;
+    if (m == NULL || (nvr > 0 && vr == NULL)) return fmi2Error;
     for (i = 0; i < nvr; ++i) {
         format(message, sizeof message, "%s value reference %u: this FMU has no %s", call, vr[i],
                type);
@@ -164,6 +167,47 @@ static fmi2Status none_of_type(instance *m, const char *call, const fmi2ValueRef
         }
     }
     return nvr > 0 ? fmi2Error : fmi2OK;
+}
+
+/* 0 if the instance is in phase, where caller may run; else 1, the instance failed with the
+   refusal "<caller> called in <its phase>". */
+static int out_of_phase(instance *m, const char *caller, int phase)
+{
+    char message[TWIP_MESSAGE_SIZE];
+    if (m->s.phase == phase) return 0;
+    format(message, sizeof message, "%s called in %s", caller, PHASE_NAME[m->s.phase]);
+    reject(m, message);
+    return 1;
+}
+
+/* 0 if the time t is finite; else 1, the instance failed with "<what> = <t> is not finite". */
+static int not_finite_time(instance *m, const char *what, double t)
+{
+    char message[TWIP_MESSAGE_SIZE], text[32];
+    if (isfinite(t)) return 0;
+    repr(t, text, sizeof text);
+    format(message, sizeof message, "%s = %s is not finite", what, text);
+    reject(m, message);
+    return 1;
+}
+
+static int unusable(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                    const void *value)
+{
+    return c == NULL || (nvr > 0 && (vr == NULL || value == NULL));
+}
+
+static fmi2Status not_of_type(instance *m, const char *call, fmi2ValueReference vr,
+                              const char *what, int set)
+{
+    char message[TWIP_MESSAGE_SIZE];
+    format(message, sizeof message, "%s: value reference %u is not %s variable", call, vr, what);
+    if (set) {
+        reject(m, message);
+    } else {
+        log_message(m, fmi2Error, message);
+    }
+    return fmi2Error;
 }
 
 /* -- the model's state --------------------------------------------------------------------- */
@@ -350,9 +394,15 @@ static int valid(const twip_variable *v, double value, char *why, size_t size)
 
 /* -- common functions ---------------------------------------------------------------------- */
 
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+static int acceptable(const instance *m, const model_state *s, const char *caller);
 
-const char *fmi2GetVersion(void) { return fmi2Version; }
+static int model_state_acceptable(const void *owner, const void *state, const char *caller)
+{
+    return acceptable((const instance *)owner, (const model_state *)state, caller);
+}
+
+/* The state an instance serializes unless the FMI 3.0 adapter gives it its own. */
+static const state_kind MODEL_STATE = {STATE_MAGIC, sizeof(model_state), model_state_acceptable};
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
                                const fmi2String categories[])
@@ -429,6 +479,8 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     m->cb = *functions;
     m->logging_on = loggingOn != fmi2False;
     m->categories = ALL_CATEGORIES;
+    m->state = &MODEL_STATE;
+    m->state_owner = m;
     start_values(&m->s);
     m->s.type = fmuType;
     return m;
@@ -452,18 +504,8 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
     char message[TWIP_MESSAGE_SIZE], text[32];
     (void)stopTimeDefined; /* the model runs for as long as it is stepped */
     (void)stopTime;
-    if (m == NULL) return fmi2Error;
-    if (m->s.phase != PHASE_INSTANTIATED) {
-        format(message, sizeof message, "setupExperiment called in %s", PHASE_NAME[m->s.phase]);
-        reject(m, message);
-        return fmi2Error;
-    }
-    if (!isfinite(startTime)) {
-        repr(startTime, text, sizeof text);
-        format(message, sizeof message, "setupExperiment: startTime = %s is not finite", text);
-        reject(m, message);
-        return fmi2Error;
-    }
+    if (m == NULL || out_of_phase(m, "setupExperiment", PHASE_INSTANTIATED)) return fmi2Error;
+    if (not_finite_time(m, "setupExperiment: startTime", startTime)) return fmi2Error;
     set_time(&m->s, startTime);
     if (toleranceDefined) {
         if (isfinite(tolerance) && tolerance >= TWIP_MIN_TOLERANCE && tolerance < 1.0) {
@@ -492,14 +534,8 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
     instance *m = (instance *)c;
-    char message[TWIP_MESSAGE_SIZE];
-    if (m == NULL) return fmi2Error;
-    if (m->s.phase != PHASE_INSTANTIATED) {
-        format(message, sizeof message, "enterInitializationMode called in %s",
-               PHASE_NAME[m->s.phase]);
-        reject(m, message);
+    if (m == NULL || out_of_phase(m, "enterInitializationMode", PHASE_INSTANTIATED))
         return fmi2Error;
-    }
     m->s.phase = PHASE_INITIALIZATION;
     return fmi2OK;
 }
@@ -507,15 +543,9 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
     instance *m = (instance *)c;
-    char message[TWIP_MESSAGE_SIZE];
     int i;
-    if (m == NULL) return fmi2Error;
-    if (m->s.phase != PHASE_INITIALIZATION) {
-        format(message, sizeof message, "exitInitializationMode called in %s",
-               PHASE_NAME[m->s.phase]);
-        reject(m, message);
+    if (m == NULL || out_of_phase(m, "exitInitializationMode", PHASE_INITIALIZATION))
         return fmi2Error;
-    }
     twip_coefficients(m->s.values, m->s.k);
     for (i = 0; i < TWIP_N_INPUTS; ++i) m->s.rhs_inputs[i] = NAN;
     twip_solver_init(&m->s.solver, m->s.tolerance);
@@ -556,8 +586,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     int have_dy = 0;
     output_cache cache;
     size_t i;
-    char message[TWIP_MESSAGE_SIZE];
-    if (m == NULL || (nvr > 0 && (vr == NULL || value == NULL))) return fmi2Error;
+    if (unusable(c, vr, nvr, value)) return fmi2Error;
     cache.have = 0;
     for (i = 0; i < nvr; ++i) {
         const twip_variable *v = vr[i] < TWIP_N_VARIABLES ? &twip_variables[vr[i]] : NULL;
@@ -577,11 +606,8 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
             if (!isfinite(value[i])) status = not_finite(m, "getReal", v, value[i], m->s.y);
             break;
         default:
-            format(message, sizeof message, "getReal: value reference %u is not a Real variable",
-                   vr[i]);
-            log_message(m, fmi2Error, message);
             value[i] = 0.0;
-            status = fmi2Error;
+            status = not_of_type(m, "getReal", vr[i], "a Real", 0);
         }
     }
     return status;
@@ -592,18 +618,14 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 {
     instance *m = (instance *)c;
     fmi2Status status = fmi2OK;
-    char message[TWIP_MESSAGE_SIZE];
     size_t i;
-    if (m == NULL || (nvr > 0 && (vr == NULL || value == NULL))) return fmi2Error;
+    if (unusable(c, vr, nvr, value)) return fmi2Error;
     for (i = 0; i < nvr; ++i) {
         if (vr[i] == TWIP_VR_FALLEN) {
             value[i] = m->s.fallen ? fmi2True : fmi2False;
         } else {
-            format(message, sizeof message, "getBoolean: value reference %u is not a Boolean "
-                   "variable", vr[i]);
-            log_message(m, fmi2Error, message);
             value[i] = fmi2False;
-            status = fmi2Error;
+            status = not_of_type(m, "getBoolean", vr[i], "a Boolean", 0);
         }
     }
     return status;
@@ -612,11 +634,10 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          fmi2String value[])
 {
-    instance *m = (instance *)c;
     size_t i;
-    if (m == NULL || (nvr > 0 && (vr == NULL || value == NULL))) return fmi2Error;
+    if (unusable(c, vr, nvr, value)) return fmi2Error;
     for (i = 0; i < nvr; ++i) value[i] = "";
-    return none_of_type(m, "getString:", vr, nvr, "String");
+    return none_of_type(c, "getString:", vr, nvr, "String");
 }
 
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -626,7 +647,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     fmi2Status status = fmi2OK;
     char why[TWIP_MESSAGE_SIZE], message[TWIP_MESSAGE_SIZE];
     size_t i;
-    if (m == NULL || (nvr > 0 && (vr == NULL || value == NULL))) return fmi2Error;
+    if (unusable(c, vr, nvr, value)) return fmi2Error;
     for (i = 0; i < nvr; ++i) {
         const twip_variable *v = vr[i] < TWIP_N_VARIABLES ? &twip_variables[vr[i]] : NULL;
         if (v == NULL || v->kind == TWIP_BOOLEAN || is_integer(v)) {
@@ -681,26 +702,35 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                          const fmi2String value[])
 {
-    instance *m = (instance *)c;
     (void)value;
-    if (m == NULL || (nvr > 0 && vr == NULL)) return fmi2Error;
-    return none_of_type(m, "setString rejected:", vr, nvr, "String");
+    return none_of_type(c, "setString rejected:", vr, nvr, "String");
 }
 
 /* -- FMU state ----------------------------------------------------------------------------- */
 
+/* The memory of an FMU state of size bytes: existing, else allocated with the instance's
+   callbacks (the FMI 3.0 adapter's are calloc and free); NULL, logged, when out of memory. The
+   FMI 3.0 adapter keeps its own state (the FMI 2.0 one and more) with these functions too. */
+static void *state_memory(const instance *m, const char *caller, void *existing, size_t size)
+{
+    char message[TWIP_MESSAGE_SIZE];
+    void *state = existing != NULL ? existing : m->cb.allocateMemory(1, size);
+    if (state == NULL) {
+        format(message, sizeof message, "%s: out of memory", caller);
+        log_message(m, fmi2Error, message);
+    }
+    return state;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate)
 {
     instance *m = (instance *)c;
+    void *state;
     if (m == NULL || FMUstate == NULL) return fmi2Error;
-    if (*FMUstate == NULL) {
-        *FMUstate = m->cb.allocateMemory(1, sizeof(model_state));
-        if (*FMUstate == NULL) {
-            log_message(m, fmi2Error, "getFMUstate: out of memory");
-            return fmi2Error;
-        }
-    }
-    memcpy(*FMUstate, &m->s, sizeof m->s);
+    state = state_memory(m, "getFMUstate", *FMUstate, sizeof(model_state));
+    if (state == NULL) return fmi2Error;
+    memcpy(state, &m->s, sizeof m->s);
+    *FMUstate = state;
     return fmi2OK;
 }
 
@@ -939,93 +969,101 @@ static unsigned long long checksum(const void *data, size_t size)
     return hash;
 }
 
+/* The serialized form of a state: a state_header, then the state's bytes. Writes it into out
+   (size bytes) and returns 0, else logs what the call needs and returns -1. */
+static int serialize_state(const instance *m, const char *caller, const state_kind *kind,
+                           const void *state, void *out, size_t size)
+{
+    state_header header;
+    char message[TWIP_MESSAGE_SIZE];
+    if (state == NULL || out == NULL || size != sizeof header + kind->size) {
+        format(message, sizeof message, "%s: needs a state and %lu bytes", caller,
+               (unsigned long)(sizeof header + kind->size));
+        log_message(m, fmi2Error, message);
+        return -1;
+    }
+    memset(&header, 0, sizeof header);
+    memcpy(header.magic, kind->magic, sizeof header.magic);
+    format(header.guid, sizeof header.guid, "%s", TWIP_GUID);
+    header.size = kind->size;
+    header.checksum = checksum(state, kind->size);
+    memcpy(out, &header, sizeof header);
+    memcpy((char *)out + sizeof header, state, kind->size);
+    return 0;
+}
+
+/* 0 if the serialized bytes in (size bytes) are a state of this FMU, undamaged, that
+   kind->acceptable takes: then it is in *FMUstate (the host's state, else new memory). Else -1
+   with the reason logged, and *FMUstate as it was. */
+static int deserialize_state(const instance *m, const char *caller, const state_kind *kind,
+                             const void *owner, const void *in, size_t size, void **FMUstate)
+{
+    state_header header;
+    char message[TWIP_MESSAGE_SIZE];
+    void *candidate; /* aligned: the host's bytes may sit at any address */
+    if (in == NULL || size != sizeof header + kind->size) {
+        format(message, sizeof message, "%s rejected: the bytes are not a state of this FMU "
+               "(wrong size: %lu bytes; valid: %lu)", caller, (unsigned long)size,
+               (unsigned long)(sizeof header + kind->size));
+        log_message(m, fmi2Error, message);
+        return -1;
+    }
+    memcpy(&header, in, sizeof header);
+    if (memcmp(header.magic, kind->magic, sizeof header.magic) != 0
+        || strncmp(header.guid, TWIP_GUID, sizeof header.guid) != 0
+        || header.size != kind->size) {
+        format(message, sizeof message, "%s rejected: the bytes are not a state of this FMU "
+               "(another FMU, build or layout)", caller);
+        log_message(m, fmi2Error, message);
+        return -1;
+    }
+    candidate = state_memory(m, caller, NULL, kind->size);
+    if (candidate == NULL) return -1;
+    memcpy(candidate, (const char *)in + sizeof header, kind->size);
+    if (checksum(candidate, kind->size) != header.checksum) {
+        format(message, sizeof message, "%s rejected: the bytes are damaged (their checksum "
+               "does not match)", caller);
+        log_message(m, fmi2Error, message);
+        m->cb.freeMemory(candidate);
+        return -1;
+    }
+    if (kind->acceptable(owner, candidate, caller) != 0) {
+        m->cb.freeMemory(candidate);
+        return -1;
+    }
+    if (*FMUstate == NULL) {
+        *FMUstate = candidate;
+    } else {
+        memcpy(*FMUstate, candidate, kind->size);
+        m->cb.freeMemory(candidate);
+    }
+    return 0;
+}
+
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size)
 {
     (void)FMUstate;
     if (c == NULL || size == NULL) return fmi2Error;
-    *size = sizeof(state_header) + sizeof(model_state);
+    *size = sizeof(state_header) + ((const instance *)c)->state->size;
     return fmi2OK;
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate,
                                  fmi2Byte serializedState[], size_t size)
 {
-    instance *m = (instance *)c;
-    state_header header;
-    char message[TWIP_MESSAGE_SIZE];
+    const instance *m = (const instance *)c;
     if (m == NULL) return fmi2Error;
-    if (FMUstate == NULL || serializedState == NULL
-        || size != sizeof header + sizeof(model_state)) {
-        format(message, sizeof message, "serializeFMUstate: needs a state and %lu bytes",
-               (unsigned long)(sizeof header + sizeof(model_state)));
-        log_message(m, fmi2Error, message);
-        return fmi2Error;
-    }
-    memset(&header, 0, sizeof header);
-    memcpy(header.magic, STATE_MAGIC, sizeof header.magic);
-    format(header.guid, sizeof header.guid, "%s", TWIP_GUID);
-    header.size = sizeof(model_state);
-    header.checksum = checksum(FMUstate, sizeof(model_state));
-    memcpy(serializedState, &header, sizeof header);
-    memcpy(serializedState + sizeof header, FMUstate, sizeof(model_state));
-    return fmi2OK;
+    return serialize_state(m, "serializeFMUstate", m->state, FMUstate, serializedState, size) == 0
+               ? fmi2OK : fmi2Error;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[],
                                    size_t size, fmi2FMUstate *FMUstate)
 {
-    instance *m = (instance *)c;
-    state_header header;
-    model_state candidate; /* an aligned copy: the host's bytes may sit at any address */
-    model_state *s;
-    char message[TWIP_MESSAGE_SIZE];
+    const instance *m = (const instance *)c;
     if (m == NULL || FMUstate == NULL) return fmi2Error;
-    if (serializedState == NULL || size != sizeof header + sizeof(model_state)) {
-        format(message, sizeof message, "deSerializeFMUstate rejected: the bytes are not a "
-               "state of this FMU (wrong size: %lu bytes; valid: %lu)", (unsigned long)size,
-               (unsigned long)(sizeof header + sizeof(model_state)));
-        log_message(m, fmi2Error, message);
-        return fmi2Error;
-    }
-    memcpy(&header, serializedState, sizeof header);
-    if (memcmp(header.magic, STATE_MAGIC, sizeof header.magic) != 0
-        || strncmp(header.guid, TWIP_GUID, sizeof header.guid) != 0
-        || header.size != sizeof(model_state)) {
-        log_message(m, fmi2Error, "deSerializeFMUstate rejected: the bytes are not a state of "
-                    "this FMU (another FMU, build or layout)");
-        return fmi2Error;
-    }
-    memcpy(&candidate, serializedState + sizeof header, sizeof candidate);
-    if (checksum(&candidate, sizeof candidate) != header.checksum) {
-        log_message(m, fmi2Error, "deSerializeFMUstate rejected: the bytes are damaged (their "
-                    "checksum does not match)");
-        return fmi2Error;
-    }
-    if (acceptable(m, &candidate, "deSerializeFMUstate") != 0) return fmi2Error;
-    s = (model_state *)(*FMUstate != NULL ? *FMUstate
-                                          : m->cb.allocateMemory(1, sizeof(model_state)));
-    if (s == NULL) {
-        log_message(m, fmi2Error, "deSerializeFMUstate: out of memory");
-        return fmi2Error;
-    }
-    memcpy(s, &candidate, sizeof *s);
-    *FMUstate = s;
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
-                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[],
-                                        size_t nKnown, const fmi2Real dvKnown[],
-                                        fmi2Real dvUnknown[])
-{
-    (void)vUnknown_ref;
-    (void)nUnknown;
-    (void)vKnown_ref;
-    (void)nKnown;
-    (void)dvKnown;
-    (void)dvUnknown;
-    return refuse_call(c, fmi2Error, "getDirectionalDerivative: not provided "
-                        "(providesDirectionalDerivative = false)");
+    return deserialize_state(m, "deSerializeFMUstate", m->state, m->state_owner, serializedState,
+                             size, FMUstate) == 0 ? fmi2OK : fmi2Error;
 }
 
 /* -- Model Exchange ------------------------------------------------------------------------ */
@@ -1110,15 +1148,9 @@ fmi2Status fmi2CompletedIntegratorStep(fmi2Component c, fmi2Boolean noSetFMUStat
 fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time)
 {
     instance *m = (instance *)c;
-    char message[TWIP_MESSAGE_SIZE], text[32];
     if (m == NULL) return fmi2Error;
     if (me_allowed(m, "setTime", IN(PHASE_EVENT) | IN(PHASE_CONTINUOUS))) return fmi2Error;
-    if (!isfinite(time)) {
-        repr(time, text, sizeof text);
-        format(message, sizeof message, "setTime rejected: time = %s is not finite", text);
-        reject(m, message);
-        return fmi2Error;
-    }
+    if (not_finite_time(m, "setTime rejected: time", time)) return fmi2Error;
     set_time(&m->s, time);
     return fmi2OK;
 }
@@ -1163,13 +1195,23 @@ static fmi2Status check_size(instance *m, const char *caller, const void *array,
     return fmi2Error;
 }
 
-fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives_[], size_t nx)
+/* The instance c if the Model Exchange call caller may run in its phase now (one of phases)
+   with an array of the expected size; else NULL, logged. */
+static instance *me_array(fmi2Component c, const char *caller, unsigned phases,
+                          const void *array, size_t n, size_t expected)
 {
     instance *m = (instance *)c;
+    if (m == NULL || me_allowed(m, caller, phases) || check_size(m, caller, array, n, expected))
+        return NULL;
+    return m;
+}
+
+fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives_[], size_t nx)
+{
+    instance *m = me_array(c, "getDerivatives", EVALUATION_PHASES, derivatives_, nx,
+                           TWIP_N_STATES);
     int i;
     if (m == NULL) return fmi2Error;
-    if (me_allowed(m, "getDerivatives", EVALUATION_PHASES)) return fmi2Error;
-    if (check_size(m, "getDerivatives", derivatives_, nx, TWIP_N_STATES)) return fmi2Error;
     derivatives(&m->s, derivatives_);
     for (i = 0; i < TWIP_N_STATES; ++i) {
         if (!isfinite(derivatives_[i])) {
@@ -1187,10 +1229,8 @@ fmi2Status fmi2GetDerivatives(fmi2Component c, fmi2Real derivatives_[], size_t n
 
 fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], size_t ni)
 {
-    instance *m = (instance *)c;
+    instance *m = me_array(c, "getEventIndicators", EVALUATION_PHASES, eventIndicators, ni, 1);
     if (m == NULL) return fmi2Error;
-    if (me_allowed(m, "getEventIndicators", EVALUATION_PHASES)) return fmi2Error;
-    if (check_size(m, "getEventIndicators", eventIndicators, ni, 1)) return fmi2Error;
     /* Positive while upright; after the fall a constant, so that no further event fires. */
     eventIndicators[0] = m->s.fallen ? 1.0 : HALF_PI - fabs(m->s.y[TWIP_PHI]);
     if (!isfinite(eventIndicators[0])) {
@@ -1202,53 +1242,25 @@ fmi2Status fmi2GetEventIndicators(fmi2Component c, fmi2Real eventIndicators[], s
 
 fmi2Status fmi2GetContinuousStates(fmi2Component c, fmi2Real x[], size_t nx)
 {
-    instance *m = (instance *)c;
+    instance *m = me_array(c, "getContinuousStates", EVALUATION_PHASES, x, nx, TWIP_N_STATES);
     if (m == NULL) return fmi2Error;
-    if (me_allowed(m, "getContinuousStates", EVALUATION_PHASES)) return fmi2Error;
-    if (check_size(m, "getContinuousStates", x, nx, TWIP_N_STATES)) return fmi2Error;
     memcpy(x, m->s.y, sizeof m->s.y);
     return fmi2OK;
 }
 
 fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x_nominal[], size_t nx)
 {
-    instance *m = (instance *)c;
+    instance *m = me_array(c, "getNominalsOfContinuousStates",
+                           EVALUATION_PHASES | IN(PHASE_INSTANTIATED), x_nominal, nx,
+                           TWIP_N_STATES);
     size_t i;
     if (m == NULL) return fmi2Error;
-    if (me_allowed(m, "getNominalsOfContinuousStates", EVALUATION_PHASES | IN(PHASE_INSTANTIATED)))
-        return fmi2Error;
-    if (check_size(m, "getNominalsOfContinuousStates", x_nominal, nx, TWIP_N_STATES))
-        return fmi2Error;
     /* Metres, radians and their rates: all of order one for this robot. */
     for (i = 0; i < nx; ++i) x_nominal[i] = 1.0;
     return fmi2OK;
 }
 
 /* -- Co-Simulation ------------------------------------------------------------------------- */
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                       size_t nvr, const fmi2Integer order[],
-                                       const fmi2Real value[])
-{
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    return refuse_call(c, fmi2Error, "setRealInputDerivatives: inputs are held, not "
-                        "interpolated (canInterpolateInputs = false)");
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                        size_t nvr, const fmi2Integer order[],
-                                        fmi2Real value[])
-{
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    return refuse_call(c, fmi2Error, "getRealOutputDerivatives: not provided "
-                        "(maxOutputDerivativeOrder = 0)");
-}
 
 /* A refused step changes nothing. Its status follows the Python FMU (fmi2Discard), but after a
    failure the instance is in FMI's error state and says so (fmi2Error). */
@@ -1367,51 +1379,12 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     return fmi2OK;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c)
+static fmi2Status refuse_optional(fmi2Component c, fmi2Status status, const char *text)
 {
-    return refuse_call(c, fmi2Error, "cancelStep: doStep never runs asynchronously, nothing "
-                        "to cancel");
+    return refuse_call(c, status, text);
 }
 
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
-{
-    (void)s;
-    (void)value;
-    return refuse_call(c, fmi2Discard, "getStatus: no status, doStep never returns "
-                        "fmi2Pending");
-}
+/* The time the last step ended at: doStep fails as a whole, so that is the state's time. */
+static double last_successful_time(fmi2Component c) { return ((const instance *)c)->s.time; }
 
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
-{
-    if (c == NULL || value == NULL) return fmi2Error;
-    if (s == fmi2LastSuccessfulTime) {
-        *value = ((const instance *)c)->s.time;
-        return fmi2OK;
-    }
-    return refuse_call(c, fmi2Discard, "getRealStatus: only fmi2LastSuccessfulTime is "
-                        "provided");
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value)
-{
-    (void)s;
-    (void)value;
-    return refuse_call(c, fmi2Discard, "getIntegerStatus: no Integer status is provided");
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
-{
-    if (c == NULL || value == NULL) return fmi2Error;
-    if (s == fmi2Terminated) {
-        *value = fmi2False; /* the FMU never asks the master to stop */
-        return fmi2OK;
-    }
-    return refuse_call(c, fmi2Discard, "getBooleanStatus: only fmi2Terminated is provided");
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value)
-{
-    (void)s;
-    (void)value;
-    return refuse_call(c, fmi2Discard, "getStringStatus: no String status is provided");
-}
+#include "twip_fmi2_optional.c"

@@ -25,7 +25,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
+#include "third_party/fmi2Functions.h"
 #include "twip_model.h"
 #include "twip_solver.h"
 
@@ -71,12 +71,25 @@ typedef struct {
     char failure[TWIP_MESSAGE_SIZE]; /* the first failure, the reason every step is refused */
 } model_state;
 
+/* What an FMU state is to its serialized form: the magic of its layout, its size, and the
+   check that a restored one must pass (owner: what is to take it). model_state by default; the
+   FMI 3.0 adapter's larger state under its own magic. */
+typedef struct {
+    const char *magic; /* 8 characters */
+    size_t size;
+    int (*acceptable)(const void *owner, const void *state, const char *caller);
+} state_kind;
+
 typedef struct {
     model_state s;
     fmi2CallbackFunctions cb;
     char *name;
     int logging_on;
     unsigned categories;
+    /* The states fmi2SerializeFMUstate and fmi2DeSerializeFMUstate handle, and their owner:
+       model_state and the instance, unless the FMI 3.0 adapter sets its own. */
+    const state_kind *state;
+    const void *state_owner;
 } instance;
 
 /* The serialized form: a header that identifies the FMU and the layout, then the state. The
@@ -100,8 +113,17 @@ static void log_message(const instance *m, fmi2Status status, const char *text);
 static void reject(instance *m, const char *message);
 /* Refuses each of nvr value references for call ("getInteger:", "setInteger rejected:"): the FMU
    has no variable of that type. */
-static fmi2Status none_of_type(instance *m, const char *call, const fmi2ValueReference vr[],
+static fmi2Status none_of_type(fmi2Component c, const char *call, const fmi2ValueReference vr[],
                                size_t nvr, const char *type);
+/* 1 if a get or set cannot use its arguments: no instance, or value references and no values
+   (nothing to log to, or nowhere to write). */
+static int unusable(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
+                    const void *value);
+/* The refusal of value reference vr by call ("getReal", "setInteger rejected"), which is not
+   what ("a Real", "an Integer") variable: a get's is logged, a set's (set != 0) fails the
+   instance as any rejected value does; fmi2Error. */
+static fmi2Status not_of_type(instance *m, const char *call, fmi2ValueReference vr,
+                              const char *what, int set);
 static void inputs(const model_state *s, double *u);
 static void derivatives(const model_state *s, double *dy);
 /* Appends to out what makes the equations overflow at the state y. */

@@ -17,7 +17,8 @@
    status: one implementation of the refusals for both FMI versions. The calls that only
    forward, the Float64 and Boolean loops, and all that neither native FMI 3.0 FMU has (other
    types, clocks, derivatives, ...) are twip_fmi3_common.c's, shared with twip_lqr_fmi3.c and
-   included at the end; this file gives it inner, log_error3, absent and the added Float64s. */
+   included at the end; this file gives it what twip_fmi3_common.h lists (inner, log_error3,
+   reject3, the phase and modes, the added Float64s). */
 #define FMI2_FUNCTION_PREFIX twip_fmi2_
 #include "twip_fmi2.c"
 
@@ -33,8 +34,8 @@ typedef char value_references_match[sizeof(fmi2ValueReference) == sizeof(fmi3Val
                                     ? 1 : -1];
 
 typedef struct {
+    host3 host; /* first: new_instance3 fills it */
     instance *m; /* the FMI 2.0 instance that does the work */
-    host3 host;
     int event_mode_used, early_return_allowed;
     int cs_event; /* Co-Simulation in event mode (only with eventModeUsed) */
 } instance3;
@@ -59,12 +60,27 @@ static void log_error3(fmi3Instance instance, const char *text)
     log3((const instance3 *)instance, fmi2Error, text);
 }
 
+static void reject3(fmi3Instance instance, const char *text)
+{
+    reject(((instance3 *)instance)->m, text);
+}
+
+static int acceptable3(const instance3 *w, const state3 *state, const char *caller);
+
+static int state3_acceptable(const void *owner, const void *state, const char *caller)
+{
+    return acceptable3((const instance3 *)owner, (const state3 *)state, caller);
+}
+
+static const state_kind STATE3 = {STATE3_MAGIC, sizeof(state3), state3_acceptable};
+
 static instance3 *instantiate(fmi3String instanceName, fmi2Type type,
                               fmi3String instantiationToken, fmi3Boolean loggingOn,
                               fmi3InstanceEnvironment environment,
                               fmi3LogMessageCallback logMessage, const char *caller)
 {
     instance3 *w;
+    fmi2Component m;
     char message[TWIP_MESSAGE_SIZE];
     if (instantiationToken == NULL || strcmp(instantiationToken, TWIP_GUID) != 0) {
         if (logMessage != NULL) {
@@ -75,22 +91,13 @@ static instance3 *instantiate(fmi3String instanceName, fmi2Type type,
         }
         return NULL;
     }
-    w = (instance3 *)calloc(1, sizeof *w);
+    w = (instance3 *)new_instance3(sizeof *w, &m, twip_fmi2_fmi2Instantiate, instanceName, type,
+                                   TWIP_GUID, loggingOn, environment, logMessage);
     if (w == NULL) return NULL;
-    w->host.environment = environment;
-    w->host.log = logMessage;
-    {
-        const fmi2CallbackFunctions callbacks = {
-            logMessage != NULL ? forward_log : NULL, calloc, free, NULL, &w->host,
-        };
-        w->m = (instance *)twip_fmi2_fmi2Instantiate(instanceName, type, TWIP_GUID, NULL,
-                                                     &callbacks, fmi2False,
-                                                     loggingOn ? fmi2True : fmi2False);
-    }
-    if (w->m == NULL) {
-        free(w);
-        return NULL;
-    }
+    w->m = (instance *)m;
+    /* The FMI 2.0 code serializes this adapter's state (the event mode flag too). */
+    w->m->state = &STATE3;
+    w->m->state_owner = w;
     return w;
 }
 
@@ -138,26 +145,11 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     return w;
 }
 
-fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined,
-                                       fmi3Float64 tolerance, fmi3Float64 startTime,
-                                       fmi3Boolean stopTimeDefined, fmi3Float64 stopTime)
+static int instantiated3(fmi3Instance instance, const char **name)
 {
-    instance3 *w = (instance3 *)instance;
-    fmi2Status setup;
-    char message[TWIP_MESSAGE_SIZE];
-    if (w == NULL) return fmi3Error;
-    if (w->m->s.phase != PHASE_INSTANTIATED) {
-        format(message, sizeof message, "enterInitializationMode called in %s",
-               PHASE_NAME[w->m->s.phase]);
-        reject(w->m, message);
-        return fmi3Error;
-    }
-    setup = twip_fmi2_fmi2SetupExperiment(w->m, toleranceDefined ? fmi2True : fmi2False,
-                                          tolerance, startTime,
-                                          stopTimeDefined ? fmi2True : fmi2False, stopTime);
-    if (setup > fmi2Warning) return status3(setup);
-    if (twip_fmi2_fmi2EnterInitializationMode(w->m) != fmi2OK) return fmi3Error;
-    return status3(setup);
+    const model_state *s = &((const instance3 *)instance)->m->s;
+    *name = PHASE_NAME[s->phase];
+    return s->phase == PHASE_INSTANTIATED;
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
@@ -201,21 +193,8 @@ fmi3Status fmi3EnterEventMode(fmi3Instance instance)
     return fmi3OK;
 }
 
-fmi3Status fmi3Terminate(fmi3Instance instance)
-{
-    instance3 *w = (instance3 *)instance;
-    if (w == NULL) return fmi3Error;
-    w->cs_event = 0;
-    return status3(twip_fmi2_fmi2Terminate(w->m));
-}
-
-fmi3Status fmi3Reset(fmi3Instance instance)
-{
-    instance3 *w = (instance3 *)instance;
-    if (w == NULL) return fmi3Error;
-    w->cs_event = 0;
-    return status3(twip_fmi2_fmi2Reset(w->m));
-}
+/* Terminated or reset, a Co-Simulation instance is no longer in event mode. */
+static void leave_modes3(fmi3Instance instance) { ((instance3 *)instance)->cs_event = 0; }
 
 /* -- values -------------------------------------------------------------------------------- */
 
@@ -257,25 +236,6 @@ static fmi2Status set_added_float64(fmi3Instance instance, fmi3ValueReference vr
     return fmi2Error;
 }
 
-static fmi3Status absent(fmi3Instance instance, const char *caller, const char *type,
-                         const fmi3ValueReference vr[], size_t n, int set)
-{
-    instance3 *w = (instance3 *)instance;
-    char message[TWIP_MESSAGE_SIZE];
-    size_t i;
-    if (w == NULL || (n > 0 && vr == NULL)) return fmi3Error;
-    for (i = 0; i < n; ++i) {
-        format(message, sizeof message, "%s%s: value reference %u: this FMU has no %s", caller,
-               set ? " rejected" : "", (unsigned)vr[i], type);
-        if (set) {
-            reject(w->m, message);
-        } else {
-            log3(w, fmi2Error, message);
-        }
-    }
-    return n > 0 ? fmi3Error : fmi3OK;
-}
-
 /* -- FMU state ----------------------------------------------------------------------------- */
 
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
@@ -283,11 +243,8 @@ fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
     instance3 *w = (instance3 *)instance;
     state3 *state;
     if (w == NULL || FMUState == NULL) return fmi3Error;
-    state = (state3 *)(*FMUState != NULL ? *FMUState : calloc(1, sizeof(state3)));
-    if (state == NULL) {
-        log3(w, fmi2Error, "getFMUState: out of memory");
-        return fmi3Error;
-    }
+    state = (state3 *)state_memory(w->m, "getFMUState", *FMUState, sizeof(state3));
+    if (state == NULL) return fmi3Error;
     memcpy(&state->s, &w->m->s, sizeof state->s);
     state->cs_event = w->cs_event;
     state->reserved = 0;
@@ -297,7 +254,7 @@ fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 
 /* 0 if the state can be taken (the FMI 2.0 FMU's checks, then the event mode flag); else -1,
    logged. */
-static int acceptable3(instance3 *w, const state3 *state, const char *caller)
+static int acceptable3(const instance3 *w, const state3 *state, const char *caller)
 {
     char message[TWIP_MESSAGE_SIZE];
     if (acceptable(w->m, &state->s, caller) != 0) return -1;
@@ -333,79 +290,6 @@ fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
     if (instance == NULL || FMUState == NULL) return fmi3Error;
     free(*FMUState);
     *FMUState = NULL;
-    return fmi3OK;
-}
-
-fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size)
-{
-    (void)FMUState;
-    if (instance == NULL || size == NULL) return fmi3Error;
-    *size = sizeof(state_header) + sizeof(state3);
-    return fmi3OK;
-}
-
-fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
-                                 fmi3Byte serializedState[], size_t size)
-{
-    instance3 *w = (instance3 *)instance;
-    state_header header;
-    char message[TWIP_MESSAGE_SIZE];
-    if (w == NULL) return fmi3Error;
-    if (FMUState == NULL || serializedState == NULL
-        || size != sizeof header + sizeof(state3)) {
-        format(message, sizeof message, "serializeFMUState: needs a state and %lu bytes",
-               (unsigned long)(sizeof header + sizeof(state3)));
-        log3(w, fmi2Error, message);
-        return fmi3Error;
-    }
-    memset(&header, 0, sizeof header);
-    memcpy(header.magic, STATE3_MAGIC, sizeof header.magic);
-    format(header.guid, sizeof header.guid, "%s", TWIP_GUID);
-    header.size = sizeof(state3);
-    header.checksum = checksum(FMUState, sizeof(state3));
-    memcpy(serializedState, &header, sizeof header);
-    memcpy(serializedState + sizeof header, FMUState, sizeof(state3));
-    return fmi3OK;
-}
-
-fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
-                                   size_t size, fmi3FMUState *FMUState)
-{
-    instance3 *w = (instance3 *)instance;
-    state_header header;
-    state3 candidate; /* an aligned copy: the host's bytes may sit at any address */
-    state3 *state;
-    char message[TWIP_MESSAGE_SIZE];
-    if (w == NULL || FMUState == NULL) return fmi3Error;
-    if (serializedState == NULL || size != sizeof header + sizeof(state3)) {
-        format(message, sizeof message, "deserializeFMUState rejected: the bytes are not a "
-               "state of this FMU (wrong size: %lu bytes; valid: %lu)", (unsigned long)size,
-               (unsigned long)(sizeof header + sizeof(state3)));
-        log3(w, fmi2Error, message);
-        return fmi3Error;
-    }
-    memcpy(&header, serializedState, sizeof header);
-    if (memcmp(header.magic, STATE3_MAGIC, sizeof header.magic) != 0
-        || strncmp(header.guid, TWIP_GUID, sizeof header.guid) != 0
-        || header.size != sizeof(state3)) {
-        log3(w, fmi2Error, "deserializeFMUState rejected: the bytes are not a state of this "
-             "FMU (another FMU, build or layout)");
-        return fmi3Error;
-    }
-    memcpy(&candidate, serializedState + sizeof header, sizeof candidate);
-    if (checksum(&candidate, sizeof candidate) != header.checksum) {
-        log3(w, fmi2Error, "deserializeFMUState rejected: the bytes are damaged (their "
-             "checksum does not match)");
-        return fmi3Error;
-    }
-    if (acceptable3(w, &candidate, "deserializeFMUState") != 0) return fmi3Error;
-    state = (state3 *)(*FMUState != NULL ? *FMUState : calloc(1, sizeof(state3)));
-    if (state == NULL) {
-        log3(w, fmi2Error, "deserializeFMUState: out of memory");
-        return fmi3Error;
-    }
-    memcpy(state, &candidate, sizeof *state);
-    *FMUState = state;
     return fmi3OK;
 }
 
@@ -474,46 +358,21 @@ fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time)
     return status3(twip_fmi2_fmi2SetTime(w->m, time));
 }
 
-fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
-                                   size_t nContinuousStates)
-{
-    instance3 *w = (instance3 *)instance;
-    if (w == NULL) return fmi3Error;
-    return status3(twip_fmi2_fmi2SetContinuousStates(w->m, continuousStates, nContinuousStates));
-}
+/* The Model Exchange calls on an array of the states or event indicators: the FMI 2.0 call on
+   the same array, which checks its size. */
+#define FORWARD_ARRAY(NAME, TYPE, FMI2_CALL)                                                   \
+    fmi3Status fmi3##NAME(fmi3Instance instance, TYPE values[], size_t n)                      \
+    {                                                                                          \
+        if (instance == NULL) return fmi3Error;                                                \
+        return status3(FMI2_CALL(inner(instance), values, n));                                 \
+    }
 
-fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives_[],
-                                             size_t nContinuousStates)
-{
-    instance3 *w = (instance3 *)instance;
-    if (w == NULL) return fmi3Error;
-    return status3(twip_fmi2_fmi2GetDerivatives(w->m, derivatives_, nContinuousStates));
-}
-
-fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
-                                  size_t nEventIndicators)
-{
-    instance3 *w = (instance3 *)instance;
-    if (w == NULL) return fmi3Error;
-    return status3(twip_fmi2_fmi2GetEventIndicators(w->m, eventIndicators, nEventIndicators));
-}
-
-fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
-                                   size_t nContinuousStates)
-{
-    instance3 *w = (instance3 *)instance;
-    if (w == NULL) return fmi3Error;
-    return status3(twip_fmi2_fmi2GetContinuousStates(w->m, continuousStates, nContinuousStates));
-}
-
-fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
-                                             size_t nContinuousStates)
-{
-    instance3 *w = (instance3 *)instance;
-    if (w == NULL) return fmi3Error;
-    return status3(twip_fmi2_fmi2GetNominalsOfContinuousStates(w->m, nominals,
-                                                               nContinuousStates));
-}
+FORWARD_ARRAY(SetContinuousStates, const fmi3Float64, twip_fmi2_fmi2SetContinuousStates)
+FORWARD_ARRAY(GetContinuousStateDerivatives, fmi3Float64, twip_fmi2_fmi2GetDerivatives)
+FORWARD_ARRAY(GetEventIndicators, fmi3Float64, twip_fmi2_fmi2GetEventIndicators)
+FORWARD_ARRAY(GetContinuousStates, fmi3Float64, twip_fmi2_fmi2GetContinuousStates)
+FORWARD_ARRAY(GetNominalsOfContinuousStates, fmi3Float64,
+              twip_fmi2_fmi2GetNominalsOfContinuousStates)
 
 /* -- Co-Simulation ------------------------------------------------------------------------- */
 
@@ -543,12 +402,9 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     instance3 *w = (instance3 *)instance;
     fmi2Status status;
     int was_fallen;
-    if (w == NULL || eventHandlingNeeded == NULL || terminateSimulation == NULL
-        || earlyReturn == NULL || lastSuccessfulTime == NULL)
+    if (w == NULL
+        || step_outputs(eventHandlingNeeded, terminateSimulation, earlyReturn, lastSuccessfulTime))
         return fmi3Error;
-    *eventHandlingNeeded = false;
-    *terminateSimulation = false;
-    *earlyReturn = false;
     *lastSuccessfulTime = w->m->s.time;
     if (w->cs_event) {
         log3(w, fmi2Error, "doStep rejected: the instance is in event mode (call "
@@ -571,7 +427,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     return status3(status);
 }
 
-/* The functions both FMI 3.0 adapters answer alike, on this one's inner, log_error3 and absent. */
+/* The functions both FMI 3.0 adapters answer alike, on what this one gives them. */
 #define TWIP_FMI3_NO_SCHEDULED_EXECUTION "this FMU offers Model Exchange and Co-Simulation only"
 #define TWIP_FMI3_N_EVENT_INDICATORS 1 /* the fall */
 #define TWIP_FMI3_N_CONTINUOUS_STATES TWIP_N_STATES

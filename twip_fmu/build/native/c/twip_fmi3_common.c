@@ -1,6 +1,6 @@
 /* The FMI 3.0 functions both native FMI 3.0 adapters answer alike (twip_fmi3_common.h says
-   which and why). Included at the end of twip_fmi3.c and twip_lqr_fmi3.c, after their
-   inner, log_error3 and absent; not a translation unit of its own. */
+   which and why). Included at the end of twip_fmi3.c and twip_lqr_fmi3.c, after what each
+   gives it (twip_fmi3_common.h); not a translation unit of its own. */
 #include <stdlib.h>
 #include <string.h>
 
@@ -30,6 +30,24 @@ static int bad_arguments(fmi3Instance instance, const char *caller, const void *
              (unsigned long)nvr);
     log_error3(instance, message);
     return 1;
+}
+
+static fmi3Status absent(fmi3Instance instance, const char *caller, const char *type,
+                         const fmi3ValueReference vr[], size_t n, int set)
+{
+    char message[TWIP_FMI3_MESSAGE_SIZE];
+    size_t i;
+    if (instance == NULL || (n > 0 && vr == NULL)) return fmi3Error;
+    for (i = 0; i < n; ++i) {
+        snprintf(message, sizeof message, "%s%s: value reference %u: this FMU has no %s", caller,
+                 set ? " rejected" : "", (unsigned)vr[i], type);
+        if (set) {
+            reject3(instance, message);
+        } else {
+            log_error3(instance, message);
+        }
+    }
+    return n > 0 ? fmi3Error : fmi3OK;
 }
 
 /* -- calls that only forward --------------------------------------------------------------- */
@@ -79,6 +97,67 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nConti
     return fmi3OK;
 }
 
+/* The FMI 2.0 setup and initialization in one; refused, the instance failed, outside the
+   instantiated phase. The worse status of the two. */
+fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined,
+                                       fmi3Float64 tolerance, fmi3Float64 startTime,
+                                       fmi3Boolean stopTimeDefined, fmi3Float64 stopTime)
+{
+    char message[TWIP_FMI3_MESSAGE_SIZE];
+    const char *phase;
+    fmi2Status setup, enter;
+    if (instance == NULL) return fmi3Error;
+    if (!instantiated3(instance, &phase)) {
+        snprintf(message, sizeof message, "enterInitializationMode called in %s", phase);
+        reject3(instance, message);
+        return fmi3Error;
+    }
+    setup = fmi2SetupExperiment(inner(instance), toleranceDefined ? fmi2True : fmi2False,
+                                tolerance, startTime, stopTimeDefined ? fmi2True : fmi2False,
+                                stopTime);
+    if (setup > fmi2Warning) return status3(setup);
+    enter = fmi2EnterInitializationMode(inner(instance));
+    return status3(enter > setup ? enter : setup);
+}
+
+fmi3Status fmi3Terminate(fmi3Instance instance)
+{
+    if (instance == NULL) return fmi3Error;
+    leave_modes3(instance);
+    return status3(fmi2Terminate(inner(instance)));
+}
+
+fmi3Status fmi3Reset(fmi3Instance instance)
+{
+    if (instance == NULL) return fmi3Error;
+    leave_modes3(instance);
+    return status3(fmi2Reset(inner(instance)));
+}
+
+/* The FMU state's serialization: the FMI 2.0 code's, on the state the adapter gave it. */
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size)
+{
+    if (instance == NULL) return fmi3Error;
+    return status3(fmi2SerializedFMUstateSize(inner(instance), FMUState, size));
+}
+
+fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
+                                 fmi3Byte serializedState[], size_t size)
+{
+    if (instance == NULL || (size > 0 && serializedState == NULL)) return fmi3Error;
+    return status3(fmi2SerializeFMUstate(inner(instance), FMUState, (fmi2Byte *)serializedState,
+                                         size));
+}
+
+fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
+                                   size_t size, fmi3FMUState *FMUState)
+{
+    if (instance == NULL || FMUState == NULL || (size > 0 && serializedState == NULL))
+        return fmi3Error;
+    return status3(fmi2DeSerializeFMUstate(inner(instance), (const fmi2Byte *)serializedState,
+                                           size, FMUState));
+}
+
 /* The instance first holds the FMI 2.0 instance, then itself: both were calloc'ed. */
 void fmi3FreeInstance(fmi3Instance instance)
 {
@@ -97,84 +176,81 @@ static int has_added_float64(const fmi3ValueReference vr[], size_t n)
     return 0;
 }
 
-fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                          size_t nValueReferences, fmi3Float64 values[], size_t nValues)
+/* One value of fmi3GetFloat64 (get) or fmi3SetFloat64 (set): an added variable through the
+   adapter, a table's variable through the FMI 2.0 call. */
+static fmi2Status float64_value(fmi3Instance instance, fmi2ValueReference vr, fmi3Float64 *get,
+                                const fmi3Float64 *set)
+{
+    if (added_float64(vr)) {
+        return get != NULL ? get_added_float64(instance, vr, get) : set_added_float64(instance, vr);
+    }
+    return get != NULL ? fmi2GetReal(inner(instance), &vr, 1, get)
+                       : fmi2SetReal(inner(instance), &vr, 1, set);
+}
+
+/* One value of fmi3GetBoolean (get) or fmi3SetBoolean (set), FMI 3.0's bool to FMI 2.0's int. */
+static fmi2Status boolean_value(fmi3Instance instance, fmi2ValueReference vr, fmi3Boolean *get,
+                                const fmi3Boolean *set)
+{
+    fmi2Boolean value = set != NULL && *set ? fmi2True : fmi2False;
+    fmi2Status status;
+    if (set != NULL) return fmi2SetBoolean(inner(instance), &vr, 1, &value);
+    status = fmi2GetBoolean(inner(instance), &vr, 1, &value);
+    *get = value != fmi2False;
+    return status;
+}
+
+/* fmi3GetFloat64 and fmi3SetFloat64 (float64 != 0), fmi3GetBoolean and fmi3SetBoolean: a get
+   fills get, a set reads set (the other is NULL). With TWIP_FMI3_BATCHED_VALUES, a Float64
+   call that names none of the added variables is one FMI 2.0 call; else one value at a time,
+   so that every bad value reference is reported. The worst status. */
+static fmi3Status values3(fmi3Instance instance, const char *caller, int float64,
+                          const fmi3ValueReference vr[], size_t nvr, void *get, const void *set,
+                          size_t nValues)
 {
     fmi2Status status = fmi2OK, one;
     size_t i;
-    if (bad_arguments(instance, "getFloat64", valueReferences, nValueReferences, values, nValues))
+    if (bad_arguments(instance, caller, vr, nvr, get != NULL ? get : set, nValues))
         return fmi3Error;
-    if (TWIP_FMI3_BATCHED_VALUES && !has_added_float64(valueReferences, nValueReferences)) {
-        return status3(fmi2GetReal(inner(instance), (const fmi2ValueReference *)valueReferences,
-                                   nValueReferences, values));
+    if (float64 && TWIP_FMI3_BATCHED_VALUES && !has_added_float64(vr, nvr)) {
+        const fmi2ValueReference *vr2 = (const fmi2ValueReference *)vr;
+        return status3(get != NULL ? fmi2GetReal(inner(instance), vr2, nvr, (fmi3Float64 *)get)
+                                   : fmi2SetReal(inner(instance), vr2, nvr,
+                                                 (const fmi3Float64 *)set));
     }
-    for (i = 0; i < nValueReferences; ++i) {
-        const fmi2ValueReference vr = valueReferences[i];
-        if (added_float64(vr)) {
-            one = get_added_float64(instance, vr, &values[i]);
+    for (i = 0; i < nvr; ++i) {
+        if (float64) {
+            one = float64_value(instance, vr[i], get != NULL ? (fmi3Float64 *)get + i : NULL,
+                                set != NULL ? (const fmi3Float64 *)set + i : NULL);
         } else {
-            one = fmi2GetReal(inner(instance), &vr, 1, &values[i]);
+            one = boolean_value(instance, vr[i], get != NULL ? (fmi3Boolean *)get + i : NULL,
+                                set != NULL ? (const fmi3Boolean *)set + i : NULL);
         }
         if (one > status) status = one;
     }
     return status3(status);
 }
 
-fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                          size_t nValueReferences, const fmi3Float64 values[], size_t nValues)
-{
-    fmi2Status status = fmi2OK, one;
-    size_t i;
-    if (bad_arguments(instance, "setFloat64", valueReferences, nValueReferences, values, nValues))
-        return fmi3Error;
-    if (TWIP_FMI3_BATCHED_VALUES && !has_added_float64(valueReferences, nValueReferences)) {
-        return status3(fmi2SetReal(inner(instance), (const fmi2ValueReference *)valueReferences,
-                                   nValueReferences, values));
+/* The value calls of the types the FMUs have: values3 with a get's values or a set's. */
+#define GET_VALUES(TYPE, NAME, FLOAT64)                                                        \
+    fmi3Status fmi3Get##NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[], \
+                             size_t nValueReferences, TYPE values[], size_t nValues)           \
+    {                                                                                          \
+        return values3(instance, "get" #NAME, FLOAT64, valueReferences, nValueReferences,       \
+                       values, NULL, nValues);                                                 \
     }
-    for (i = 0; i < nValueReferences; ++i) {
-        const fmi2ValueReference vr = valueReferences[i];
-        if (added_float64(vr)) {
-            one = set_added_float64(instance, vr);
-        } else {
-            one = fmi2SetReal(inner(instance), &vr, 1, &values[i]);
-        }
-        if (one > status) status = one;
+#define SET_VALUES(TYPE, NAME, FLOAT64)                                                        \
+    fmi3Status fmi3Set##NAME(fmi3Instance instance, const fmi3ValueReference valueReferences[], \
+                             size_t nValueReferences, const TYPE values[], size_t nValues)     \
+    {                                                                                          \
+        return values3(instance, "set" #NAME, FLOAT64, valueReferences, nValueReferences,       \
+                       NULL, values, nValues);                                                 \
     }
-    return status3(status);
-}
 
-fmi3Status fmi3GetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                          size_t nValueReferences, fmi3Boolean values[], size_t nValues)
-{
-    fmi2Status status = fmi2OK, one;
-    size_t i;
-    if (bad_arguments(instance, "getBoolean", valueReferences, nValueReferences, values, nValues))
-        return fmi3Error;
-    for (i = 0; i < nValueReferences; ++i) {
-        const fmi2ValueReference vr = valueReferences[i];
-        fmi2Boolean value = fmi2False;
-        one = fmi2GetBoolean(inner(instance), &vr, 1, &value);
-        values[i] = value != fmi2False;
-        if (one > status) status = one;
-    }
-    return status3(status);
-}
-
-fmi3Status fmi3SetBoolean(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                          size_t nValueReferences, const fmi3Boolean values[], size_t nValues)
-{
-    fmi2Status status = fmi2OK, one;
-    size_t i;
-    if (bad_arguments(instance, "setBoolean", valueReferences, nValueReferences, values, nValues))
-        return fmi3Error;
-    for (i = 0; i < nValueReferences; ++i) {
-        const fmi2ValueReference vr = valueReferences[i];
-        const fmi2Boolean value = values[i] ? fmi2True : fmi2False;
-        one = fmi2SetBoolean(inner(instance), &vr, 1, &value);
-        if (one > status) status = one;
-    }
-    return status3(status);
-}
+GET_VALUES(fmi3Float64, Float64, 1)
+SET_VALUES(fmi3Float64, Float64, 1)
+GET_VALUES(fmi3Boolean, Boolean, 0)
+SET_VALUES(fmi3Boolean, Boolean, 0)
 
 /* -- types without a variable -------------------------------------------------------------- */
 

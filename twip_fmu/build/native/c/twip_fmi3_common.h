@@ -21,9 +21,10 @@
 
 #include <stdarg.h>
 #include <stdio.h>
+#include <stdlib.h>
 
-#include "fmi2Functions.h"
-#include "fmi3Functions.h"
+#include "third_party/fmi2Functions.h"
+#include "third_party/fmi3Functions.h"
 
 #ifndef TWIP_FMI3_MESSAGE_SIZE
 #error "define TWIP_FMI3_MESSAGE_SIZE, the FMI 2.0 adapter's message size, before this header"
@@ -58,10 +59,66 @@ static void forward_log(fmi2ComponentEnvironment environment, fmi2String name, f
     host->log(host->environment, status3(status), category, text);
 }
 
-/* Given by each adapter: the FMI 2.0 instance that does the work of a non-NULL instance, and
-   the instance's error log (through the FMI 2.0 instance's logger and categories). */
+/* The FMI 2.0 adapter's fmi2Instantiate (hidden under its prefix). */
+typedef fmi2Component (*instantiate2)(fmi2String instanceName, fmi2Type fmuType,
+                                      fmi2String fmuGUID, fmi2String fmuResourceLocation,
+                                      const fmi2CallbackFunctions *functions, fmi2Boolean visible,
+                                      fmi2Boolean loggingOn);
+
+/* A new FMI 3.0 instance of size bytes, zeroed (the adapter's instance struct, whose first
+   member is its host3), and in *inner the FMI 2.0 instance it wraps, made by instantiate. The
+   host3 gets the host's logger, to which forward_log hands the FMI 2.0 code's messages (it
+   logs its refusals, a wrong token, before it returns NULL); the FMI 2.0 memory is calloc and
+   free, since FMI 3.0 has no memory callbacks. NULL, nothing allocated, if either fails. */
+static void *new_instance3(size_t size, fmi2Component *inner, instantiate2 instantiate,
+                           fmi3String instanceName, fmi2Type type, fmi3String token,
+                           fmi3Boolean loggingOn, fmi3InstanceEnvironment environment,
+                           fmi3LogMessageCallback logMessage)
+{
+    host3 *host = (host3 *)calloc(1, size);
+    if (host == NULL) return NULL;
+    host->environment = environment;
+    host->log = logMessage;
+    {
+        const fmi2CallbackFunctions callbacks = {
+            logMessage != NULL ? forward_log : NULL, calloc, free, NULL, host,
+        };
+        *inner = instantiate(instanceName, type, token, NULL, &callbacks, fmi2False,
+                             loggingOn ? fmi2True : fmi2False);
+    }
+    if (*inner == NULL) {
+        free(host);
+        return NULL;
+    }
+    return host;
+}
+
+/* 0 if fmi3DoStep's out arguments can be written, then set to "no event, no early return, go
+   on"; else 1. */
+static int step_outputs(fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
+                        fmi3Boolean *earlyReturn, const fmi3Float64 *lastSuccessfulTime)
+{
+    if (eventHandlingNeeded == NULL || terminateSimulation == NULL || earlyReturn == NULL
+        || lastSuccessfulTime == NULL)
+        return 1;
+    *eventHandlingNeeded = fmi3False;
+    *terminateSimulation = fmi3False;
+    *earlyReturn = fmi3False;
+    return 0;
+}
+
+/* Given by each adapter: the FMI 2.0 instance that does the work of a non-NULL instance, the
+   instance's error log (through the FMI 2.0 instance's logger and categories), and the refusal
+   that also fails the instance (the FMI 2.0 code's reject). */
 static fmi2Component inner(fmi3Instance instance);
 static void log_error3(fmi3Instance instance, const char *text);
+static void reject3(fmi3Instance instance, const char *text);
+
+/* Given by each adapter: whether the instance is in the instantiated phase (else
+   fmi3EnterInitializationMode is refused), with the phase's name in *name; and what it undoes
+   of its own when the instance is terminated or reset. */
+static int instantiated3(fmi3Instance instance, const char **name);
+static void leave_modes3(fmi3Instance instance);
 
 /* Given by each adapter: whether a value reference is a Float64 the FMI 3.0 adapter adds (time,
    ...), not the FMI 2.0 code's; its value; the refusal (logged, the instance failed) to set it. */
@@ -70,7 +127,7 @@ static fmi2Status get_added_float64(fmi3Instance instance, fmi3ValueReference vr
                                     fmi3Float64 *value);
 static fmi2Status set_added_float64(fmi3Instance instance, fmi3ValueReference vr);
 
-/* Given by each adapter: a get or set of a type this FMU has no variable of, an error per value
+/* In twip_fmi3_common.c. A get or set of a type this FMU has no variable of, an error per value
    reference; a set (set != 0) fails the instance, as fmi2SetInteger does. */
 static fmi3Status absent(fmi3Instance instance, const char *caller, const char *type,
                          const fmi3ValueReference vr[], size_t n, int set);

@@ -20,13 +20,14 @@
 
    Errors reach the logger whatever loggingOn says. */
 #include <math.h>
+#include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi2Functions.h"
+#include "third_party/fmi2Functions.h"
 #include "twip_lqr.h"
 
 enum { INSTANTIATED, INITIALIZING, STEPPING, TERMINATED };
@@ -262,9 +263,6 @@ static void start_values(lqr_state *s)
 
 static void *fallback_allocate(size_t n, size_t size) { return calloc(n, size); }
 
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
 fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
                               fmi2String fmuResourceLocation,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
@@ -321,6 +319,17 @@ fmi2Status fmi2SetDebugLogging(fmi2Component component, fmi2Boolean loggingOn,
     return fmi2OK;
 }
 
+/* 0 if the instance is in phase, where caller may run; else 1, the instance failed with the
+   refusal "<caller> called in <its phase>". */
+static int out_of_phase(lqr_instance *c, const char *caller, int phase)
+{
+    char message[160];
+    if (c->s.phase == phase) return 0;
+    snprintf(message, sizeof message, "%s called in %s", caller, PHASE_NAME[c->s.phase]);
+    reject(c, message);
+    return 1;
+}
+
 fmi2Status fmi2SetupExperiment(fmi2Component component, fmi2Boolean toleranceDefined,
                                fmi2Real tolerance, fmi2Real startTime,
                                fmi2Boolean stopTimeDefined, fmi2Real stopTime)
@@ -331,11 +340,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component component, fmi2Boolean toleranceDef
     (void)tolerance;
     (void)stopTimeDefined;
     (void)stopTime;
-    if (c->s.phase != INSTANTIATED) {
-        snprintf(message, sizeof message, "setupExperiment called in %s",
-                 PHASE_NAME[c->s.phase]);
-        return reject(c, message);
-    }
+    if (out_of_phase(c, "setupExperiment", INSTANTIATED)) return fmi2Error;
     if (!isfinite(startTime)) {
         snprintf(message, sizeof message, "setupExperiment: startTime = %.17g is not finite",
                  startTime);
@@ -348,12 +353,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component component, fmi2Boolean toleranceDef
 fmi2Status fmi2EnterInitializationMode(fmi2Component component)
 {
     lqr_instance *c = (lqr_instance *)component;
-    char message[160];
-    if (c->s.phase != INSTANTIATED) {
-        snprintf(message, sizeof message, "enterInitializationMode called in %s",
-                 PHASE_NAME[c->s.phase]);
-        return reject(c, message);
-    }
+    if (out_of_phase(c, "enterInitializationMode", INSTANTIATED)) return fmi2Error;
     c->s.phase = INITIALIZING;
     return fmi2OK;
 }
@@ -361,12 +361,7 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component component)
 fmi2Status fmi2ExitInitializationMode(fmi2Component component)
 {
     lqr_instance *c = (lqr_instance *)component;
-    char message[160];
-    if (c->s.phase != INITIALIZING) {
-        snprintf(message, sizeof message, "exitInitializationMode called in %s",
-                 PHASE_NAME[c->s.phase]);
-        return reject(c, message);
-    }
+    if (out_of_phase(c, "exitInitializationMode", INITIALIZING)) return fmi2Error;
     c->s.phase = STEPPING;
     if (c->s.failed) return fmi2Error;
     return publish_command(c, "exitInitializationMode");
@@ -427,28 +422,30 @@ fmi2Status fmi2SetBoolean(fmi2Component component, const fmi2ValueReference vr[]
                       value);
 }
 
+/* A set of a type the controller has no variable of: the first value reference is refused and
+   the instance failed, as by any rejected value. */
+static fmi2Status set_none(fmi2Component component, const char *function,
+                           const fmi2ValueReference vr[], size_t nvr, const char *type)
+{
+    char message[128];
+    if (nvr == 0) return fmi2OK;
+    snprintf(message, sizeof message, "%s rejected: value reference %u: this FMU has no %s",
+             function, vr[0], type);
+    return reject((lqr_instance *)component, message);
+}
+
 fmi2Status fmi2SetInteger(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[])
 {
-    lqr_instance *c = (lqr_instance *)component;
-    char message[128];
     (void)value;
-    if (nvr == 0) return fmi2OK;
-    snprintf(message, sizeof message, "setInteger rejected: value reference %u: this FMU has "
-             "no Integer", vr[0]);
-    return reject(c, message);
+    return set_none(component, "setInteger", vr, nvr, "Integer");
 }
 
 fmi2Status fmi2SetString(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
                          const fmi2String value[])
 {
-    lqr_instance *c = (lqr_instance *)component;
-    char message[128];
     (void)value;
-    if (nvr == 0) return fmi2OK;
-    snprintf(message, sizeof message, "setString rejected: value reference %u: this FMU has "
-             "no String", vr[0]);
-    return reject(c, message);
+    return set_none(component, "setString", vr, nvr, "String");
 }
 
 static fmi2Status bad_read(lqr_instance *c, const char *function, fmi2ValueReference vr,
@@ -461,30 +458,36 @@ static fmi2Status bad_read(lqr_instance *c, const char *function, fmi2ValueRefer
     return fmi2Error;
 }
 
+/* fmi2GetReal (reals) and fmi2GetBoolean (booleans): stops at the first value reference that is
+   not a variable of the type. */
+static fmi2Status get_values(lqr_instance *c, const char *function, lqr_type type,
+                             const fmi2ValueReference vr[], size_t nvr, fmi2Real *reals,
+                             fmi2Boolean *booleans)
+{
+    size_t i;
+    for (i = 0; i < nvr; ++i) {
+        if (vr[i] >= LQR_N_VARIABLES || lqr_variables[vr[i]].type != type)
+            return bad_read(c, function, vr[i], type == LQR_REAL ? "Real" : "Boolean");
+        if (type == LQR_REAL) {
+            reals[i] = c->s.values[vr[i]];
+        } else {
+            booleans[i] = c->s.values[vr[i]] != 0.0 ? fmi2True : fmi2False;
+        }
+    }
+    return fmi2OK;
+}
+
 fmi2Status fmi2GetReal(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
                        fmi2Real value[])
 {
-    lqr_instance *c = (lqr_instance *)component;
-    size_t i;
-    for (i = 0; i < nvr; ++i) {
-        if (vr[i] >= LQR_N_VARIABLES || lqr_variables[vr[i]].type != LQR_REAL)
-            return bad_read(c, "getReal", vr[i], "Real");
-        value[i] = c->s.values[vr[i]];
-    }
-    return fmi2OK;
+    return get_values((lqr_instance *)component, "getReal", LQR_REAL, vr, nvr, value, NULL);
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Boolean value[])
 {
-    lqr_instance *c = (lqr_instance *)component;
-    size_t i;
-    for (i = 0; i < nvr; ++i) {
-        if (vr[i] >= LQR_N_VARIABLES || lqr_variables[vr[i]].type != LQR_BOOLEAN)
-            return bad_read(c, "getBoolean", vr[i], "Boolean");
-        value[i] = c->s.values[vr[i]] != 0.0 ? fmi2True : fmi2False;
-    }
-    return fmi2OK;
+    return get_values((lqr_instance *)component, "getBoolean", LQR_BOOLEAN, vr, nvr, NULL,
+                      value);
 }
 
 fmi2Status fmi2GetInteger(fmi2Component component, const fmi2ValueReference vr[], size_t nvr,
@@ -556,149 +559,52 @@ fmi2Status fmi2DoStep(fmi2Component component, fmi2Real currentCommunicationPoin
     return fmi2OK;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component component)
-{
-    log_error((lqr_instance *)component, "fmi2CancelStep: doStep never runs asynchronously "
-              "(canRunAsynchronuously is false)");
-    return fmi2Error;
-}
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component component, const fmi2ValueReference vr[],
-                                       size_t nvr, const fmi2Integer order[],
-                                       const fmi2Real value[])
-{
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    log_error((lqr_instance *)component, "fmi2SetRealInputDerivatives: the inputs are held "
-              "(canInterpolateInputs is false)");
-    return fmi2Error;
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component component, const fmi2ValueReference vr[],
-                                        size_t nvr, const fmi2Integer order[],
-                                        fmi2Real value[])
-{
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    log_error((lqr_instance *)component, "fmi2GetRealOutputDerivatives: "
-              "maxOutputDerivativeOrder is 0");
-    return fmi2Error;
-}
-
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component component,
-                                        const fmi2ValueReference vUnknown_ref[],
-                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[],
-                                        size_t nKnown, const fmi2Real dvKnown[],
-                                        fmi2Real dvUnknown[])
-{
-    (void)vUnknown_ref;
-    (void)nUnknown;
-    (void)vKnown_ref;
-    (void)nKnown;
-    (void)dvKnown;
-    (void)dvUnknown;
-    log_error((lqr_instance *)component, "fmi2GetDirectionalDerivative: not provided "
-              "(providesDirectionalDerivative is false)");
-    return fmi2Error;
-}
-
-fmi2Status fmi2GetStatus(fmi2Component component, const fmi2StatusKind s, fmi2Status *value)
-{
-    (void)component;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
-
-fmi2Status fmi2GetRealStatus(fmi2Component component, const fmi2StatusKind s, fmi2Real *value)
-{
-    if (s != fmi2LastSuccessfulTime) return fmi2Discard;
-    *value = ((lqr_instance *)component)->s.last_successful_time;
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component component, const fmi2StatusKind s,
-                                fmi2Integer *value)
-{
-    (void)component;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component component, const fmi2StatusKind s,
-                                fmi2Boolean *value)
-{
-    (void)component;
-    if (s != fmi2Terminated) return fmi2Discard;
-    *value = fmi2False; /* the controller never asks to end the simulation */
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component component, const fmi2StatusKind s,
-                               fmi2String *value)
-{
-    (void)component;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
-
 /* ----------------------------------------------------------------------------------------- */
 /* FMU state */
+
+/* 1, with the reason (a printf format and its values) in why: a check of check_state failed. */
+static int refused(char *why, size_t size, const char *format, ...)
+{
+    va_list args;
+    va_start(args, format);
+    vsnprintf(why, size, format, args);
+    va_end(args);
+    return 1;
+}
 
 /* Why the state is not one this build could have saved, or 0. */
 static int check_state(const lqr_state *s, char *why, size_t size)
 {
     char problem[MESSAGE_SIZE - 128];
     int i;
-    if (memcmp(s->magic, STATE_MAGIC, sizeof STATE_MAGIC) != 0) {
-        snprintf(why, size, "not a state of " LQR_MODEL_IDENTIFIER " (format tag)");
-        return 1;
-    }
-    if (memcmp(s->guid, LQR_GUID, sizeof LQR_GUID) != 0) {
-        snprintf(why, size, "guid: a state of another build; valid: %s", LQR_GUID);
-        return 1;
-    }
-    if (s->checksum != checksum(s)) {
-        snprintf(why, size, "checksum: the state was changed after it was saved");
-        return 1;
-    }
+    if (memcmp(s->magic, STATE_MAGIC, sizeof STATE_MAGIC) != 0)
+        return refused(why, size, "not a state of " LQR_MODEL_IDENTIFIER " (format tag)");
+    if (memcmp(s->guid, LQR_GUID, sizeof LQR_GUID) != 0)
+        return refused(why, size, "guid: a state of another build; valid: %s", LQR_GUID);
+    if (s->checksum != checksum(s))
+        return refused(why, size, "checksum: the state was changed after it was saved");
     if (s->phase < INSTANTIATED || s->phase > TERMINATED) {
-        snprintf(why, size, "phase = %d; valid: 0..3 (instantiated, initialization mode, step "
-                 "mode, terminated)", s->phase);
-        return 1;
+        return refused(why, size, "phase = %d; valid: 0..3 (instantiated, initialization mode, "
+                       "step mode, terminated)", s->phase);
     }
-    if (s->failed != 0 && s->failed != 1) {
-        snprintf(why, size, "failed = %d; valid: 0 or 1", s->failed);
-        return 1;
-    }
+    if (s->failed != 0 && s->failed != 1)
+        return refused(why, size, "failed = %d; valid: 0 or 1", s->failed);
     if (memchr(s->failure, '\0', sizeof s->failure) == NULL
-        || (!s->failed && s->failure[0] != '\0')) {
-        snprintf(why, size, "failure: not a message of this state");
-        return 1;
-    }
+        || (!s->failed && s->failure[0] != '\0'))
+        return refused(why, size, "failure: not a message of this state");
     if (!isfinite(s->time) || !isfinite(s->last_successful_time)) {
-        snprintf(why, size, "time = %.17g, last successful time = %.17g; valid: finite numbers",
-                 s->time, s->last_successful_time);
-        return 1;
+        return refused(why, size, "time = %.17g, last successful time = %.17g; valid: finite "
+                       "numbers", s->time, s->last_successful_time);
     }
     for (i = 0; i < LQR_N_VARIABLES; ++i) {
-        if (check_value((fmi2ValueReference)i, s->values[i], problem, sizeof problem)) {
-            snprintf(why, size, "values: %s", problem);
-            return 1;
-        }
+        if (check_value((fmi2ValueReference)i, s->values[i], problem, sizeof problem))
+            return refused(why, size, "values: %s", problem);
     }
     if (!(fabs(s->values[LQR_VR_tau_L]) <= s->values[LQR_VR_tau_max]
           && fabs(s->values[LQR_VR_tau_R]) <= s->values[LQR_VR_tau_max])) {
-        snprintf(why, size, "values: tau_L = %.17g, tau_R = %.17g; valid: |tau_L|, |tau_R| <= "
-                 "tau_max = %.17g", s->values[LQR_VR_tau_L], s->values[LQR_VR_tau_R],
-                 s->values[LQR_VR_tau_max]);
-        return 1;
+        return refused(why, size, "values: tau_L = %.17g, tau_R = %.17g; valid: |tau_L|, "
+                       "|tau_R| <= tau_max = %.17g", s->values[LQR_VR_tau_L],
+                       s->values[LQR_VR_tau_R], s->values[LQR_VR_tau_max]);
     }
     return 0;
 }
@@ -804,3 +710,21 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component component, const fmi2Byte seria
     *FMUstate = s;
     return fmi2OK;
 }
+
+static fmi2Status refuse_optional(fmi2Component component, fmi2Status status, const char *text)
+{
+    if (component == NULL) return fmi2Error;
+    if (status == fmi2Discard) {
+        log_discard((lqr_instance *)component, text);
+    } else {
+        log_error((lqr_instance *)component, text);
+    }
+    return status;
+}
+
+static double last_successful_time(fmi2Component component)
+{
+    return ((const lqr_instance *)component)->s.last_successful_time;
+}
+
+#include "twip_fmi2_optional.c"

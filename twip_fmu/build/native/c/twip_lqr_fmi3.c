@@ -31,8 +31,8 @@ typedef char lqr_value_references_match[sizeof(fmi2ValueReference) == sizeof(fmi
                                         ? 1 : -1];
 
 typedef struct {
+    host3 host; /* first: new_instance3 fills it */
     lqr_instance *c; /* the FMI 2.0 instance that does the work */
-    host3 host;
 } lqr_instance3;
 
 static fmi2Component inner(fmi3Instance instance) { return ((lqr_instance3 *)instance)->c; }
@@ -40,6 +40,11 @@ static fmi2Component inner(fmi3Instance instance) { return ((lqr_instance3 *)ins
 static void log_error3(fmi3Instance instance, const char *text)
 {
     log_error(((lqr_instance3 *)instance)->c, text);
+}
+
+static void reject3(fmi3Instance instance, const char *text)
+{
+    reject(((lqr_instance3 *)instance)->c, text);
 }
 
 /* -- common functions ---------------------------------------------------------------------- */
@@ -55,6 +60,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
                                          fmi3IntermediateUpdateCallback intermediateUpdate)
 {
     lqr_instance3 *w;
+    fmi2Component c;
     const char *refusal = NULL;
     (void)resourcePath; /* the controller needs no resources */
     (void)visible;
@@ -73,23 +79,10 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
             logMessage(instanceEnvironment, fmi3Error, "logStatusError", refusal);
         return NULL;
     }
-    w = (lqr_instance3 *)calloc(1, sizeof *w);
-    if (w == NULL) return NULL;
-    w->host.environment = instanceEnvironment;
-    w->host.log = logMessage;
-    {
-        /* The FMI 2.0 code logs its refusals (a wrong token) before it returns NULL. */
-        const fmi2CallbackFunctions callbacks = {
-            logMessage != NULL ? forward_log : NULL, calloc, free, NULL, &w->host,
-        };
-        w->c = (lqr_instance *)twip_lqr_fmi2_fmi2Instantiate(
-            instanceName, fmi2CoSimulation, instantiationToken, NULL, &callbacks, fmi2False,
-            loggingOn ? fmi2True : fmi2False);
-    }
-    if (w->c == NULL) {
-        free(w);
-        return NULL;
-    }
+    w = (lqr_instance3 *)new_instance3(sizeof *w, &c, twip_lqr_fmi2_fmi2Instantiate, instanceName,
+                                       fmi2CoSimulation, instantiationToken, loggingOn,
+                                       instanceEnvironment, logMessage);
+    if (w != NULL) w->c = (lqr_instance *)c;
     return w;
 }
 
@@ -111,24 +104,11 @@ fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String in
     return NULL;
 }
 
-fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined,
-                                       fmi3Float64 tolerance, fmi3Float64 startTime,
-                                       fmi3Boolean stopTimeDefined, fmi3Float64 stopTime)
+static int instantiated3(fmi3Instance instance, const char **name)
 {
-    lqr_instance3 *w = (lqr_instance3 *)instance;
-    fmi2Status setup;
-    if (w == NULL) return fmi3Error;
-    if (w->c->s.phase != INSTANTIATED) {
-        char message[160];
-        snprintf(message, sizeof message, "enterInitializationMode called in %s",
-                 PHASE_NAME[w->c->s.phase]);
-        return status3(reject(w->c, message));
-    }
-    setup = twip_lqr_fmi2_fmi2SetupExperiment(w->c, toleranceDefined ? fmi2True : fmi2False,
-                                              tolerance, startTime,
-                                              stopTimeDefined ? fmi2True : fmi2False, stopTime);
-    if (setup > fmi2Warning) return status3(setup);
-    return status3(twip_lqr_fmi2_fmi2EnterInitializationMode(w->c));
+    const lqr_instance *c = ((const lqr_instance3 *)instance)->c;
+    *name = PHASE_NAME[c->s.phase];
+    return c->s.phase == INSTANTIATED;
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance)
@@ -144,19 +124,8 @@ fmi3Status fmi3EnterEventMode(fmi3Instance instance)
                         "false)");
 }
 
-fmi3Status fmi3Terminate(fmi3Instance instance)
-{
-    lqr_instance3 *w = (lqr_instance3 *)instance;
-    if (w == NULL) return fmi3Error;
-    return status3(twip_lqr_fmi2_fmi2Terminate(w->c));
-}
-
-fmi3Status fmi3Reset(fmi3Instance instance)
-{
-    lqr_instance3 *w = (lqr_instance3 *)instance;
-    if (w == NULL) return fmi3Error;
-    return status3(twip_lqr_fmi2_fmi2Reset(w->c));
-}
+/* No mode beyond the FMI 2.0 instance's phase: nothing to leave. */
+static void leave_modes3(fmi3Instance instance) { (void)instance; }
 
 /* -- values -------------------------------------------------------------------------------- */
 
@@ -177,25 +146,6 @@ static fmi2Status set_added_float64(fmi3Instance instance, fmi3ValueReference vr
     return reject(((lqr_instance3 *)instance)->c, "setReal rejected: time is the independent "
                   "variable and cannot be set (fmi3EnterInitializationMode's startTime and "
                   "fmi3DoStep set it)");
-}
-
-static fmi3Status absent(fmi3Instance instance, const char *caller, const char *type,
-                         const fmi3ValueReference vr[], size_t n, int set)
-{
-    lqr_instance3 *w = (lqr_instance3 *)instance;
-    char message[MESSAGE_SIZE];
-    size_t i;
-    if (w == NULL || (n > 0 && vr == NULL)) return fmi3Error;
-    for (i = 0; i < n; ++i) {
-        snprintf(message, sizeof message, "%s%s: value reference %u: this FMU has no %s",
-                 caller, set ? " rejected" : "", (unsigned)vr[i], type);
-        if (set) {
-            reject(w->c, message);
-        } else {
-            log_error(w->c, message);
-        }
-    }
-    return n > 0 ? fmi3Error : fmi3OK;
 }
 
 /* -- FMU state: the FMI 2.0 adapter's (plain data, the build's GUID, a checksum) ----------- */
@@ -219,32 +169,6 @@ fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
     lqr_instance3 *w = (lqr_instance3 *)instance;
     if (w == NULL) return fmi3Error;
     return status3(twip_lqr_fmi2_fmi2FreeFMUstate(w->c, FMUState));
-}
-
-fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size)
-{
-    lqr_instance3 *w = (lqr_instance3 *)instance;
-    if (w == NULL || size == NULL) return fmi3Error;
-    return status3(twip_lqr_fmi2_fmi2SerializedFMUstateSize(w->c, FMUState, size));
-}
-
-fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState,
-                                 fmi3Byte serializedState[], size_t size)
-{
-    lqr_instance3 *w = (lqr_instance3 *)instance;
-    if (w == NULL || (size > 0 && serializedState == NULL)) return fmi3Error;
-    return status3(twip_lqr_fmi2_fmi2SerializeFMUstate(w->c, FMUState,
-                                                       (fmi2Byte *)serializedState, size));
-}
-
-fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[],
-                                   size_t size, fmi3FMUState *FMUState)
-{
-    lqr_instance3 *w = (lqr_instance3 *)instance;
-    if (w == NULL || FMUState == NULL || (size > 0 && serializedState == NULL))
-        return fmi3Error;
-    return status3(twip_lqr_fmi2_fmi2DeSerializeFMUstate(
-        w->c, (const fmi2Byte *)serializedState, size, FMUState));
 }
 
 /* -- events: none (hasEventMode = false) ------------------------------------------------------ */
@@ -292,45 +216,20 @@ fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time)
     return not_provided(instance, NOT_ME("setTime"));
 }
 
-fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[],
-                                   size_t nContinuousStates)
-{
-    (void)continuousStates;
-    (void)nContinuousStates;
-    return not_provided(instance, NOT_ME("setContinuousStates"));
-}
+/* The calls on an array of the states or event indicators, of which it has none. */
+#define NO_ARRAY(NAME, TYPE, CALL)                                                             \
+    fmi3Status fmi3##NAME(fmi3Instance instance, TYPE values[], size_t n)                      \
+    {                                                                                          \
+        (void)values;                                                                          \
+        (void)n;                                                                               \
+        return not_provided(instance, NOT_ME(CALL));                                           \
+    }
 
-fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[],
-                                             size_t nContinuousStates)
-{
-    (void)derivatives;
-    (void)nContinuousStates;
-    return not_provided(instance, NOT_ME("getContinuousStateDerivatives"));
-}
-
-fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[],
-                                  size_t nEventIndicators)
-{
-    (void)eventIndicators;
-    (void)nEventIndicators;
-    return not_provided(instance, NOT_ME("getEventIndicators"));
-}
-
-fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[],
-                                   size_t nContinuousStates)
-{
-    (void)continuousStates;
-    (void)nContinuousStates;
-    return not_provided(instance, NOT_ME("getContinuousStates"));
-}
-
-fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[],
-                                             size_t nContinuousStates)
-{
-    (void)nominals;
-    (void)nContinuousStates;
-    return not_provided(instance, NOT_ME("getNominalsOfContinuousStates"));
-}
+NO_ARRAY(SetContinuousStates, const fmi3Float64, "setContinuousStates")
+NO_ARRAY(GetContinuousStateDerivatives, fmi3Float64, "getContinuousStateDerivatives")
+NO_ARRAY(GetEventIndicators, fmi3Float64, "getEventIndicators")
+NO_ARRAY(GetContinuousStates, fmi3Float64, "getContinuousStates")
+NO_ARRAY(GetNominalsOfContinuousStates, fmi3Float64, "getNominalsOfContinuousStates")
 
 /* -- Co-Simulation ------------------------------------------------------------------------- */
 
@@ -349,19 +248,16 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
 {
     lqr_instance3 *w = (lqr_instance3 *)instance;
     fmi2Status status;
-    if (w == NULL || eventHandlingNeeded == NULL || terminateSimulation == NULL
-        || earlyReturn == NULL || lastSuccessfulTime == NULL)
+    if (w == NULL
+        || step_outputs(eventHandlingNeeded, terminateSimulation, earlyReturn, lastSuccessfulTime))
         return fmi3Error;
-    *eventHandlingNeeded = false;
-    *terminateSimulation = false;
-    *earlyReturn = false;
     status = twip_lqr_fmi2_fmi2DoStep(w->c, currentCommunicationPoint, communicationStepSize,
                                       noSetFMUStatePriorToCurrentPoint ? fmi2True : fmi2False);
     *lastSuccessfulTime = w->c->s.last_successful_time;
     return status3(status);
 }
 
-/* The functions both FMI 3.0 adapters answer alike, on this one's inner, log_error3 and absent. */
+/* The functions both FMI 3.0 adapters answer alike, on what this one gives them. */
 #define TWIP_FMI3_NO_SCHEDULED_EXECUTION                                                      \
     LQR_MODEL_IDENTIFIER " is a Co-Simulation FMU only; valid: fmi3InstantiateCoSimulation"
 /* No states and no event indicators: the true answers, so a host's inquiry succeeds. */

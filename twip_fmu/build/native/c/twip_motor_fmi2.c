@@ -200,16 +200,13 @@ fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     double out[TWIP_N_TABLE];
     int have_out = 0;
     size_t i;
-    if (m == NULL || (nvr > 0 && (vr == NULL || value == NULL))) return fmi2Error;
+    if (unusable(c, vr, nvr, value)) return fmi2Error;
     for (i = 0; i < nvr; ++i) {
         const twip_variable *v = vr[i] < TWIP_N_TABLE ? &twip_variables[vr[i]] : NULL;
         double x;
         value[i] = 0;
         if (v == NULL || !v->integer) {
-            format(message, sizeof message, "getInteger: value reference %u is not an Integer "
-                   "variable", vr[i]);
-            log_message(m, fmi2Error, message);
-            status = fmi2Error;
+            status = not_of_type(m, "getInteger", vr[i], "an Integer", 0);
             continue;
         }
         if (v->kind == TWIP_PARAMETER) {
@@ -245,14 +242,11 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     fmi2Status status = fmi2OK;
     char why[TWIP_MESSAGE_SIZE], message[TWIP_MESSAGE_SIZE];
     size_t i;
-    if (m == NULL || (nvr > 0 && (vr == NULL || value == NULL))) return fmi2Error;
+    if (unusable(c, vr, nvr, value)) return fmi2Error;
     for (i = 0; i < nvr; ++i) {
         const twip_variable *v = vr[i] < TWIP_N_TABLE ? &twip_variables[vr[i]] : NULL;
         if (v == NULL || !v->integer) {
-            format(message, sizeof message, "setInteger rejected: value reference %u is not an "
-                   "Integer variable", vr[i]);
-            reject(m, message);
-            status = fmi2Error;
+            status = not_of_type(m, "setInteger rejected", vr[i], "an Integer", 1);
             continue;
         }
         if (!settable(m, v, why, sizeof why) || !valid(v, (double)value[i], why, sizeof why)) {
