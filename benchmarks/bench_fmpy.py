@@ -49,26 +49,22 @@ _RUN = (
 )
 
 
-def instructions(unzipped: str, stop: float) -> int:
-    """CPU instructions of a whole run under callgrind."""
-    out = subprocess.run(
-        [
-            "valgrind",
-            "--tool=callgrind",
-            "--callgrind-out-file=/dev/null",
-            sys.executable,
-            "-c",
-            _RUN,
-            unzipped,
-            str(stop),
-        ],
+def callgrind_instructions(command: Sequence[str]) -> int:
+    """CPU instructions of the process ``command`` (a command line) under callgrind."""
+    err = subprocess.run(
+        ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", *command],
         capture_output=True,
         text=True,
         check=True,
     ).stderr
-    match = re.search(r"refs:\s+([\d,]+)", out)
-    assert match, out
+    match = re.search(r"refs:\s+([\d,]+)", err)
+    assert match, err
     return int(match.group(1).replace(",", ""))
+
+
+def instructions(unzipped: str, stop: float) -> int:
+    """CPU instructions of a whole run under callgrind."""
+    return callgrind_instructions([sys.executable, "-c", _RUN, unzipped, str(stop)])
 
 
 def instructions_per_step(unzipped: str, repeats: int = 3) -> float:

@@ -27,7 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from bench_fmpy import LONG, SHORT, STEP, per_step
+from bench_fmpy import LONG, SHORT, STEP, callgrind_instructions, per_step
 from fmpy import extract, read_model_description
 
 from twip_fmu.build.fmu import build_fmu
@@ -62,6 +62,9 @@ def compile_host(folder: Path) -> Path:
             "-Werror",
             "-I",
             str(C_DIR),
+            # The FMI headers, which host_loop.c names without their folder.
+            "-I",
+            str(C_DIR / "third_party"),
             "-o",
             str(exe),
             str(HOST_SOURCE),
@@ -106,20 +109,7 @@ def host_instructions_per_step(exe: Path, fmu: Fmu) -> float:
     """CPU instructions per step in the C host under callgrind, fixed costs removed."""
 
     def count(steps: int) -> int:
-        err = subprocess.run(
-            [
-                "valgrind",
-                "--tool=callgrind",
-                "--callgrind-out-file=/dev/null",
-                *host_command(exe, fmu, steps),
-            ],
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stderr
-        match = re.search(r"refs:\s+([\d,]+)", err)
-        assert match, err
-        return int(match.group(1).replace(",", ""))
+        return callgrind_instructions(host_command(exe, fmu, steps))
 
     short = round(SHORT / STEP)
     return (count(HOST_STEPS) - count(short)) / (HOST_STEPS - short)

@@ -156,20 +156,14 @@ def fmpy_per_step(
     return (t_long - t_short) / round((long - short) / STEP)
 
 
-def instance(unzipped: str, md: Any, name: str) -> Any:
-    """An instance with fmpy's default callbacks (the native FMUs need their memory functions),
-    logging off: ``cosim.instantiate`` turns logging on, which the sweep needs for the slaves'
-    messages but a pythonfmu slave pays for in every call."""
-    from fmpy.fmi2 import FMU2Slave
+def instance(unzipped: str, md: Any) -> Any:
+    """An instance through fmpy's ``instantiate_fmu``: fmpy's default callbacks (the native
+    FMUs need their memory functions), logging off. Not ``cosim.instantiate``, which turns
+    logging on: the sweep needs it for the slaves' messages, but a pythonfmu slave pays for it
+    in every call."""
+    from fmpy.simulation import instantiate_fmu
 
-    fmu = FMU2Slave(
-        guid=md.guid,
-        unzipDirectory=unzipped,
-        modelIdentifier=md.coSimulation.modelIdentifier,
-        instanceName=name,
-    )
-    fmu.instantiate()
-    return fmu
+    return instantiate_fmu(unzipped, md, fmi_type="CoSimulation")
 
 
 Pair = tuple[tuple[str, Any], tuple[str, Any]]
@@ -179,10 +173,7 @@ def loop_run(
     pair: Pair, stop: float, starts: dict[str, float], master: MasterChoice = "auto"
 ) -> float:
     """One closed loop through ``cosim.drive`` on fresh instances; wall time of the drive."""
-    ports = [
-        Port(instance(u, md, name), md)
-        for (u, md), name in zip(pair, ("plant", "controller"), strict=True)
-    ]
+    ports = [Port(instance(u, md), md) for u, md in pair]
     start = time.perf_counter()
     drive(ports[0], ports[1], stop_time=stop, step=STEP, plant_starts=starts, master=master)
     elapsed = time.perf_counter() - start
@@ -234,12 +225,12 @@ def startup(command: list[str], repeats: int) -> float:
 GROWTH_PUSH, GROWTH_RATE = 0.05, 2.0
 
 
-def _stepper(unzipped: str, name: str) -> tuple[Any, Callable[[int], None]]:
+def _stepper(unzipped: str) -> tuple[Any, Callable[[int], None]]:
     """An instance held up by the LQR law computed in the host, and ``advance(steps)``."""
     from twip_fmu.model.variables import VALUE_REFERENCE as VR
 
     md = read_model_description(unzipped)
-    fmu = instance(unzipped, md, name)
+    fmu = instance(unzipped, md)
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.setReal([VR["phi"]], [0.1])
@@ -268,7 +259,7 @@ def _stepper(unzipped: str, name: str) -> tuple[Any, Callable[[int], None]]:
 
 def along_a_run(unzipped: str, steps: int, windows: int, window: int) -> list[float]:
     """Seconds per step in ``windows`` windows of ``window`` steps spread over ``steps``."""
-    fmu, advance = _stepper(unzipped, "long")
+    fmu, advance = _stepper(unzipped)
     gap = steps // windows - window
     costs = []
     for _ in range(windows):
@@ -283,7 +274,7 @@ def along_a_run(unzipped: str, steps: int, windows: int, window: int) -> list[fl
 
 def with_instances(unzipped: str, count: int, steps: int) -> float:
     """Seconds per step per instance with ``count`` instances stepped in turn."""
-    pairs = [_stepper(unzipped, f"i{i}") for i in range(count)]
+    pairs = [_stepper(unzipped) for _ in range(count)]
     for _, advance in pairs:
         advance(50)
     start = time.perf_counter()

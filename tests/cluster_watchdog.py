@@ -8,9 +8,14 @@ import sys
 import threading
 import traceback
 from collections.abc import Callable
-from typing import Any, TypeVar
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import pytest
+
+if TYPE_CHECKING:
+    from twip_fmu.sweep.outputs import SweepResult
+    from twip_fmu.sweep.spec import Sweep
 
 T = TypeVar("T")
 
@@ -74,3 +79,15 @@ def _state(client: Any) -> str:
             f"thread {names.get(ident, ident)}:\n" + "".join(traceback.format_stack(frame))
         )
     return "\n".join(parts)
+
+
+def swept(
+    sweep: Sweep, fmu: Path, client: Any, timeout: float = SWEEP_TIMEOUT, **options: Any
+) -> SweepResult:
+    """``run_sweep`` of ``sweep`` on ``fmu`` through ``client`` with no progress bar (and
+    ``options``), watched by ``within`` for ``timeout``."""
+    from twip_fmu.sweep.execute import run_sweep
+
+    return within(
+        lambda: run_sweep(sweep, fmu, client=client, progress=False, **options), client, timeout
+    )

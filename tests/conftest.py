@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 
 from twip_fmu.build.fmu import build_fmu
+
+if TYPE_CHECKING:
+    from twip_fmu.simulate.cosim import ClosedLoop
 
 #: Set by tests/test_native.py's sanitizer test for the child pytest it starts: the path of an
 #: AddressSanitizer build of the native FMU, used instead of building one.
@@ -65,3 +70,30 @@ def native_unzipped(native_fmu: Path, tmp_path_factory: pytest.TempPathFactory) 
     from fmpy import extract
 
     return Path(extract(str(native_fmu), str(tmp_path_factory.mktemp("native_unzipped"))))
+
+
+@pytest.fixture(scope="session")
+def native_controller(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The native LQR controller FMU (Linux only), default design."""
+    from twip_fmu.build.native.controller import MODEL_IDENTIFIER, build_native_controller_fmu
+
+    folder = tmp_path_factory.mktemp("native_controller")
+    return build_native_controller_fmu(folder / f"{MODEL_IDENTIFIER}.fmu", win64=False)
+
+
+@pytest.fixture(scope="module")
+def loop(fmu_path: Path, controller_fmu: Path) -> Iterator[ClosedLoop]:
+    """The Python plant and controller in the fmpy master, one per test module."""
+    from twip_fmu.simulate.cosim import ClosedLoop
+
+    with ClosedLoop(fmu_path, controller_fmu) as closed:
+        yield closed
+
+
+@pytest.fixture(scope="module")
+def native_loop(native_fmu: Path, native_controller: Path) -> Iterator[ClosedLoop]:
+    """The native plant and controller in the fmpy master, one per test module."""
+    from twip_fmu.simulate.cosim import ClosedLoop
+
+    with ClosedLoop(native_fmu, native_controller) as closed:
+        yield closed

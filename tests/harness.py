@@ -1,6 +1,7 @@
 """The tests' harness: one FMU instance through fmpy's low-level API, recording its log messages;
-and the checks the native FMUs' test files share (building from sources with fmpy, valgrind,
-the sanitized builds).
+the checks the native FMUs' test files share (building from sources with fmpy, valgrind, the
+sanitized builds, the states' FNV-1a checksum); and the repository's paths and small helpers
+several test files use (a loader's refusal of a written file, an initialized plain slave).
 
 ``Logged`` is the one wrapper the test files share (the plant's ``Harness`` here, the native
 FMU's in tests/test_native.py, the controller's in tests/test_cosim.py add their own reads and
@@ -17,9 +18,10 @@ import subprocess
 import sys
 import xml.etree.ElementTree as ET
 import zipfile
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Self
 
 import numpy as np
 import pytest
@@ -32,6 +34,7 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
+from fmpy.simulation import instantiate_fmu
 from hypothesis import strategies as st
 
 from twip_fmu.build.native.build import C_DIR
@@ -42,6 +45,40 @@ from twip_fmu.model.variables import VALUE_REFERENCE
 
 VR = VALUE_REFERENCE
 FMI2_OK, FMI2_DISCARD, FMI2_ERROR = 0, 2, 3
+#: The repository's root, and its folder of parameter sets.
+ROOT = Path(__file__).resolve().parents[1]
+PARAMS = ROOT / "scenarios" / "params"
+#: The 64-bit FNV-1a offset basis (the native FMUs' state checksum).
+FNV64_OFFSET = 14695981039346656037
+
+
+def fnv1a(data: bytes, basis: int = FNV64_OFFSET) -> int:
+    """The 64-bit FNV-1a hash of ``data``, started from ``basis``."""
+    h = basis
+    for byte in data:
+        h = ((h ^ byte) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+def refused(load: Callable[[Path], object], path: Path, text: str, error: type[Exception]) -> str:
+    """The message of the ``error`` that ``load`` raises for the file ``path`` written with
+    ``text``; fails if it raises none."""
+    path.write_text(text)
+    with pytest.raises(error) as raised:
+        load(path)
+    return str(raised.value)
+
+
+def initialized_slave(unzipped: str, starts: Mapping[int, float]) -> FMU2Slave:
+    """A co-simulation instance of the FMU unzipped in ``unzipped`` (fmpy's ``instantiate_fmu``:
+    its default callbacks, logging off), out of initialization mode with the Real start values
+    ``starts`` (by value reference)."""
+    slave = instantiate_fmu(unzipped, read_model_description(unzipped), "CoSimulation")
+    slave.setupExperiment(startTime=0.0)
+    slave.enterInitializationMode()
+    slave.setReal(list(starts), list(starts.values()))
+    slave.exitInitializationMode()
+    return slave
 
 
 class Logged:
@@ -72,6 +109,12 @@ class Logged:
             instanceName=name,
         )
         self.fmu.instantiate(callbacks=self.callbacks, loggingOn=logging)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.fmu.freeInstance()
 
     def initialize(self, tolerance: float | None = None) -> None:
         self.fmu.setupExperiment(tolerance=tolerance, startTime=0.0)
@@ -139,11 +182,20 @@ def assert_zero_torque_energy_holds(plant: Harness, starts: dict[str, float]) ->
     assert plant.errors() == []
 
 
-def compile_c_host(source: Path, exe: Path, *flags: str) -> Path:
-    """A C host of the tests (it dlopens an FMU's binary; no Python), warnings as errors."""
+def compile_c_host(
+    source: Path,
+    exe: Path,
+    *flags: str,
+    compiler: str = "gcc",
+    libraries: Sequence[str] = ("-ldl",),
+) -> Path:
+    """A C host of the tests (it dlopens an FMU's binary; no Python), warnings as errors, the
+    FMI headers (c/third_party/) on the include path; ``compiler`` and ``libraries`` for a
+    cross-compiled one (MinGW: no libdl)."""
     warnings = ["-Wall", "-Wextra", "-Wpedantic", "-Werror"]
-    command = ["gcc", "-std=c99", "-O2", *warnings, *flags, "-I", str(C_DIR), "-o", str(exe)]
-    subprocess.run([*command, str(source), "-ldl"], check=True, timeout=120)
+    includes = ["-I", str(C_DIR), "-I", str(C_DIR / "third_party")]
+    command = [compiler, "-std=c99", "-O2", *warnings, *flags, *includes, "-o", str(exe)]
+    subprocess.run([*command, str(source), *libraries], check=True, timeout=120)
     return exe
 
 

@@ -16,10 +16,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "fmi3Functions.h"
+#include "third_party/fmi3Functions.h"
 
 /* tests/host_fmi3_loop.c includes this file for the helpers up to HOST_FMI3_HELPERS_ONLY:
-   the log, symbol loading and argument parsing of both hosts. */
+   the log, the FMI 3.0 functions and their loading, and argument parsing of both hosts. */
 #ifndef MAX_VARIABLES
 #define MAX_VARIABLES 64
 #endif
@@ -68,8 +68,6 @@ static size_t parse_starts(const char *text, fmi3ValueReference *vr, double *val
     free(copy);
     return n;
 }
-
-#ifndef HOST_FMI3_HELPERS_ONLY
 
 typedef struct {
     fmi3InstantiateCoSimulationTYPE *instantiate_cs;
@@ -133,6 +131,10 @@ static int load_api(void *library, api *f)
     LOAD(deserialize, "fmi3DeserializeFMUState");
     return failed;
 }
+
+#undef LOAD
+
+#ifndef HOST_FMI3_HELPERS_ONLY
 
 /* Serialize the instance's state, take one step, restore from the bytes, take it again: the
    outputs must be bit-identical. Returns 0 if they are, *t then the end of that step. */

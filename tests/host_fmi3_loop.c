@@ -17,59 +17,30 @@
    ("state ok"). Prints "final p<vr>=value ... c<vr>=value ..." (%.17g) at t = STEPS h; exit
    status 1 with the failing call on stderr. */
 #define MAX_VARIABLES 16
-/* host_fmi3.c's log, symbol loading and argument parsing (its includes with them); not its
-   host. */
+/* host_fmi3.c's log, FMI 3.0 functions and their loading, and argument parsing (its includes
+   with them); not its host. */
 #define HOST_FMI3_HELPERS_ONLY
 #include "host_fmi3.c"
 
 typedef struct {
     void *library;
-    fmi3InstantiateCoSimulationTYPE *instantiate;
-    fmi3FreeInstanceTYPE *free_instance;
-    fmi3EnterInitializationModeTYPE *enter_initialization;
-    fmi3ExitInitializationModeTYPE *exit_initialization;
-    fmi3TerminateTYPE *terminate;
-    fmi3SetFloat64TYPE *set_float64;
-    fmi3GetFloat64TYPE *get_float64;
-    fmi3DoStepTYPE *do_step;
-    fmi3GetFMUStateTYPE *get_state;
-    fmi3SetFMUStateTYPE *set_state;
-    fmi3FreeFMUStateTYPE *free_state;
-    fmi3SerializedFMUStateSizeTYPE *serialized_size;
-    fmi3SerializeFMUStateTYPE *serialize;
-    fmi3DeserializeFMUStateTYPE *deserialize;
+    api fn;
     fmi3Instance instance;
 } fmu;
 
-#define LOAD(field, name) failed |= load(f->library, name, (void **)&f->field)
-
 static int open_fmu(fmu *f, const char *path, const char *token, const char *name)
 {
-    int failed = 0;
     memset(f, 0, sizeof *f);
     f->library = dlopen(path, RTLD_NOW | RTLD_LOCAL);
     if (f->library == NULL) {
         fprintf(stderr, "host_fmi3_loop: %s\n", dlerror());
         return 1;
     }
-    LOAD(instantiate, "fmi3InstantiateCoSimulation");
-    LOAD(free_instance, "fmi3FreeInstance");
-    LOAD(enter_initialization, "fmi3EnterInitializationMode");
-    LOAD(exit_initialization, "fmi3ExitInitializationMode");
-    LOAD(terminate, "fmi3Terminate");
-    LOAD(set_float64, "fmi3SetFloat64");
-    LOAD(get_float64, "fmi3GetFloat64");
-    LOAD(do_step, "fmi3DoStep");
-    LOAD(get_state, "fmi3GetFMUState");
-    LOAD(set_state, "fmi3SetFMUState");
-    LOAD(free_state, "fmi3FreeFMUState");
-    LOAD(serialized_size, "fmi3SerializedFMUStateSize");
-    LOAD(serialize, "fmi3SerializeFMUState");
-    LOAD(deserialize, "fmi3DeserializeFMUState");
-    if (failed) return 1;
+    if (load_api(f->library, &f->fn)) return 1;
     /* The instance's name is its environment: the logger tells the two apart by it. */
-    f->instance = f->instantiate(name, token, NULL, fmi3False, fmi3False, fmi3False, fmi3False,
-                                 NULL, 0, (fmi3InstanceEnvironment)name, log_message, NULL);
+    f->instance = f->fn.instantiate_cs(name, token, NULL, fmi3False, fmi3False, fmi3False,
+                                       fmi3False, NULL, 0, (fmi3InstanceEnvironment)name,
+                                       log_message, NULL);
     if (f->instance == NULL) fprintf(stderr, "host_fmi3_loop: %s: instantiation failed\n", name);
     return f->instance == NULL;
 }
@@ -77,8 +48,8 @@ static int open_fmu(fmu *f, const char *path, const char *token, const char *nam
 static void close_fmu(fmu *f)
 {
     if (f->instance != NULL) {
-        f->terminate(f->instance);
-        f->free_instance(f->instance);
+        f->fn.terminate(f->instance);
+        f->fn.free_instance(f->instance);
     }
     if (f->library != NULL) dlclose(f->library);
 }
@@ -93,7 +64,7 @@ static int step(const fmu *f, double t, double h)
 {
     fmi3Boolean event, terminate, early;
     double last;
-    return f->do_step(f->instance, t, h, fmi3True, &event, &terminate, &early, &last) != fmi3OK
+    return f->fn.do_step(f->instance, t, h, fmi3True, &event, &terminate, &early, &last) != fmi3OK
            || early;
 }
 
@@ -107,19 +78,19 @@ static int check_state(const fmu *c, double t, double h, const fmi3ValueReferenc
     size_t size = 0;
     unsigned char *bytes;
     int failed;
-    if (c->get_state(c->instance, &state) != fmi3OK
-        || c->serialized_size(c->instance, state, &size) != fmi3OK)
+    if (c->fn.get_state(c->instance, &state) != fmi3OK
+        || c->fn.serialized_size(c->instance, state, &size) != fmi3OK)
         return 1;
     bytes = (unsigned char *)malloc(size);
-    failed = bytes == NULL || c->serialize(c->instance, state, bytes, size) != fmi3OK;
-    c->free_state(c->instance, &state);
+    failed = bytes == NULL || c->fn.serialize(c->instance, state, bytes, size) != fmi3OK;
+    c->fn.free_state(c->instance, &state);
     failed = failed || step(c, t, h)
-             || c->get_float64(c->instance, out, n_out, first, n_out) != fmi3OK
-             || c->deserialize(c->instance, bytes, size, &restored) != fmi3OK
-             || c->set_state(c->instance, restored) != fmi3OK || step(c, t, h)
-             || c->get_float64(c->instance, out, n_out, again, n_out) != fmi3OK
+             || c->fn.get_float64(c->instance, out, n_out, first, n_out) != fmi3OK
+             || c->fn.deserialize(c->instance, bytes, size, &restored) != fmi3OK
+             || c->fn.set_state(c->instance, restored) != fmi3OK || step(c, t, h)
+             || c->fn.get_float64(c->instance, out, n_out, again, n_out) != fmi3OK
              || memcmp(first, again, n_out * sizeof *first) != 0;
-    if (restored != NULL) c->free_state(c->instance, &restored);
+    if (restored != NULL) c->fn.free_state(c->instance, &restored);
     free(bytes);
     return failed;
 }
@@ -137,26 +108,26 @@ static int run(const fmu *p, const fmu *c, long steps, double h, double toleranc
     size_t i;
     long k;
     if (n_c_in < n_p_out || n_p_in != n_c_out) return fail("the value reference lists");
-    if (p->enter_initialization(p->instance, fmi3True, tolerance, 0.0, fmi3False, 0.0) != fmi3OK
-        || p->set_float64(p->instance, start_vr, n_starts, start_value, n_starts) != fmi3OK
-        || p->exit_initialization(p->instance) != fmi3OK)
+    if (p->fn.enter_initialization(p->instance, fmi3True, tolerance, 0.0, fmi3False, 0.0) != fmi3OK
+        || p->fn.set_float64(p->instance, start_vr, n_starts, start_value, n_starts) != fmi3OK
+        || p->fn.exit_initialization(p->instance) != fmi3OK)
         return fail("the plant's initialization");
-    if (c->enter_initialization(c->instance, fmi3False, 0.0, 0.0, fmi3False, 0.0) != fmi3OK
-        || p->get_float64(p->instance, p_out, n_p_out, y, n_p_out) != fmi3OK)
+    if (c->fn.enter_initialization(c->instance, fmi3False, 0.0, 0.0, fmi3False, 0.0) != fmi3OK
+        || p->fn.get_float64(p->instance, p_out, n_p_out, y, n_p_out) != fmi3OK)
         return fail("the controller's initialization");
     /* The references (the inputs after the measured states) stay 0. */
     memcpy(c_values, y, n_p_out * sizeof *y);
-    if (c->set_float64(c->instance, c_in, n_c_in, c_values, n_c_in) != fmi3OK
-        || c->exit_initialization(c->instance) != fmi3OK)
+    if (c->fn.set_float64(c->instance, c_in, n_c_in, c_values, n_c_in) != fmi3OK
+        || c->fn.exit_initialization(c->instance) != fmi3OK)
         return fail("the controller's initialization");
     for (k = 0; k < steps; ++k) {
         const double t = (double)k * h; /* the products the Python master computes */
-        if (p->get_float64(p->instance, p_out, n_p_out, y, n_p_out) != fmi3OK
-            || c->get_float64(c->instance, c_out, n_c_out, u, n_c_out) != fmi3OK)
+        if (p->fn.get_float64(p->instance, p_out, n_p_out, y, n_p_out) != fmi3OK
+            || c->fn.get_float64(c->instance, c_out, n_c_out, u, n_c_out) != fmi3OK)
             return fail("fmi3GetFloat64");
         memcpy(c_values, y, n_p_out * sizeof *y);
-        if (p->set_float64(p->instance, p_in, n_p_in, u, n_p_in) != fmi3OK
-            || c->set_float64(c->instance, c_in, n_c_in, c_values, n_c_in) != fmi3OK)
+        if (p->fn.set_float64(p->instance, p_in, n_p_in, u, n_p_in) != fmi3OK
+            || c->fn.set_float64(c->instance, c_in, n_c_in, c_values, n_c_in) != fmi3OK)
             return fail("fmi3SetFloat64");
         if (step(p, t, h)) return fail("the plant's fmi3DoStep");
         if (k == steps / 4) {
@@ -166,8 +137,8 @@ static int run(const fmu *p, const fmu *c, long steps, double h, double toleranc
             return fail("the controller's fmi3DoStep");
         }
     }
-    if (p->get_float64(p->instance, p_out, n_p_out, y, n_p_out) != fmi3OK
-        || c->get_float64(c->instance, c_out, n_c_out, u, n_c_out) != fmi3OK)
+    if (p->fn.get_float64(p->instance, p_out, n_p_out, y, n_p_out) != fmi3OK
+        || c->fn.get_float64(c->instance, c_out, n_c_out, u, n_c_out) != fmi3OK)
         return fail("fmi3GetFloat64");
     printf("final");
     for (i = 0; i < n_p_out; ++i) printf(" p%u=%.17g", (unsigned)p_out[i], y[i]);

@@ -7,11 +7,10 @@ from pathlib import Path
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
+from harness import PARAMS
 
 from twip_fmu.build.fmu import main
 from twip_fmu.io.ssv import read_ssv
-
-PARAMS = Path(__file__).resolve().parents[1] / "scenarios" / "params"
 
 
 def test_build_with_parameter_file(tmp_path: Path) -> None:

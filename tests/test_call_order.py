@@ -78,11 +78,24 @@ class Host:
         )
         return status
 
+    def new_in_initialization_mode(self, name: str = "twip") -> Any:
+        """A new instance, its experiment set up, in initialization mode."""
+        fmu = self.new(name)
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        return fmu
+
     def initialize(self, fmu: Any, phi: float = 0.1) -> None:
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
         fmu.setReal([VR_PHI], [phi])
         fmu.exitInitializationMode()
+
+    def reset_and_step(self, fmu: Any) -> None:
+        """``fmi2Reset``, initialization again, and a step ("step after reset")."""
+        self.call("reset", fmu, "reset")
+        self.initialize(fmu)
+        self.call("step after reset", fmu, "doStep", 0.0, H)
 
     def run_steps(self, fmu: Any, start: int, count: int) -> None:
         for k in range(start, start + count):
@@ -104,9 +117,7 @@ def step_before_initialization(host: Host) -> None:
 
 
 def step_in_initialization_mode(host: Host) -> None:
-    fmu = host.new()
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
+    fmu = host.new_in_initialization_mode()
     host.call("step in initialization mode", fmu, "doStep", 0.0, H)
     fmu.exitInitializationMode()
     host.call("step after initialization", fmu, "doStep", 0.0, H)
@@ -164,9 +175,7 @@ def free_instance_mid_run(host: Host) -> None:
 def free_instance_before_initialization(host: Host) -> None:
     fmu = host.new()
     host.call("free right after instantiate", fmu, "freeInstance")
-    fmu = host.new()
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
+    fmu = host.new_in_initialization_mode()
     host.call("free in initialization mode", fmu, "freeInstance")
     fmu = host.new()
     host.initialize(fmu)
@@ -183,24 +192,18 @@ def terminate_then_step(host: Host) -> None:
     host.call("step after terminate", fmu, "doStep", 3 * H, H)
     host.call("set input after terminate", fmu, "setReal", [VR_TAU_L], [1.0])
     host.call("terminate again", fmu, "terminate")
-    host.call("reset", fmu, "reset")
-    host.initialize(fmu)
-    host.call("step after reset", fmu, "doStep", 0.0, H)
+    host.reset_and_step(fmu)
     fmu.freeInstance()
 
 
 def double_initialization(host: Host) -> None:
-    fmu = host.new()
-    fmu.setupExperiment(startTime=0.0)
-    fmu.enterInitializationMode()
+    fmu = host.new_in_initialization_mode()
     host.call("enter initialization twice", fmu, "enterInitializationMode")
     fmu.exitInitializationMode()
     host.call("exit initialization twice", fmu, "exitInitializationMode")
     host.call("setup experiment in step mode", fmu, "setupExperiment", None, 0.0)
     host.call("step", fmu, "doStep", 0.0, H)
-    host.call("reset", fmu, "reset")
-    host.initialize(fmu)
-    host.call("step after reset", fmu, "doStep", 0.0, H)
+    host.reset_and_step(fmu)
     fmu.freeInstance()
 
 

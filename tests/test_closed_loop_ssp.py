@@ -15,11 +15,12 @@ every test had passed (twip_fmu/fmu/exit_guard.py; tests/test_exit.py).
 from __future__ import annotations
 
 import zipfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
 import pytest
+from harness import PARAMS
 from lxml import etree
 
 from twip_fmu.analysis.linearize import parameters_from
@@ -60,7 +61,6 @@ from twip_fmu.simulate.importers import (
 
 pytestmark = pytest.mark.slow
 
-PARAMS = Path(__file__).resolve().parents[1] / "scenarios" / "params"
 SCENARIO = load_closed_loop(CLOSED_LOOP_DIR / "balance_recovery.toml")
 #: Same FMUs, same sequence of calls' inputs: only the hosts' time arithmetic differs.
 SAME_AS_FMPY = 1e-9
@@ -109,12 +109,6 @@ def closed_loop_ssp(
     return build_closed_loop_ssp(
         fmu_path, controller_fmu, tmp_path_factory.mktemp("ssp") / "TWIP_closed_loop.ssp"
     )
-
-
-@pytest.fixture(scope="module")
-def loop(fmu_path: Path, controller_fmu: Path) -> Iterator[ClosedLoop]:
-    with ClosedLoop(fmu_path, controller_fmu) as closed:
-        yield closed
 
 
 @pytest.fixture(scope="module")
@@ -285,20 +279,14 @@ def _check_settles(host: Result, reference: np.ndarray) -> None:
     assert settled == pytest.approx(settling_time(reference["time"], reference["phi"]), abs=1e-12)
 
 
-def test_libcosim_runs_the_closed_loop_like_the_fmpy_master(
-    closed_loop_ssp: Path, reference: np.ndarray, tmp_path: Path
+@pytest.mark.parametrize(
+    "run_host", [run_libcosim_closed_loop, run_ecos_closed_loop], ids=["libcosim", "ecos"]
+)
+def test_the_host_runs_the_closed_loop_like_the_fmpy_master(
+    closed_loop_ssp: Path, reference: np.ndarray, run_host: Callable[[Path, Run], Result]
 ) -> None:
     run = _run(SCENARIO)
-    host = run_libcosim_closed_loop(closed_loop_ssp, run)
-    _check_against_fmpy(host, reference, run)
-    _check_settles(host, reference)
-
-
-def test_ecos_runs_the_closed_loop_like_the_fmpy_master(
-    closed_loop_ssp: Path, reference: np.ndarray
-) -> None:
-    run = _run(SCENARIO)
-    host = run_ecos_closed_loop(closed_loop_ssp, run)
+    host = run_host(closed_loop_ssp, run)
     _check_against_fmpy(host, reference, run)
     _check_settles(host, reference)
 

@@ -11,15 +11,16 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from fmpy import extract, read_model_description
 from fmpy.validation import validate_fmu
-from harness import Logged
+from harness import Logged, refused
 
 from twip_fmu.build.fmu import bundled_files
-from twip_fmu.control.lqr import design_lqr, settling_time
+from twip_fmu.control.lqr import LqrDesign, design_lqr, settling_time
 from twip_fmu.fmu.controller import Law, wheel_torques
 from twip_fmu.model.controller_variables import (
     CONTROLLER_VALUE_REFERENCE,
@@ -35,17 +36,11 @@ from twip_fmu.simulate.closed_loop import (
     load_closed_loop,
     run_closed_loop,
 )
-from twip_fmu.simulate.cosim import ClosedLoop, recovered
+from twip_fmu.simulate.cosim import ClosedLoop, CosimResult, recovered
 
 VR = CONTROLLER_VALUE_REFERENCE
 FMI2_DISCARD, FMI2_ERROR = 2, 3
 H = 1e-3
-
-
-@pytest.fixture(scope="module")
-def loop(fmu_path: Path, controller_fmu: Path) -> Iterator[ClosedLoop]:
-    with ClosedLoop(fmu_path, controller_fmu) as closed:
-        yield closed
 
 
 @pytest.fixture(scope="module")
@@ -215,14 +210,22 @@ def test_track_speed_switches_the_law(harness: Harness) -> None:
 # The closed loop through both FMUs
 
 
+def _from_tilt(
+    loop: ClosedLoop, design: LqrDesign, phi0: float, stop_time: float, step: float = H, **run: Any
+) -> CosimResult:
+    """The closed loop from the tilt ``phi0`` with ``design``'s gains in the controller."""
+    return loop.run(
+        stop_time=stop_time,
+        step=step,
+        plant_starts={"phi": phi0},
+        controller_starts=design.fmu_start_values(),
+        **run,
+    )
+
+
 def test_balance_recovery_settles_within_the_predicted_time(loop: ClosedLoop) -> None:
     design = design_lqr(loop.plant_parameters())
-    run = loop.run(
-        stop_time=5.0,
-        step=H,
-        plant_starts={"phi": 0.1},
-        controller_starts=design.fmu_start_values(),
-    )
+    run = _from_tilt(loop, design, 0.1, stop_time=5.0)
     r = run.result
     t_nl = settling_time(r["time"], r["phi"])
     t_lin = design.predicted_settling_time(0.1, H)
@@ -242,12 +245,7 @@ def test_balance_recovery_settles_within_the_predicted_time(loop: ClosedLoop) ->
 def test_ten_millisecond_communication_step(loop: ClosedLoop) -> None:
     step = 1e-2
     design = design_lqr(loop.plant_parameters())
-    r = loop.run(
-        stop_time=5.0,
-        step=step,
-        plant_starts={"phi": 0.1},
-        controller_starts=design.fmu_start_values(),
-    ).result
+    r = _from_tilt(loop, design, 0.1, stop_time=5.0, step=step).result
     t_lin = design.predicted_settling_time(0.1, step)
     t_nl = settling_time(r["time"], r["phi"])
     assert t_nl is not None and t_lin is not None and abs(t_nl - t_lin) <= 0.02 * t_lin
@@ -263,12 +261,7 @@ def test_too_small_a_torque_limit_lets_the_robot_fall(loop: ClosedLoop) -> None:
     needed = -free / per_newton_metre
     assert needed == pytest.approx(0.549, abs=1e-3)
     design = design_lqr(p, tau_max=0.5)
-    run = loop.run(
-        stop_time=3.0,
-        step=H,
-        plant_starts={"phi": 0.1},
-        controller_starts=design.fmu_start_values(),
-    )
+    run = _from_tilt(loop, design, 0.1, stop_time=3.0)
     r = run.result
     assert run.fall_time is not None and r["fallen"][-1] == 1.0
     assert r["phi"][-1] == pytest.approx(math.pi / 2)
@@ -282,15 +275,7 @@ def test_recovery_limit_of_the_default_design(loop: ClosedLoop) -> None:
     design = design_lqr(loop.plant_parameters())
 
     def outcome(phi0: float) -> bool:
-        return recovered(
-            loop.run(
-                stop_time=8.0,
-                step=H,
-                plant_starts={"phi": phi0},
-                controller_starts=design.fmu_start_values(),
-                stop_on_fall=True,
-            ).result
-        )
+        return recovered(_from_tilt(loop, design, phi0, stop_time=8.0, stop_on_fall=True).result)
 
     assert outcome(0.8339) and not outcome(0.8341)
 
@@ -336,19 +321,18 @@ def test_shipped_scenarios(fmu_path: Path, controller_fmu: Path, tmp_path: Path)
 
 def test_bad_scenario_is_rejected_before_running(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
-    bad.write_text(
+    text = refused(
+        load_closed_loop,
+        bad,
         'title = "bad"\nstop_time = 1.0\nstep = 0.01\n'
         "[start]\nphi = 3.0\n"
         '[controller]\nmode = "speed"\ntau_max = -1.0\n'
-        '[references]\nv_ref = { shape = "step", start = 0.105, height = 1.0 }\n'
+        '[references]\nv_ref = { shape = "step", start = 0.105, height = 1.0 }\n',
+        ClosedLoopScenarioError,
     )
-    with pytest.raises(ClosedLoopScenarioError) as error:
-        load_closed_loop(bad)
-    text = str(error.value)
     assert "phi = 3.0" in text and "tau_max = -1.0" in text and "t = 0.105" in text
-    bad.write_text('title = "bad"\nstop_time = 1.0\nstep = 0.01\n[controller]\nmode = "x"\n')
-    with pytest.raises(ClosedLoopScenarioError, match="mode"):
-        load_closed_loop(bad)
+    no_mode = 'title = "bad"\nstop_time = 1.0\nstep = 0.01\n[controller]\nmode = "x"\n'
+    assert "mode" in refused(load_closed_loop, bad, no_mode, ClosedLoopScenarioError)
 
 
 def test_closed_loop_command_reports_missing_fmus(

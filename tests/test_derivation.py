@@ -17,6 +17,7 @@ from decimal import Decimal
 import numpy as np
 import pytest
 import sympy as sp
+from kane_form import assert_kane_form
 from scipy.integrate import solve_ivp
 from scipy.integrate._ivp.ivp import OdeResult
 
@@ -102,13 +103,7 @@ def _printed_form() -> tuple[sp.Matrix, sp.Matrix]:
 def test_kane_equations_are_in_the_stated_form() -> None:
     eom = dv.kane()
     allowed = {*dv.PARAMETER_SYMBOLS, dv.tau_L, dv.tau_R, dv.phi, *dv.SPEEDS, *dv.ACCELERATIONS}
-    for expr in eom.generalized:
-        assert expr.free_symbols <= allowed
-    residual = sp.Matrix(eom.generalized) - (
-        eom.forcing - eom.mass_matrix * sp.Matrix(dv.ACCELERATIONS)
-    )
-    assert residual.applyfunc(dv.trig_canonical) == sp.zeros(3, 1)
-    assert eom.mass_matrix.free_symbols <= {*dv.PARAMETER_SYMBOLS, dv.phi}
+    assert_kane_form(eom, allowed, {*dv.PARAMETER_SYMBOLS, dv.phi})
     assert (eom.mass_matrix - eom.mass_matrix.T).applyfunc(dv.trig_canonical) == sp.zeros(3, 3)
 
 

@@ -9,8 +9,10 @@ behaves as a new one, and valid zero-torque runs conserve energy.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import pytest
 from fmpy.fmi1 import FMICallException
@@ -29,7 +31,14 @@ from twip_fmu.model.variables import BY_NAME, VARIABLES
 
 SPECIAL = [0.0, -0.0, -1.0, 1e-300, 1e300, -1e300, math.nan, math.inf, -math.inf]
 REAL_NAMES = [v.name for v in VARIABLES if v.type == "Real"]
-FUZZ = settings(max_examples=400, deadline=None, suppress_health_check=list(HealthCheck))
+#: One call on the FMU: its kind ("set", "step", "setup", ...) and its arguments.
+Operation = tuple[Any, ...]
+
+
+def _examples(count: int) -> settings:
+    """Hypothesis settings for ``count`` examples, untimed (a run builds an instance)."""
+    return settings(max_examples=count, deadline=None, suppress_health_check=list(HealthCheck))
+
 
 values = st.one_of(
     st.sampled_from(SPECIAL),
@@ -70,7 +79,7 @@ class Model:
         return False
 
 
-def apply(h: Harness, model: Model, op: tuple, native: bool = False) -> None:  # type: ignore[type-arg]
+def apply(h: Harness, model: Model, op: Operation, native: bool = False) -> None:
     """Perform ``op`` on the FMU and check it against the model.
 
     The native FMU returns fmi2Error from the refused call itself; the pythonfmu FMU can only
@@ -150,27 +159,41 @@ def apply(h: Harness, model: Model, op: tuple, native: bool = False) -> None:  #
         assert all(math.isfinite(v) for v in got), got
 
 
-@pytest.fixture(params=["pythonfmu", "native"])
-def fmu_under_test(request: pytest.FixtureRequest) -> tuple[Path, bool]:
-    native = request.param == "native"
-    return request.getfixturevalue("native_unzipped" if native else "unzipped"), native
+@dataclass(frozen=True)
+class Target:
+    """The FMU under test: its unzipped folder, and whether it is the native one."""
 
+    unzipped: Path
+    native: bool
 
-@pytest.mark.slow
-@FUZZ
-@given(ops=operations)
-def test_random_call_sequences_follow_the_state_machine(
-    fmu_under_test: tuple[Path, bool],
-    ops: list,  # type: ignore[type-arg]
-) -> None:
-    unzipped, native = fmu_under_test
-    h = Harness(unzipped, "fuzz")
-    try:
+    def abuse(self, h: Harness, ops: list[Operation]) -> None:
+        """Every call of ``ops`` on ``h``, each checked against the state machine's model."""
         model = Model()
         for op in ops:
-            apply(h, model, op, native)
-    finally:
-        h.fmu.freeInstance()
+            apply(h, model, op, self.native)
+
+
+@pytest.fixture(params=["pythonfmu", "native"])
+def target(request: pytest.FixtureRequest) -> Target:
+    native = request.param == "native"
+    return Target(request.getfixturevalue("native_unzipped" if native else "unzipped"), native)
+
+
+def fuzzed(examples: int) -> Callable[[Callable[..., None]], Callable[..., None]]:
+    """A slow property test over ``examples`` random call sequences, given as ``ops``."""
+
+    def decorate(test: Callable[..., None]) -> Callable[..., None]:
+        return pytest.mark.slow(_examples(examples)(given(ops=operations)(test)))
+
+    return decorate
+
+
+@fuzzed(400)
+def test_random_call_sequences_follow_the_state_machine(
+    target: Target, ops: list[Operation]
+) -> None:
+    with Harness(target.unzipped, "fuzz") as h:
+        target.abuse(h, ops)
 
 
 def reference_run(h: Harness) -> list[list[float]]:
@@ -184,35 +207,18 @@ def reference_run(h: Harness) -> list[list[float]]:
     return rows
 
 
-@pytest.mark.slow
-@settings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
-@given(ops=operations)
-def test_after_reset_the_fmu_behaves_as_new(
-    fmu_under_test: tuple[Path, bool],
-    ops: list,  # type: ignore[type-arg]
-) -> None:
-    unzipped, native = fmu_under_test
-    fresh = Harness(unzipped, "fresh")
-    try:
+@fuzzed(100)
+def test_after_reset_the_fmu_behaves_as_new(target: Target, ops: list[Operation]) -> None:
+    with Harness(target.unzipped, "fresh") as fresh:
         expected = reference_run(fresh)
-    finally:
-        fresh.fmu.freeInstance()
-    h = Harness(unzipped, "abused")
-    try:
-        model = Model()
-        for op in ops:
-            apply(h, model, op, native)
+    with Harness(target.unzipped, "abused") as h:
+        target.abuse(h, ops)
         h.fmu.reset()
         assert reference_run(h) == expected
-    finally:
-        h.fmu.freeInstance()
 
 
-@settings(max_examples=100, deadline=None, suppress_health_check=list(HealthCheck))
+@_examples(100)
 @given(**VALID_STARTS)
 def test_valid_zero_torque_runs_conserve_energy(unzipped: Path, **starts: float) -> None:
-    h = Harness(unzipped, "energy")
-    try:
+    with Harness(unzipped, "energy") as h:
         assert_zero_torque_energy_holds(h, starts)
-    finally:
-        h.fmu.freeInstance()

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import ecos_simulate
+from harness import PARAMS, ecos_simulate
 from lxml import etree
 
 from twip_fmu.analysis.reference import Reference, initial_state, simulate_reference
@@ -41,7 +41,6 @@ from twip_fmu.simulate.importers import (
 
 pytestmark = pytest.mark.slow
 
-PARAMS = Path(__file__).resolve().parents[1] / "scenarios" / "params"
 PHI0 = 1e-4
 TILT = Run(2.5, 1e-3, starts={"phi": PHI0})
 TORQUE = Run(0.3, 1e-3, inputs={"tau_L": 0.5, "tau_R": 1.0})

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from harness import initialized_slave, refused
 
 from twip_fmu.analysis.linearize import FULL_STATES
 from twip_fmu.control.voltage_lqr import (
@@ -195,23 +196,11 @@ def test_controller_fmu_validates(fmus: tuple[Path, Path]) -> None:
 
 def test_controller_state_round_trips_bit_for_bit(fmus: tuple[Path, Path], tmp_path: Path) -> None:
     from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
 
     folder = extract(str(fmus[1]), str(tmp_path / "c"))
-    md = read_model_description(folder)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    fmu = FMU2Slave(
-        guid=md.guid,
-        unzipDirectory=folder,
-        modelIdentifier=md.coSimulation.modelIdentifier,
-        instanceName="c",
-    )
-    fmu.instantiate()
+    vr = {v.name: v.valueReference for v in read_model_description(folder).modelVariables}
+    fmu = initialized_slave(folder, {vr["acc_z"]: 9.81, vr["acc_x"]: -0.3})
     try:
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        fmu.setReal([vr["acc_z"], vr["acc_x"]], [9.81, -0.3])
-        fmu.exitInitializationMode()
         real_out = [vr[n] for n in ("v_L", "v_R", "phi_est", "x_dot_est", "gyro_bias_est")]
         h = NXT_SAMPLE_TIME
 
@@ -300,17 +289,16 @@ def test_motor_scenario_is_refused_by_the_torque_loader_and_checked(tmp_path: Pa
     with pytest.raises(ClosedLoopScenarioError, match="load_any_closed_loop"):
         load_closed_loop(SHIPPED)
     bad = tmp_path / "bad.toml"
-    bad.write_text(
+    text = refused(
+        load_any_closed_loop,
+        bad,
         'plant = "motor"\ntitle = "bad"\nstop_time = 1.0\nstep = 0.004\n'
         "[start]\ntau_L = 1.0\nphi = 3.0\n"
-        "[controller]\nv_max = -1.0\nestimator = { tilt_time = 0.0 }\n"
+        "[controller]\nv_max = -1.0\nestimator = { tilt_time = 0.0 }\n",
+        ClosedLoopScenarioError,
     )
-    with pytest.raises(ClosedLoopScenarioError) as error:
-        load_any_closed_loop(bad)
-    text = str(error.value)
     assert "'tau_L'" in text and "phi = 3.0" in text and "V_max = -1.0" in text
     assert "tilt_time = 0.0" in text
-    bad.write_text('plant = "bike"\ntitle = "bad"\nstop_time = 1.0\nstep = 0.004\n')
-    with pytest.raises(ClosedLoopScenarioError, match="'torque', 'motor'"):
-        load_any_closed_loop(bad)
+    bike = 'plant = "bike"\ntitle = "bad"\nstop_time = 1.0\nstep = 0.004\n'
+    assert "'torque', 'motor'" in refused(load_any_closed_loop, bad, bike, ClosedLoopScenarioError)
     assert dataclasses.is_dataclass(load_any_closed_loop(CLOSED_LOOP_DIR / "balance_recovery.toml"))

@@ -51,7 +51,7 @@ from harness import (
 from hypothesis import HealthCheck, given, settings
 
 from twip_fmu.analysis.reference import Reference, simulate_reference
-from twip_fmu.build.native.build import C_DIR, FLOOR_IDENTIFIER, MODEL_IDENTIFIER, build_native_fmu
+from twip_fmu.build.native.build import FLOOR_IDENTIFIER, MODEL_IDENTIFIER, build_native_fmu
 from twip_fmu.build.native.model_description import DERIVATIVE_VR, DERIVATIVES
 from twip_fmu.model.integrator import DEFAULT_TOLERANCE
 from twip_fmu.model.physics import (
@@ -271,8 +271,8 @@ def test_binaries_and_sources_are_inside(native_fmu: Path) -> None:
         "twip_solver.c",
         "twip_dop853.c",
         "twip_model.c",
-        "fmi2Functions.h",
-        "LICENSE-fmi-standard.txt",
+        "third_party/fmi2Functions.h",
+        "third_party/LICENSE-fmi-standard.txt",
     ):
         assert f"sources/{name}" in names
     assert "do not edit" in header
@@ -320,25 +320,8 @@ def test_win64_dll_runs_under_wine(native_fmu: Path, tmp_path: Path) -> None:
     if mingw is None or not Path(wine).is_file():
         pytest.fail("gcc-mingw-w64 or wine64 is not installed: make test installs them")
     unzipped = Path(extract(str(native_fmu), str(tmp_path / "fmu")))
-    exe = tmp_path / "host_loop.exe"
     source = Path(__file__).resolve().parents[1] / "benchmarks" / "host_loop.c"
-    subprocess.run(
-        [
-            mingw,
-            "-std=c99",
-            "-O2",
-            "-Wall",
-            "-Wextra",
-            "-Wpedantic",
-            "-Werror",
-            "-I",
-            str(C_DIR),
-            "-o",
-            str(exe),
-            str(source),
-        ],
-        check=True,
-    )
+    exe = compile_c_host(source, tmp_path / "host_loop.exe", compiler=mingw, libraries=())
     command = _host_command(exe, unzipped, 2500)
     command[1] = "Z:" + str(unzipped / "binaries" / "win64" / f"{MODEL_IDENTIFIER}.dll")
     env = dict(os.environ, WINEPREFIX=str(tmp_path / "wine"), WINEDEBUG="-all")

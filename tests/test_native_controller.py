@@ -19,9 +19,9 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import fmi2LastSuccessfulTime
-from harness import ecos_closed_loop
+from harness import PARAMS, ecos_closed_loop, fnv1a
 
-from twip_fmu.build.native.controller import MODEL_IDENTIFIER, build_native_controller_fmu
+from twip_fmu.build.native.controller import MODEL_IDENTIFIER
 from twip_fmu.build.ssp import build_closed_loop_ssp
 from twip_fmu.io.ssv import read_ssv, write_ssv
 from twip_fmu.model.controller_variables import (
@@ -38,17 +38,12 @@ from twip_fmu.simulate.importers import (
     run_ecos_closed_loop,
 )
 
-PARAMS = Path(__file__).resolve().parents[1] / "scenarios" / "params"
 VR = CONTROLLER_VALUE_REFERENCE
+#: The offset basis of twip_lqr_fmi2.c's state checksum: one digit short of FNV-1a's standard
+#: 14695981039346656037, so the crafted states are hashed from it as the C code does.
+CONTROLLER_FNV_BASIS = 1469598103934665603
 PHI0 = 0.1
 STOP, STEP = 5.0, 1e-3
-
-
-@pytest.fixture(scope="module")
-def native_controller(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    return build_native_controller_fmu(
-        tmp_path_factory.mktemp("lqr_native") / f"{MODEL_IDENTIFIER}.fmu", win64=False
-    )
 
 
 @pytest.fixture(scope="module")
@@ -57,15 +52,9 @@ def unzipped(native_controller: Path, tmp_path_factory: pytest.TempPathFactory) 
 
 
 @pytest.fixture(scope="module")
-def fmpy_loop(native_fmu: Path, native_controller: Path) -> Iterator[ClosedLoop]:
-    with ClosedLoop(native_fmu, native_controller) as loop:
-        yield loop
-
-
-@pytest.fixture(scope="module")
-def reference(fmpy_loop: ClosedLoop) -> np.ndarray:
+def reference(native_loop: ClosedLoop) -> np.ndarray:
     """The fmpy master's closed loop, rows t = h, ..., STOP."""
-    return fmpy_loop.run(stop_time=STOP, step=STEP, plant_starts={"phi": PHI0}).result[1:]
+    return native_loop.run(stop_time=STOP, step=STEP, plant_starts={"phi": PHI0}).result[1:]
 
 
 class Slave:
@@ -263,13 +252,6 @@ def test_bad_step_arguments_are_discarded_and_last_successful_time_kept(slave: S
     slave.fmu.freeFMUstate(state)
 
 
-def _fnv1a(data: bytes) -> int:
-    h = 1469598103934665603
-    for byte in data:
-        h = ((h ^ byte) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
-    return h
-
-
 def test_crafted_states_are_refused(slave: Slave) -> None:
     slave.start({"phi": 0.05})
     slave.fmu.doStep(0.0, STEP)
@@ -286,7 +268,7 @@ def test_crafted_states_are_refused(slave: Slave) -> None:
     def crafted(vr: int, value: float) -> bytes:
         data = bytearray(good)
         data[values_at + 8 * vr : values_at + 8 * vr + 8] = struct.pack("<d", value)
-        data[-8:] = struct.pack("<Q", _fnv1a(bytes(data[:-8])))
+        data[-8:] = struct.pack("<Q", fnv1a(bytes(data[:-8]), CONTROLLER_FNV_BASIS))
         return bytes(data)
 
     flipped = bytearray(good)

@@ -17,7 +17,8 @@ import os
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from ctypes import c_double
 from pathlib import Path
 
@@ -31,6 +32,7 @@ from harness import (
     SANITIZER_FLAGS,
     compile_c_host,
     compile_from_sources_with_fmpy,
+    fnv1a,
     host_final,
     memcheck,
     run_c_host,
@@ -256,6 +258,17 @@ def _slave(unzipped: Path, log: list[str] | None = None, **options: bool) -> FMU
     return fmu
 
 
+@contextmanager
+def _logged_slave(unzipped: Path, **options: bool) -> Iterator[tuple[FMU3Slave, list[str]]]:
+    """A Co-Simulation instance (``_slave``) and its log, freed after the block."""
+    log: list[str] = []
+    fmu = _slave(unzipped, log, **options)
+    try:
+        yield fmu, log
+    finally:
+        fmu.freeInstance()
+
+
 def _model(unzipped: Path, log: list[str] | None = None) -> FMU3Model:
     fmu = FMU3Model(
         guid=_token(unzipped),
@@ -310,8 +323,7 @@ def _restore(fmu: FMU3Slave, data: bytes) -> None:
 
 
 def test_state_serialize_round_trip_is_bit_identical(fmi3_unzipped: Path) -> None:
-    fmu = _slave(fmi3_unzipped)
-    try:
+    with _logged_slave(fmi3_unzipped) as (fmu, _log):
         _start(fmu)
         for i in range(50):
             fmu.doStep(i * 1e-3, 1e-3)
@@ -323,14 +335,11 @@ def test_state_serialize_round_trip_is_bit_identical(fmi3_unzipped: Path) -> Non
         for i in range(50, 400):
             fmu.doStep(i * 1e-3, 1e-3)
         assert _outputs(fmu) == first
-    finally:
-        fmu.freeInstance()
 
 
 def test_state_keeps_the_event_mode(fmi3_unzipped: Path) -> None:
     """A state saved in Co-Simulation event mode restores into event mode."""
-    fmu = _slave(fmi3_unzipped, eventModeUsed=True)
-    try:
+    with _logged_slave(fmi3_unzipped, eventModeUsed=True) as (fmu, _log):
         _start(fmu)
         data = _serialize(fmu)  # event mode: eventModeUsed starts there
         fmu.enterStepMode()
@@ -340,15 +349,6 @@ def test_state_keeps_the_event_mode(fmi3_unzipped: Path) -> None:
             fmu.doStep(0.0, 1e-3)
         fmu.enterStepMode()
         fmu.doStep(0.0, 1e-3)
-    finally:
-        fmu.freeInstance()
-
-
-def _fnv1a(data: bytes) -> int:
-    value = 14695981039346656037
-    for byte in data:
-        value = ((value ^ byte) * 1099511628211) % 2**64
-    return value
 
 
 def _resealed(data: bytes, offset: int, replacement: bytes) -> bytes:
@@ -357,14 +357,12 @@ def _resealed(data: bytes, offset: int, replacement: bytes) -> bytes:
     body = bytearray(data[HEADER_SIZE:])
     body[offset : offset + len(replacement)] = replacement
     header = bytearray(data[:HEADER_SIZE])
-    header[56:64] = _fnv1a(bytes(body)).to_bytes(8, sys.byteorder)
+    header[56:64] = fnv1a(bytes(body)).to_bytes(8, sys.byteorder)
     return bytes(header + body)
 
 
 def test_state_bad_bytes_are_refused(fmi3_unzipped: Path) -> None:
-    log: list[str] = []
-    fmu = _slave(fmi3_unzipped, log)
-    try:
+    with _logged_slave(fmi3_unzipped) as (fmu, log):
         _start(fmu)
         fmu.doStep(0.0, 1e-3)
         data = _serialize(fmu)
@@ -390,17 +388,13 @@ def test_state_bad_bytes_are_refused(fmi3_unzipped: Path) -> None:
             _refused(log, lambda bad=bad: _restore(fmu, bad), reasons[name])
             assert _outputs(fmu) == before, name
         fmu.doStep(1e-3, 1e-3)  # the instance is unchanged and healthy
-    finally:
-        fmu.freeInstance()
 
 
 # -- bad input ---------------------------------------------------------------------------------
 
 
 def test_bad_value_is_an_error_with_the_fmi2_reason(fmi3_unzipped: Path) -> None:
-    log: list[str] = []
-    fmu = _slave(fmi3_unzipped, log)
-    try:
+    with _logged_slave(fmi3_unzipped) as (fmu, log):
         _start(fmu)
         for vr, value, reason in (
             (VR["tau_L"], math.nan, "tau_L = nan is not a finite number"),
@@ -417,14 +411,10 @@ def test_bad_value_is_an_error_with_the_fmi2_reason(fmi3_unzipped: Path) -> None
         fmu.reset()
         _start(fmu)
         fmu.doStep(0.0, 1e-3)
-    finally:
-        fmu.freeInstance()
 
 
 def test_bad_calls_are_refused(fmi3_unzipped: Path) -> None:
-    log: list[str] = []
-    fmu = _slave(fmi3_unzipped, log)
-    try:
+    with _logged_slave(fmi3_unzipped) as (fmu, log):
         _refused(
             log,
             lambda: fmu.getFloat64([VR["phi"]], nValues=2),
@@ -446,8 +436,6 @@ def test_bad_calls_are_refused(fmi3_unzipped: Path) -> None:
         with pytest.raises(FMICallException):
             fmu.enterEventMode()  # no eventModeUsed
         fmu.doStep(0.0, 1e-3)
-    finally:
-        fmu.freeInstance()
     bad = FMU3Slave(
         guid="{not-this-one}",
         unzipDirectory=str(fmi3_unzipped),

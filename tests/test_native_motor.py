@@ -18,7 +18,7 @@ import pytest
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
-from harness import FMI2_DISCARD, FMI2_ERROR, FMI2_OK, Logged, compile_c_host
+from harness import FMI2_DISCARD, FMI2_ERROR, FMI2_OK, Logged, compile_c_host, fnv1a
 
 from twip_fmu.build.native.build import C_DIR, CFLAGS
 from twip_fmu.model.robot import (
@@ -415,13 +415,6 @@ def test_state_round_trip_continues_the_noise(native_unzipped: Path) -> None:
     assert _steps(a, 0.0, 5) == _steps(c, 0.0, 5)
 
 
-def _fnv1a(data: bytes) -> int:
-    h = 14695981039346656037
-    for byte in data:
-        h = ((h ^ byte) * 1099511628211) & (2**64 - 1)
-    return h
-
-
 @pytest.mark.parametrize(
     ("vr", "value", "message"),
     [
@@ -444,7 +437,7 @@ def test_crafted_states_are_refused(
     damaged = bytes(raw)
     assert m.status(m.fmu.deSerializeFMUstate, damaged) == FMI2_ERROR
     assert "checksum does not match" in m.errors()[-1]
-    raw[56:64] = struct.pack("<Q", _fnv1a(bytes(raw[header:])))
+    raw[56:64] = struct.pack("<Q", fnv1a(bytes(raw[header:])))
     assert m.status(m.fmu.deSerializeFMUstate, bytes(raw)) == FMI2_ERROR
     assert message in m.errors()[-1] and "the instance is unchanged" in m.errors()[-1]
     raw[0:8] = b"TWIPsta1"  # the torque plant's magic

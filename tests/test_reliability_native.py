@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import pytest
+from harness import fnv1a
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_native import FMI2_ERROR, FMI2_OK, FMI2_WARNING, REAL_OUTPUTS, Native, status
@@ -433,13 +434,6 @@ def state_layout(unzipped: Path) -> type[ctypes.Structure]:
 
 
 HEADER = 64  # magic[8], guid[40], size, checksum (unsigned long long each)
-
-
-def fnv1a(data: bytes) -> int:
-    h = 14695981039346656037
-    for byte in data:
-        h = ((h ^ byte) * 1099511628211) & 0xFFFFFFFFFFFFFFFF
-    return h
 
 
 def reseal(serialized: bytes) -> bytes:

@@ -18,6 +18,7 @@ from dataclasses import asdict
 import numpy as np
 import pytest
 import sympy as sp
+from kane_form import assert_kane_form
 
 from twip_fmu.analysis import derivation as dv
 from twip_fmu.analysis import robot_derivation as rd
@@ -95,13 +96,7 @@ def test_kane_equations_are_in_the_stated_form() -> None:
         *dv.SPEEDS,
         *dv.ACCELERATIONS,
     }
-    for expr in eom.generalized:
-        assert expr.free_symbols <= allowed
-    residual = sp.Matrix(eom.generalized) - (
-        eom.forcing - eom.mass_matrix * sp.Matrix(dv.ACCELERATIONS)
-    )
-    assert residual.applyfunc(dv.trig_canonical) == sp.zeros(3, 1)
-    assert eom.mass_matrix.free_symbols <= {*rd.ROBOT_PARAMETER_SYMBOLS, dv.phi}
+    assert_kane_form(eom, allowed, {*rd.ROBOT_PARAMETER_SYMBOLS, dv.phi})
 
 
 # --- the closed-form statement of the module docstring --------------------------------------

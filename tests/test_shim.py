@@ -17,7 +17,7 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave, fmi2LastSuccessfulTime
-from harness import compile_c_host, ecos_closed_loop
+from harness import compile_c_host, ecos_closed_loop, initialized_slave
 
 from twip_fmu.build.shim import INNER_SUFFIX
 from twip_fmu.build.ssp import build_closed_loop_ssp
@@ -124,19 +124,7 @@ def test_controller_in_an_env_i_c_host_gives_fmpys_numbers(
     vr = CONTROLLER_VALUE_REFERENCE
     starts = {vr["phi"]: 0.05, vr["phi_dot"]: -0.2, vr["x"]: 0.3}
     outputs = [vr[n] for n in COMMANDS]
-    md = read_model_description(str(controller_fmu))
-    unzipped = extract(str(controller_fmu), str(tmp_path / "fmpy"))
-    slave = FMU2Slave(
-        guid=md.guid,
-        unzipDirectory=unzipped,
-        modelIdentifier=md.coSimulation.modelIdentifier,
-        instanceName="lqr",
-    )
-    slave.instantiate()
-    slave.setupExperiment(startTime=0.0)
-    slave.enterInitializationMode()
-    slave.setReal(list(starts), list(starts.values()))
-    slave.exitInitializationMode()
+    slave = initialized_slave(extract(str(controller_fmu), str(tmp_path / "fmpy")), starts)
     for k in range(3):
         slave.doStep(k * STEP, STEP)
     expected = dict(zip(outputs, slave.getReal(outputs), strict=True))

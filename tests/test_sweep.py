@@ -20,8 +20,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cluster_watchdog import within
+from cluster_watchdog import swept, within
 from distributed import Client
+from sweep_specs import TILT, write_spec
 
 from twip_fmu.analysis.reference import initial_state, simulate_reference
 from twip_fmu.control.lqr import design_lqr
@@ -34,7 +35,7 @@ from twip_fmu.simulate.scenario import SCENARIO_DIR, run_scenario
 from twip_fmu.sweep import spec as sweep_spec
 from twip_fmu.sweep.base import SWEEP_DIR, SweepError
 from twip_fmu.sweep.cli import add_parser
-from twip_fmu.sweep.execute import local_cluster, run_serial, run_sweep
+from twip_fmu.sweep.execute import local_cluster, run_serial
 from twip_fmu.sweep.instances import FmuFile, FmuInstance, _extracted, cache_info
 from twip_fmu.sweep.metrics import METRICS, RunOutput
 from twip_fmu.sweep.outputs import SweepResult, write_outputs
@@ -43,7 +44,6 @@ from twip_fmu.sweep.spec import Normal, Sweep, load_sweep
 
 pytestmark = [pytest.mark.dask, pytest.mark.slow]
 
-TILT = (SCENARIO_DIR / "positive_tilt.toml").as_posix()
 PARAMS = SCENARIO_DIR / "params"
 STEP = 0.01
 METRIC_NAMES = [
@@ -85,13 +85,15 @@ def test_local_cluster_workers_leave_the_gil_to_the_runs(client: Client) -> None
 def spec(
     tmp_path: Path, body: str, name: str = "spec", scenario: str = TILT, stop_time: float = 2.5
 ) -> Path:
-    path = tmp_path / f"{name}.toml"
-    path.write_text(
-        f'scenario = "{scenario}"\nstop_time = {stop_time}\nstep = {STEP}\n'
-        f"metrics = {METRIC_NAMES!r}\n{body}",
-        encoding="utf-8",
+    return write_spec(
+        tmp_path,
+        body,
+        name=name,
+        scenario=scenario,
+        stop_time=stop_time,
+        step=STEP,
+        metrics=METRIC_NAMES,
     )
-    return path
 
 
 GRID = """
@@ -135,7 +137,7 @@ def test_cluster_sweep_equals_runs_one_by_one(
     client: Client, fmu_path: Path, tmp_path: Path
 ) -> None:
     sweep = load_sweep(spec(tmp_path, GRID))
-    result = within(lambda: run_sweep(sweep, fmu_path, client=client, progress=False), client)
+    result = swept(sweep, fmu_path, client)
     assert [r.run for r in result.rows] == [0, 1, 2, 3]
     assert [dict(r.values) for r in result.rows] == [
         {"m_B": 10.0, "d": 0.15},
@@ -182,11 +184,8 @@ def test_seeded_monte_carlo_is_reproducible(client: Client, fmu_path: Path, tmp_
         dict(c.values) for c in cases
     ]
 
-    first = within(lambda: run_sweep(sweep, fmu_path, client=client, progress=False), client)
-    again = within(
-        lambda: run_sweep(load_sweep(path), fmu_path, client=client, progress=False, batch=4),
-        client,
-    )
+    first = swept(sweep, fmu_path, client)
+    again = swept(load_sweep(path), fmu_path, client, batch=4)
     assert all(row.status == "ok" for row in first.rows)
     assert first.rows == again.rows
     assert metrics_of(run_serial(sweep, fmu_path)) == metrics_of(first)
@@ -198,7 +197,7 @@ def test_a_run_the_fmu_rejects_is_a_row_with_its_message(
     sweep = load_sweep(spec(tmp_path, NEGATIVE_MASSES))
     negative = {c.run for c in sweep.cases() if c.values["m_B"] <= 0}
     assert 0 < len(negative) < 8  # the seed draws both kinds
-    result = within(lambda: run_sweep(sweep, fmu_path, client=client, progress=False), client)
+    result = swept(sweep, fmu_path, client)
     assert len(result.rows) == 8  # nothing dropped, and the sweep went on
     for row in result.rows:
         if row.run in negative:
@@ -253,17 +252,7 @@ def test_a_worker_that_dies_fails_only_the_run_that_killed_it(
     # worker dies three or four times within seconds: the cluster must not give up on it
     # (it did, on a loaded machine, and the sweep waited forever for a worker).
     with local_cluster(1) as cluster, Client(cluster) as own:
-        result = within(
-            lambda: run_sweep(
-                sweep,
-                fmu_path,
-                client=own,
-                progress=False,
-                batch=4,
-                runner=dies_for_the_heavy_tall_robot,
-            ),
-            own,
-        )
+        result = swept(sweep, fmu_path, own, batch=4, runner=dies_for_the_heavy_tall_robot)
     assert [r.status for r in result.rows] == ["ok", "ok", "ok", "error"]
     assert result.rows[3].error.startswith("KilledWorker")
     alone = run_serial(sweep, fmu_path)
@@ -326,13 +315,16 @@ CLOSED_METRICS = [
 
 def closed_spec(tmp_path: Path, body: str, name: str = "closed") -> Path:
     """The shipped balance recovery at 5 ms steps for 3 s: about 50 ms a run."""
-    path = tmp_path / f"{name}.toml"
-    path.write_text(
-        f'scenario = "{RECOVERY}"\nrunner = "closed_loop"\nstop_time = 3.0\n'
-        f"step = 0.005\nmetrics = {CLOSED_METRICS!r}\n{body}",
-        encoding="utf-8",
+    return write_spec(
+        tmp_path,
+        body,
+        name=name,
+        scenario=RECOVERY,
+        runner="closed_loop",
+        stop_time=3.0,
+        step=0.005,
+        metrics=CLOSED_METRICS,
     )
-    return path
 
 
 def nominal_gains() -> dict[str, float | bool]:
@@ -374,12 +366,7 @@ def test_closed_loop_sweep_on_the_cluster_equals_cosimulations_one_by_one(
 ) -> None:
     sweep = load_sweep(closed_spec(tmp_path, "[grid]\nphi = [0.1, 0.6, 0.9]\nm_B = [12.0, 18.0]\n"))
     before = client.run(cache_info)
-    result = within(
-        lambda: run_sweep(
-            sweep, fmu_path, client=client, controller=controller_fmu, progress=False
-        ),
-        client,
-    )
+    result = swept(sweep, fmu_path, client, controller=controller_fmu)
     after = client.run(cache_info)
     assert all(r.status == "ok" for r in result.rows), result.summary()
     # The nominal design: the one the scenario's robot gets, the same for every run.

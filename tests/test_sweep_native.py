@@ -12,7 +12,6 @@ from typing import Any
 
 import pytest
 
-from twip_fmu.build.native.controller import build_native_controller_fmu
 from twip_fmu.sweep.execute import make_plan
 from twip_fmu.sweep.runs import Case, RunRow, run_cases
 from twip_fmu.sweep.spec import load_sweep
@@ -20,12 +19,6 @@ from twip_fmu.sweep.spec import load_sweep
 SWEEP = (
     Path(__file__).resolve().parent.parent / "scenarios" / "sweeps" / "recovery_monte_carlo.toml"
 )
-
-
-@pytest.fixture(scope="module")
-def native_controller(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("native_controller")
-    return build_native_controller_fmu(folder / "TWIP_LQR_native.fmu", win64=False)
 
 
 def _same(a: Mapping[str, float], b: Mapping[str, float]) -> bool:

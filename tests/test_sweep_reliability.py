@@ -18,12 +18,12 @@ from typing import Any
 
 import dask
 import pytest
-from cluster_watchdog import within
+from cluster_watchdog import swept
 from distributed import Client
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from sweep_specs import TILT, write_spec
 
-from twip_fmu.simulate.scenario import SCENARIO_DIR
 from twip_fmu.simulate.timegrid import MAX_STEPS
 from twip_fmu.sweep import execute
 from twip_fmu.sweep.base import SweepError
@@ -31,7 +31,6 @@ from twip_fmu.sweep.execute import (
     RUN_TIMEOUT_BASE,
     local_cluster,
     run_serial,
-    run_sweep,
     run_time_limit,
 )
 from twip_fmu.sweep.instances import FmuInstance
@@ -42,7 +41,6 @@ from twip_fmu.sweep.spec import load_sweep
 
 pytestmark = [pytest.mark.dask, pytest.mark.slow]
 
-TILT = (SCENARIO_DIR / "positive_tilt.toml").as_posix()
 HEADER = f'scenario = "{TILT}"\nstop_time = 1.0\nstep = 0.01\nmetrics = ["fallen"]\n'
 
 
@@ -225,13 +223,9 @@ def spec_file(
     name: str = "s",
     stop_time: float = 1.0,
 ) -> Path:
-    path = tmp_path / f"{name}.toml"
-    path.write_text(
-        f'scenario = "{TILT}"\nstop_time = {stop_time}\nstep = 0.01\n'
-        f'metrics = ["fallen", "fall_time"]\n{body}',
-        encoding="utf-8",
+    return write_spec(
+        tmp_path, body, name=name, stop_time=stop_time, step=0.01, metrics=["fallen", "fall_time"]
     )
-    return path
 
 
 def twip_fmu(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
@@ -386,18 +380,7 @@ def test_a_run_that_hangs_is_a_failed_row_and_its_worker_is_restarted(
     with local_cluster(1) as cluster, Client(cluster) as own:
         before = list(own.nthreads())
         # A guard that fails would hang here: the watchdog fails the test instead.
-        done = within(
-            lambda: run_sweep(
-                sweep,
-                fmu_path,
-                client=own,
-                progress=False,
-                batch=4,
-                runner=hangs_for_the_heavy_robot,
-            ),
-            own,
-            timeout=90,
-        )
+        done = swept(sweep, fmu_path, own, batch=4, runner=hangs_for_the_heavy_robot, timeout=90)
         after = list(own.nthreads())
     assert [r.status for r in done.rows] == ["ok", "error", "ok", "ok"]
     assert done.rows[1].error.startswith("TimedOut: the run took more than run_timeout = 3 s")
@@ -452,18 +435,7 @@ def test_a_cluster_left_without_workers_fails_the_runs_left(
         Client(cluster.scheduler_address) as own,
     ):
         start = time.perf_counter()
-        done = within(
-            lambda: run_sweep(
-                sweep,
-                fmu_path,
-                client=own,
-                progress=False,
-                batch=1,
-                runner=dies_for_the_heavy_robot,
-            ),
-            own,
-            timeout=90,
-        )
+        done = swept(sweep, fmu_path, own, batch=1, runner=dies_for_the_heavy_robot, timeout=90)
         took = time.perf_counter() - start
         assert own.nthreads() == {}  # the cluster did close it
     statuses = {r.run: (r.status, r.error.split(":")[0]) for r in done.rows}
@@ -482,9 +454,7 @@ def test_a_sweep_that_makes_no_progress_ends_with_failed_rows(
     with local_cluster(1) as cluster, Client(cluster) as own:
         before = list(own.nthreads())
         start = time.perf_counter()
-        done = within(
-            lambda: run_sweep(sweep, fmu_path, client=own, progress=False, batch=2), own, timeout=90
-        )
+        done = swept(sweep, fmu_path, own, batch=2, timeout=90)
         took = time.perf_counter() - start
         after = list(own.nthreads())
     limit = 2 * 1.0 + 3.0  # both runs of the one task, and the time a worker may take to start
