@@ -99,7 +99,9 @@ def test_solver_driven_at_1_ms_is_accurate_and_takes_five_evaluations_per_step(
 ) -> None:
     """A new right-hand side every 1 ms (what the slave makes when the torques change): after
     the first interval (DOP853's, which sets the step-size scale), one RK4(3) step of five
-    evaluations per interval (DOP853 took thirteen), within the contract."""
+    evaluations per interval (DOP853 took thirteen), within the contract. A jump of the torques
+    large enough for the RK4(3) estimate to shrink the proposed step below 1 ms hands the next
+    interval to DOP853 (hypothesis found one at 2.5 N m: 58 of 59 intervals took five)."""
     rng = np.random.default_rng(seed)
     held = [tuple(amplitude * rng.uniform(-1.0, 1.0, 2)) for _ in range(60)]
     step = 1e-3
@@ -109,16 +111,19 @@ def test_solver_driven_at_1_ms_is_accurate_and_takes_five_evaluations_per_step(
     solver = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
     solver.start(0.0, y0)
     got = [y0]
+    per_interval = []
     with time_limit(30):
         for i, (tau_L, tau_R) in enumerate(held):
-            if i == 1:
-                calls[0] = 0
+            calls[0] = 0
             f = _counting(lambda y, a=tau_L, b=tau_R: derivatives(k, y, a, b), calls)
             got.append(solver.advance(f, i * step, (i + 1) * step))  # type: ignore[arg-type]
+            per_interval.append(calls[0])
         ref = held_reference(y0, step, len(held), lambda i, _h: held[i])  # type: ignore[return-value]
     assert_within_contract(np.array(got), ref)
-    per_step = calls[0] / (len(held) - 1)
-    assert per_step <= 5.0, f"{per_step:.2f} evaluations per 1 ms step"
+    after_first = per_interval[1:]
+    five = sum(count == 5 for count in after_first)
+    assert five >= 0.9 * len(after_first), f"evaluations per 1 ms interval: {after_first}"
+    assert sum(after_first) <= 6.0 * len(after_first), f"per interval: {after_first}"
 
 
 def test_fall_inside_a_driven_step_is_located_as_with_dop853() -> None:

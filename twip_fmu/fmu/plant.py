@@ -83,7 +83,7 @@ from ..model.variables import (
 )
 from . import state_checks
 from .plant_slave import EXTREME, PlantSlave, extreme_causes
-from .table_slave import STEPPING, StateHeader
+from .table_slave import STEPPING, StateHeader, TableSlave
 
 _STATE_VR = tuple(VALUE_REFERENCE[n] for n in STATE_NAMES)
 #: The initial-state parameter of each state, in the order of _STATE_VR.
@@ -102,6 +102,9 @@ _HALF_PI = 0.5 * math.pi
 #: Version of the FMU state layout, checked when a state (or serialized bytes) comes back.
 _STATE_FORMAT = "twip-fmu-state-1"
 _SOLVER_H_MAX = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE).h_max
+
+
+_evaluate_some = _dop853.evaluate_some  # a global, not a module attribute: the read's hot path
 
 
 def _fall_event(y: Sequence[float]) -> float:
@@ -175,6 +178,10 @@ class TWIP(PlantSlave):
         self._solver = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
         self._rhs_inputs = (math.nan, math.nan)  # never equal: the first step binds the inputs
         self._rhs = _bind(self._k, 0.0, 0.0)
+        # Whether a torque may differ from ``_rhs_inputs``: set by every setReal (and when the
+        # instance starts or takes an FMU state), so that a step with no setReal before it
+        # (the tilt test) does not compare the torques.
+        self._inputs_changed = True
         # A step answered from the solver's dense output publishes lazily: ``(rows, x)`` until
         # a read needs the values. ``_vetted`` is the last rows shown to give finite outputs.
         self._pending: tuple[tuple[tuple[float, ...], ...], float] | None = None
@@ -193,7 +200,7 @@ class TWIP(PlantSlave):
     def _vet(self, rows: tuple[tuple[float, ...], ...]) -> bool:
         """Whether every state the interpolant ``rows`` gives on its step, and the outputs
         derived from it, are finite: bounds from the coefficients (|x|, |1 - x| <= 1), with a
-        margin of 1e8 for the rounding of the real computation."""
+        margin of 1e8 for the rounding of the real computation. Remembers rows that pass."""
         b = [sum([abs(c) for c in row]) for row in rows]
         p, k = self._params, self._k
         theta = (b[0] + p.L * b[1]) / p.R
@@ -203,18 +210,22 @@ class TWIP(PlantSlave):
             + k.J_3 * b[5] * b[5]
             + (k.J_0 + abs(k.K)) * b[4] * b[4]
         ) + abs(k.m_gd)
-        return theta + e + sum(b) < 1e300
+        if theta + e + sum(b) < 1e300:
+            self._vetted = rows
+            return True
+        return False
 
     def get_real(self, vrs: Iterable[int]) -> list[float]:
         pending = self._pending
         if pending is not None:
             try:
                 if _STATE_SET.issuperset(vrs):  # only states: evaluate just those
-                    return _dop853.evaluate_some(pending[0], pending[1], vrs, _FIRST_STATE)
+                    rows, x = pending
+                    return _evaluate_some(rows, x, vrs, _FIRST_STATE)
             except TypeError:
                 pass  # not a list of ints: the table's get_real says why
             self._materialize()
-        return super().get_real(vrs)
+        return TableSlave.get_real(self, vrs)  # not super(): its object costs 10 % of the call
 
     def _get_fmu_state(self) -> dict[str, Any]:
         self._materialize()
@@ -223,6 +234,7 @@ class TWIP(PlantSlave):
     # -- values ------------------------------------------------------------------------------
 
     def set_real(self, vrs: Iterable[int], values: Iterable[float]) -> None:
+        self._inputs_changed = True
         inputs_only = self._phase == STEPPING
         stored = self._values
         for vr, value in zip(vrs, values, strict=False):
@@ -242,6 +254,7 @@ class TWIP(PlantSlave):
         self._params = _parameters_of(values)
         self._k = Coefficients.of(self._params)
         self._rhs_inputs = (math.nan, math.nan)
+        self._inputs_changed = True
         self._pending = self._vetted = None
         self._solver = Dop853(self._tolerance, self._tolerance)
         # The one rule of the initial-state parameters: start value + offset (0 by default).
@@ -262,11 +275,13 @@ class TWIP(PlantSlave):
         values = self._values
         t_end = current_time + step_size
         if not values[_FALLEN]:
-            inputs = (values[_TAU_L], values[_TAU_R])
-            if inputs != self._rhs_inputs:  # NaN before the first step: never equal
-                # A new right-hand side object tells the solver that the inputs changed.
-                self._rhs_inputs = inputs
-                self._rhs = _bind(self._k, *inputs)
+            if self._inputs_changed:
+                self._inputs_changed = False
+                inputs = (values[_TAU_L], values[_TAU_R])
+                if inputs != self._rhs_inputs:  # NaN before the first step: never equal
+                    # A new right-hand side object tells the solver that the inputs changed.
+                    self._rhs_inputs = inputs
+                    self._rhs = _bind(self._k, *inputs)
             solver = self._solver
             segment = solver._segment
             # The hot path: the step already taken covers t_end; publish when read. The test
@@ -275,7 +290,7 @@ class TWIP(PlantSlave):
             if self._rhs is solver._key and t_end < solver.t and segment is not None:
                 t0, h, rows = segment
                 if rows is self._vetted or self._vet(rows):
-                    self._vetted, self._pending = rows, (rows, (t_end - t0) / h)
+                    self._pending = (rows, (t_end - t0) / h)
                     return True
             self._materialize()  # a failing step must leave the last step's outputs
             span = (current_time, step_size)
@@ -330,6 +345,7 @@ class TWIP(PlantSlave):
             self._tolerance, self._params, self._k, self._solver = tolerance, params, k, solver
             self._rhs_inputs, self._rhs, self._y = rhs_inputs, rhs, y
             self._pending = self._vetted = None
+            self._inputs_changed = True
 
         return apply
 
