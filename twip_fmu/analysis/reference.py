@@ -18,16 +18,8 @@ from typing import Any
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from twip_fmu.model import robot
 from twip_fmu.model.physics import STATE_NAMES, TABLE1, Coefficients, Parameters, State, derivatives
-from twip_fmu.model.robot import (
-    ROBOT_DEFAULTS,
-    ROBOT_STATE_NAMES,
-    RobotCoefficients,
-    RobotInputs,
-    RobotParameters,
-    RobotState,
-    held_derivatives,
-)
 
 Torques = Callable[[float], tuple[float, float]]
 #: ``(psi, phi, (x_dot, psi_dot, phi_dot), (tau_L, tau_R)) -> (x_ddot, psi_ddot, phi_ddot)``: a
@@ -170,9 +162,9 @@ class _Pieces:
 
 
 def _time_free(
-    rhs: Callable[[RobotState], RobotState],
-) -> Callable[[float, np.ndarray], RobotState]:
-    def f(_t: float, y: np.ndarray) -> RobotState:
+    rhs: Callable[[robot.RobotState], robot.RobotState],
+) -> Callable[[float, np.ndarray], robot.RobotState]:
+    def f(_t: float, y: np.ndarray) -> robot.RobotState:
         return rhs(tuple(y))
 
     return f
@@ -181,8 +173,8 @@ def _time_free(
 def simulate_robot(
     y0: Sequence[float],
     t_end: float,
-    params: RobotParameters = ROBOT_DEFAULTS,
-    inputs: Callable[[float], RobotInputs] | RobotInputs = (0.0, 0.0, 0.0, 0.0),
+    params: robot.RobotParameters = robot.ROBOT_DEFAULTS,
+    inputs: Callable[[float], robot.RobotInputs] | robot.RobotInputs = (0.0, 0.0, 0.0, 0.0),
     changes: Sequence[float] = (),
     rtol: float = 1e-12,
     atol: float = 1e-14,
@@ -194,29 +186,29 @@ def simulate_robot(
     times ``changes``, where the integration restarts with the new values. Without an armature
     inductance the current slots are not integrated (their derivative is 0): the currents
     follow from the state and the voltages (``robot.quasi_static``)."""
-    k = RobotCoefficients.of(params)
+    k = robot.RobotCoefficients.of(params)
     if callable(inputs):
         input_of = inputs
     else:
         held = inputs
 
-        def input_of(_t: float) -> RobotInputs:
+        def input_of(_t: float) -> robot.RobotInputs:
             return held
 
     bounds = [0.0, *sorted(t for t in set(changes) if 0.0 < t < t_end), t_end]
     y = [float(v) for v in y0]
-    if len(y) != len(ROBOT_STATE_NAMES):
-        raise ValueError(f"y0 has {len(y)} values; valid: one per state {ROBOT_STATE_NAMES}")
+    if len(y) != len(robot.ROBOT_STATE_NAMES):
+        raise ValueError(f"y0 has {len(y)} values; valid: one per state {robot.ROBOT_STATE_NAMES}")
     starts: list[float] = []
     pieces: list[Callable[..., np.ndarray]] = []
     t_fall: float | None = None
     end = 0.0
     for t0, t1 in itertools.pairwise(bounds):
-        sol = _solve(_time_free(held_derivatives(k, input_of(t0))), (t0, t1), y, rtol, atol)
+        sol = _solve(_time_free(robot.held_derivatives(k, input_of(t0))), (t0, t1), y, rtol, atol)
         starts.append(t0)
         pieces.append(sol.sol)
         end = float(sol.t[-1])
         if (t_fall := _fall_time(sol)) is not None:
             break
         y = [float(v) for v in sol.y[:, -1]]
-    return Reference(_Pieces(starts, pieces), end, t_fall, ROBOT_STATE_NAMES)
+    return Reference(_Pieces(starts, pieces), end, t_fall, robot.ROBOT_STATE_NAMES)

@@ -69,6 +69,7 @@ from pathlib import Path
 
 # The plant's package and the command live here; what the packages share and the closed loop
 # are modules of their own (issue 13: no module over 600 lines), re-exported for callers.
+from twip_fmu.build import ssp_base
 from twip_fmu.build.fmu import add_out_option
 from twip_fmu.build.model_description import Experiment
 from twip_fmu.build.ssp_base import (
@@ -87,13 +88,6 @@ from twip_fmu.build.ssp_base import (
     SSD_NS,
     SSP_VERSION,
     Connection,
-    _component,
-    _model_identifier,
-    _parameter_set,
-    _q,
-    _root,
-    _to_bytes,
-    _units_and_experiment,
     controller_table,
     fmu_experiment,
     fmu_parameters,
@@ -157,10 +151,10 @@ def system_structure(
     to the plant ``model_identifier`` (the torque plant's ``TWIP`` by default)."""
     variables = plant_table(model_identifier)
     motor = variables is not VARIABLES
-    root = _root(model_identifier)
+    root = ssp_base._root(model_identifier)
     system = ET.SubElement(
         root,
-        _q(SSD_NS, "System"),
+        ssp_base._q(SSD_NS, "System"),
         {
             "name": model_identifier,
             "description": "Two-wheeled inverted pendulum robot: "
@@ -171,10 +165,10 @@ def system_structure(
             ),
         },
     )
-    elements = ET.SubElement(system, _q(SSD_NS, "Elements"))
+    elements = ET.SubElement(system, ssp_base._q(SSD_NS, "Elements"))
     source = f"resources/{model_identifier}.fmu" if motor else FMU_RESOURCE
-    _component(elements, COMPONENT, source, variables, f"resources/{parameter_set}.ssv")
-    _units_and_experiment(root, variables, experiment or Experiment())
+    ssp_base._component(elements, COMPONENT, source, variables, f"resources/{parameter_set}.ssv")
+    ssp_base._units_and_experiment(root, variables, experiment or Experiment())
     return root
 
 
@@ -184,16 +178,16 @@ def build_ssp(fmu: Path, out: Path = DEFAULT_OUTPUT, ssv: Path | None = None) ->
     Raises :class:`twip_fmu.io.ssv.SsvError` if ``ssv`` is invalid; nothing is written then.
     """
     fmu, out = Path(fmu), Path(out)
-    identifier = _model_identifier(fmu)
+    identifier = ssp_base._model_identifier(fmu)
     variables = plant_table(identifier)
     with tempfile.TemporaryDirectory(prefix="twip_ssp_") as tmp:
-        name, ssv_file = _parameter_set(ssv, Path(tmp), variables)
+        name, ssv_file = ssp_base._parameter_set(ssv, Path(tmp), variables)
         out.parent.mkdir(parents=True, exist_ok=True)
         part = out.with_name(out.name + ".part")
         try:
             with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as package:
                 structure = system_structure(name, model_identifier=identifier)
-                package.writestr(SSD_FILE, _to_bytes(structure))
+                package.writestr(SSD_FILE, ssp_base._to_bytes(structure))
                 source = FMU_RESOURCE if variables is VARIABLES else f"resources/{identifier}.fmu"
                 # The FMU is a zip already; deflating it again gains nothing.
                 package.write(fmu, source, compress_type=zipfile.ZIP_STORED)

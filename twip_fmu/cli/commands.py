@@ -1,13 +1,16 @@
 """The commands whose options the ``twip-fmu`` command line itself declares: ``build``, ``ssp``,
 ``simulate``, ``run-all``, ``ssv-write``, ``examples``, ``animate`` and ``report``. Each
-``add_*`` registers one command on the ``add_subparsers`` object with a description and a
-``run``; the library modules they call are imported when the command runs.
+``add_*`` registers one command on the ``add_subparsers`` object: :func:`_command` makes it from
+a function that declares the options and a ``run``, whose docstring is the command's
+description; the library modules they call are imported when the command runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -16,10 +19,23 @@ from twip_fmu.io.console import display_problem, fail
 from twip_fmu.io.options import add_params_option
 from twip_fmu.io.shipped import examples_dir
 
+Options = Callable[[argparse.ArgumentParser], None]
 
-def _parser(subparsers: Any, name: str, description: str) -> argparse.ArgumentParser:
-    parser: argparse.ArgumentParser = subparsers.add_parser(name, description=description)
-    return parser
+
+def _command(name: str) -> Callable[[Options], Callable[[Any], None]]:
+    """``@_command(name)`` on a function that declares a command's options (and its ``run``):
+    the function registering ``name`` on an ``add_subparsers`` object, described by the
+    decorated function's docstring (argparse re-wraps it, so its line breaks do not matter)."""
+
+    def register(options: Options) -> Callable[[Any], None]:
+        @functools.wraps(options)
+        def add(subparsers: Any) -> None:
+            description = " ".join((options.__doc__ or "").split())
+            options(subparsers.add_parser(name, description=description))
+
+        return add
+
+    return register
 
 
 def report_option(parser: argparse.ArgumentParser) -> None:
@@ -48,17 +64,14 @@ def write_report(out_dir: Path) -> int:
 # build, ssp
 
 
-def add_build(subparsers: Any) -> None:
+@_command("build")
+def add_build(parser: argparse.ArgumentParser) -> None:
+    """Build the plant FMU. By default the Python (pythonfmu) FMU dist/TWIP.fmu and beside it
+    the SSP package dist/TWIP.ssp; with --native the C FMU dist/TWIP_native.fmu (Co-Simulation
+    and Model Exchange, linux64 and, with MinGW, win64 binaries, C sources), which needs no
+    Python in the host."""
     from twip_fmu.build.fmu import PARAMS_HELP, add_out_option
 
-    parser = _parser(
-        subparsers,
-        "build",
-        "Build the plant FMU. By default the Python (pythonfmu) FMU dist/TWIP.fmu and beside it "
-        "the SSP package dist/TWIP.ssp; with --native the C FMU dist/TWIP_native.fmu "
-        "(Co-Simulation and Model Exchange, linux64 and, with MinGW, win64 binaries, C sources), "
-        "which needs no Python in the host.",
-    )
     add_out_option(
         parser, "FMU to write (default dist/TWIP.fmu, with --native dist/TWIP_native.fmu)"
     )
@@ -94,17 +107,13 @@ def _run_build(args: argparse.Namespace) -> int:
     )
 
 
-def add_ssp(subparsers: Any) -> None:
+@_command("ssp")
+def add_ssp(parser: argparse.ArgumentParser) -> None:
+    """Write the plant's SSP 1.0 package (the FMU with a parameter set bound), or with
+    --controller the closed loop's (plant and LQR controller wired)."""
     from twip_fmu.build.ssp import add_arguments
 
-    add_arguments(
-        _parser(
-            subparsers,
-            "ssp",
-            "Write the plant's SSP 1.0 package (the FMU with a parameter set bound), or with "
-            "--controller the closed loop's (plant and LQR controller wired).",
-        )
-    )
+    add_arguments(parser)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -136,30 +145,24 @@ def _run_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def add_simulate(subparsers: Any) -> None:
-    parser = _parser(
-        subparsers,
-        "simulate",
-        "Run one scenario file (TOML: start values, input signals, stop time, plots) on the "
-        'plant FMU (or, with plant = "motor", the motor FMU) with fmpy; write '
-        "<out>/<name>.csv, .png and .json and print a summary. Exit status 1 if the run "
-        "disagrees with its reference integration beyond its reference_tolerance.",
-    )
+@_command("simulate")
+def add_simulate(parser: argparse.ArgumentParser) -> None:
+    """Run one scenario file (TOML: start values, input signals, stop time, plots) on the plant
+    FMU (or, with plant = "motor", the motor FMU) with fmpy; write <out>/<name>.csv, .png and
+    .json and print a summary. Exit status 1 if the run disagrees with its reference
+    integration beyond its reference_tolerance."""
     parser.add_argument("scenario", type=Path, metavar="SCENARIO.toml")
     _run_options(parser)
     parser.add_argument("--show", action="store_true", help="also open the plot in a window")
     parser.set_defaults(run=_run_scenarios)
 
 
-def add_run_all(subparsers: Any) -> None:
-    parser = _parser(
-        subparsers,
-        "run-all",
-        "Run every scenario file (*.toml) of a folder, by default the examples shipped with "
-        "the package (`twip-fmu examples DIR` copies them out for editing; the motor FMU's are "
-        "in its motor/ folder: --scenarios DIR/motor). Exit status 1 if a run disagrees with "
-        "its reference integration beyond its reference_tolerance.",
-    )
+@_command("run-all")
+def add_run_all(parser: argparse.ArgumentParser) -> None:
+    """Run every scenario file (*.toml) of a folder, by default the examples shipped with the
+    package (`twip-fmu examples DIR` copies them out for editing; the motor FMU's are in its
+    motor/ folder: --scenarios DIR/motor). Exit status 1 if a run disagrees with its reference
+    integration beyond its reference_tolerance."""
     _run_options(parser)
     parser.add_argument(
         "--scenarios",
@@ -263,14 +266,11 @@ _TABLE1_COMMENT = (
 )
 
 
-def add_ssv_write(subparsers: Any) -> None:
-    parser = _parser(
-        subparsers,
-        "ssv-write",
-        "Write an SSP 1.0 parameter file (.ssv) in the FMU's units: the paper's Table 1, "
-        "overridden by the values of --params BASE.ssv, then by each --set NAME=VALUE. Every "
-        "value is checked against the FMU's variable table before anything is written.",
-    )
+@_command("ssv-write")
+def add_ssv_write(parser: argparse.ArgumentParser) -> None:
+    """Write an SSP 1.0 parameter file (.ssv) in the FMU's units: the paper's Table 1,
+    overridden by the values of --params BASE.ssv, then by each --set NAME=VALUE. Every value
+    is checked against the FMU's variable table before anything is written."""
     parser.add_argument("output", type=Path, metavar="OUT.ssv")
     add_params_option(parser, "start from this parameter file's values instead of Table 1's")
     parser.add_argument(
@@ -349,14 +349,11 @@ def _run_ssv_write(args: argparse.Namespace) -> int:
 # examples
 
 
-def add_examples(subparsers: Any) -> None:
-    parser = _parser(
-        subparsers,
-        "examples",
-        "Copy the scenarios shipped with the package (open-loop *.toml, closed_loop/, sweeps/, "
-        "params/) into a folder, to edit and run them: `twip-fmu simulate DIR/positive_tilt.toml`"
-        ", `twip-fmu sweep DIR/sweeps/fall_time_grid.toml`. Their relative paths stay valid.",
-    )
+@_command("examples")
+def add_examples(parser: argparse.ArgumentParser) -> None:
+    """Copy the scenarios shipped with the package (open-loop *.toml, closed_loop/, sweeps/,
+    params/) into a folder, to edit and run them: `twip-fmu simulate DIR/positive_tilt.toml`,
+    `twip-fmu sweep DIR/sweeps/fall_time_grid.toml`. Their relative paths stay valid."""
     parser.add_argument(
         "folder", type=Path, metavar="DIR", help="folder to create (or an empty one)"
     )
@@ -389,27 +386,21 @@ def _run_examples(args: argparse.Namespace) -> int:
 # animate, report
 
 
-def add_animate(subparsers: Any) -> None:
+@_command("animate")
+def add_animate(parser: argparse.ArgumentParser) -> None:
+    """Animate a result CSV (a scenario's or a closed loop's): the robot from the side and its
+    path from above, as a GIF, an MP4 (needs ffmpeg) or one PNG frame."""
     from twip_fmu.report import animate
 
-    parser = _parser(
-        subparsers,
-        "animate",
-        "Animate a result CSV (a scenario's or a closed loop's): the robot from the side and "
-        "its path from above, as a GIF, an MP4 (needs ffmpeg) or one PNG frame.",
-    )
     animate.add_arguments(parser)
     parser.set_defaults(run=animate.run)
 
 
-def add_report(subparsers: Any) -> None:
+@_command("report")
+def add_report(parser: argparse.ArgumentParser) -> None:
+    """Write one self-contained HTML page over an output folder (results, figures, animations,
+    interactive charts, sweeps), by default OUT/index.html."""
     from twip_fmu.report import page
 
-    parser = _parser(
-        subparsers,
-        "report",
-        "Write one self-contained HTML page over an output folder (results, figures, "
-        "animations, interactive charts, sweeps), by default OUT/index.html.",
-    )
     page.add_arguments(parser)
     parser.set_defaults(run=page.run)

@@ -20,7 +20,7 @@ import copy
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Any, Concatenate, Literal, ParamSpec, TypeVar
 
 from twip_fmu.io.files import check_keys, finite_number, problem_report, read_toml
 from twip_fmu.io.ssv import SsvError
@@ -30,6 +30,7 @@ from twip_fmu.io.ssv import SsvError
 Kind = Literal["number", "string", "table", "tables", "any"]
 
 T = TypeVar("T")
+P = ParamSpec("P")
 
 
 @dataclass(frozen=True)
@@ -198,7 +199,7 @@ def _value(key: Key, value: Any, prefix: str, problems: list[str]) -> Any:
 
 
 def parse_checked(
-    data: Mapping[str, Any],
+    data: Mapping[str, Any] | None,
     path: Path,
     schema: Schema,
     parse: Callable[[dict[str, Any], Path, list[str]], T | None],
@@ -211,7 +212,11 @@ def parse_checked(
     every problem of both (``path: invalid <what>: ...``) if there is one, or what ``report``
     makes of the path and the problems. ``parse`` appends problems that do not stop it and
     raises ``ValueError`` (or ``TypeError``, ``KeyError``) for one that does; a parameter
-    file's own error (``ssv.SsvError``) propagates."""
+    file's own error (``ssv.SsvError``) propagates. With ``data`` ``None`` the TOML file
+    ``path`` is read first (:func:`~twip_fmu.io.files.read_toml`: size, encoding, syntax;
+    ``OSError`` if it cannot be read): what :func:`load` does."""
+    if data is None:
+        data = read_toml(path, error, what)
     problems: list[str] = []
     values = schema.check(data, problems, where)
     result: T | None = None
@@ -229,17 +234,16 @@ def parse_checked(
     return result
 
 
-def load(
-    path: str | Path,
-    schema: Schema,
-    parse: Callable[[dict[str, Any], Path, list[str]], T | None],
-    error: type[ValueError],
-    what: str = "scenario",
-    where: str = "scenario",
-    report: Callable[[Path, Sequence[str]], ValueError] | None = None,
-) -> T:
-    """Read the TOML file ``path`` (:func:`~twip_fmu.io.files.read_toml`: size, encoding,
-    syntax) and :func:`parse_checked` it. ``OSError`` if it cannot be read."""
-    path = Path(path)
-    data = read_toml(path, error, what)
-    return parse_checked(data, path, schema, parse, error, what, where, report)
+def _from_file(
+    check: Callable[Concatenate[Mapping[str, Any] | None, Path, P], T],
+) -> Callable[Concatenate[str | Path, P], T]:
+    def load(path: str | Path, /, *args: P.args, **kwargs: P.kwargs) -> T:
+        """:func:`parse_checked` of the TOML file ``path``, read first; the same arguments
+        after the path. ``OSError`` if it cannot be read."""
+        return check(None, Path(path), *args, **kwargs)
+
+    return load
+
+
+#: ``load(path, schema, parse, error, what, where, report)``: :func:`parse_checked` of a file.
+load = _from_file(parse_checked)

@@ -66,9 +66,10 @@ from twip_fmu.io.ssv_base import (
     SSV_NS,
     SSV_VERSION,
     SsvError,
-    _q,
     _unknown_name,
     settable,
+    ssc_tag,
+    ssv_tag,
 )
 from twip_fmu.io.ssv_units import _BASE_NAMES, BUILTIN_UNITS, Unit
 from twip_fmu.io.ssv_write import write_ssv
@@ -183,7 +184,7 @@ class _Reader:
         self.seen: dict[str, int] = {}
 
     def parameter_set(self, root: ET.Element) -> dict[str, float]:
-        expected = _q(SSV_NS, "ParameterSet")
+        expected = ssv_tag("ParameterSet")
         if root.tag != expected:
             self.problems.append(
                 f"root element is <{_pretty(root.tag)}>, expected <ssv:ParameterSet> in "
@@ -197,7 +198,7 @@ class _Reader:
         if root.get("name") is None:
             self.problems.append("ssv:ParameterSet has no name attribute (required by SSP)")
 
-        allowed = {_q(SSV_NS, n) for n in ("Parameters", "Enumerations", "Units", "Annotations")}
+        allowed = {ssv_tag(n) for n in ("Parameters", "Enumerations", "Units", "Annotations")}
         for child in root:
             if _is_markup(child):
                 continue
@@ -206,8 +207,8 @@ class _Reader:
                     f"unexpected element <{_pretty(child.tag)}> in ssv:ParameterSet; allowed: "
                     "ssv:Parameters, ssv:Enumerations, ssv:Units, ssv:Annotations"
                 )
-        units = self.units(root.findall(_q(SSV_NS, "Units")))
-        parameter_lists = root.findall(_q(SSV_NS, "Parameters"))
+        units = self.units(root.findall(ssv_tag("Units")))
+        parameter_lists = root.findall(ssv_tag("Parameters"))
         if len(parameter_lists) != 1:
             self.problems.append(
                 f"ssv:ParameterSet has {len(parameter_lists)} ssv:Parameters elements; "
@@ -216,7 +217,7 @@ class _Reader:
         values: dict[str, float] = {}
         for parameters in parameter_lists:
             for index, element in enumerate(_elements(parameters), start=1):
-                if element.tag != _q(SSV_NS, "Parameter"):
+                if element.tag != ssv_tag("Parameter"):
                     self.problems.append(
                         f"entry {index}: unexpected element <{_pretty(element.tag)}> in "
                         "ssv:Parameters; only ssv:Parameter is allowed"
@@ -232,7 +233,7 @@ class _Reader:
         for element in (u for unit_list in unit_lists for u in _elements(unit_list)):
             name = element.get("name")
             where = f"ssv:Units: unit {name!r}"
-            if element.tag != _q(SSC_NS, "Unit") or name is None:
+            if element.tag != ssc_tag("Unit") or name is None:
                 self.problems.append(
                     f"ssv:Units: unexpected <{_pretty(element.tag)}>; expected <ssc:Unit name=...>"
                 )
@@ -241,7 +242,7 @@ class _Reader:
                 self.problems.append(f"{where} is defined more than once")
                 continue
             defined.add(name)
-            base = element.find(_q(SSC_NS, "BaseUnit"))
+            base = element.find(ssc_tag("BaseUnit"))
             if base is None:
                 self.problems.append(f"{where} has no ssc:BaseUnit child")
                 continue
@@ -302,12 +303,12 @@ class _Reader:
         if variable is None:
             self.problems.append(f"{where}: {_unknown_name(name, self.variables)}")
             return
-        value_tags = {_q(SSV_NS, t) for t in _VALUE_TYPES}
+        value_tags = {ssv_tag(t) for t in _VALUE_TYPES}
         typed = []
         for child in _elements(element):
             if child.tag in value_tags:
                 typed.append(child)
-            elif child.tag != _q(SSV_NS, "Annotations"):
+            elif child.tag != ssv_tag("Annotations"):
                 self.problems.append(
                     f"{where}: unexpected element <{_pretty(child.tag)}> in ssv:Parameter"
                 )

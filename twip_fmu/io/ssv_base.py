@@ -28,8 +28,14 @@ def settable(variables: Sequence[Variable]) -> dict[str, Variable]:
 SETTABLE: dict[str, Variable] = settable(VARIABLES)
 
 
-def _q(namespace: str, local: str) -> str:
-    return f"{{{namespace}}}{local}"
+def ssv_tag(local: str) -> str:
+    """The ElementTree name of ``local`` in the parameter-values namespace (``ssv:``)."""
+    return f"{{{SSV_NS}}}{local}"
+
+
+def ssc_tag(local: str) -> str:
+    """The ElementTree name of ``local`` in the common namespace (``ssc:``)."""
+    return f"{{{SSC_NS}}}{local}"
 
 
 class SsvError(ValueError):

@@ -10,15 +10,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from twip_fmu.io.ssv_base import (
-    SSC_NS,
-    SSV_NS,
-    SSV_VERSION,
-    SsvError,
-    _q,
-    _unknown_name,
-    settable,
-)
+from twip_fmu.io import ssv_base
 from twip_fmu.io.ssv_units import _BASE_NAMES
 from twip_fmu.model.variables import BASE_UNITS, VARIABLES, Variable
 
@@ -39,23 +31,23 @@ def write_ssv(
     raise :class:`SsvError` and no file is written.
     """
     problems: list[str] = []
-    names = settable(variables)
+    names = ssv_base.settable(variables)
     for key, value in values.items():
         variable = names.get(key)
         if variable is None:
-            problems.append(f"parameter {key!r}: {_unknown_name(key, variables)}")
+            problems.append(f"parameter {key!r}: {ssv_base._unknown_name(key, variables)}")
         elif (problem := variable.check(float(value))) is not None:
             problems.append(f"parameter {key!r}: {problem}")
     if comment is not None and ("--" in comment or comment.endswith("-")):
         problems.append("the comment must not contain '--' or end in '-' (XML comment syntax)")
     if problems:
-        raise SsvError(path, problems)
+        raise ssv_base.SsvError(path, problems)
 
     path = Path(path)
     root = ET.Element(
-        _q(SSV_NS, "ParameterSet"),
+        ssv_base.ssv_tag("ParameterSet"),
         {
-            "version": SSV_VERSION,
+            "version": ssv_base.SSV_VERSION,
             "name": path.stem if name is None else name,
             "generationTool": "twip-fmu",
         },
@@ -64,36 +56,38 @@ def write_ssv(
         # No breaks at hyphens: the wrapped text then reads back (whitespace-normalized) as is.
         lines = textwrap.wrap(comment, width=94, break_on_hyphens=False, break_long_words=False)
         root.append(ET.Comment("".join(f"\n    {line}" for line in lines) + "\n  "))
-    parameters = ET.SubElement(root, _q(SSV_NS, "Parameters"))
+    parameters = ET.SubElement(root, ssv_base.ssv_tag("Parameters"))
     used_units: list[str] = []
     for variable in names.values():  # table order: the same values give the same file
         if variable.name not in values:
             continue
-        parameter = ET.SubElement(parameters, _q(SSV_NS, "Parameter"), {"name": variable.name})
+        parameter = ET.SubElement(
+            parameters, ssv_base.ssv_tag("Parameter"), {"name": variable.name}
+        )
         if variable.type == "Integer":
             integer = {"value": str(int(values[variable.name]))}
-            ET.SubElement(parameter, _q(SSV_NS, "Integer"), integer)
+            ET.SubElement(parameter, ssv_base.ssv_tag("Integer"), integer)
             continue
         attributes = {"value": repr(float(values[variable.name]))}
         if variable.unit is not None:
             attributes["unit"] = variable.unit
             if variable.unit not in used_units:
                 used_units.append(variable.unit)
-        ET.SubElement(parameter, _q(SSV_NS, "Real"), attributes)
+        ET.SubElement(parameter, ssv_base.ssv_tag("Real"), attributes)
     if used_units:
         # SSP requires every unit referenced by a value to be defined in the file.
-        units = ET.SubElement(root, _q(SSV_NS, "Units"))
+        units = ET.SubElement(root, ssv_base.ssv_tag("Units"))
         for unit_name in used_units:
-            unit = ET.SubElement(units, _q(SSC_NS, "Unit"), {"name": unit_name})
+            unit = ET.SubElement(units, ssv_base.ssc_tag("Unit"), {"name": unit_name})
             exponents = BASE_UNITS[unit_name]
             ET.SubElement(
                 unit,
-                _q(SSC_NS, "BaseUnit"),
+                ssv_base.ssc_tag("BaseUnit"),
                 {b: str(exponents[b]) for b in _BASE_NAMES if exponents.get(b)},
             )
     # The prefixes the standard uses; registering maps only these two URIs, for all writers.
-    ET.register_namespace("ssv", SSV_NS)
-    ET.register_namespace("ssc", SSC_NS)
+    ET.register_namespace("ssv", ssv_base.SSV_NS)
+    ET.register_namespace("ssc", ssv_base.SSC_NS)
     tree = ET.ElementTree(root)
     ET.indent(tree, space="  ")
     # Written under a temporary name and renamed: a failed write leaves no partial file.

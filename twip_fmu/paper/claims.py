@@ -23,10 +23,11 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import astuple, dataclass, fields
 from decimal import Decimal
-from typing import Literal
+from typing import Literal, cast
 
 import numpy as np
 import sympy as sp
@@ -78,31 +79,54 @@ class AutonomousEquation:
     numerator: tuple[tuple[Monomial, str], ...]
 
 
-AUTONOMOUS: tuple[AutonomousEquation, ...] = (
-    AutonomousEquation(
-        31,
-        "x_ddot",
-        "cos",
-        "-2.885",
-        (
-            ((1, 0, 0, 0, 2), "-0.564"),
-            ((1, 2, 0, 2, 0), "0.212"),
-            ((1, 0, 0, 2, 0), "-0.564"),
-            ((1, 1, 0, 0, 0), "9.81"),
-        ),
-    ),
-    AutonomousEquation(32, "psi_ddot", "sin", "0.987", (((1, 1, 0, 1, 1), "-2"),)),
-    AutonomousEquation(
-        33,
-        "phi_ddot",
-        "cos",
-        "-2.885",
-        (
-            ((1, 0, 0, 0, 0), "-50.154"),
-            ((1, 1, 0, 2, 0), "-0.084"),
-            ((1, 1, 0, 0, 2), "1"),
-        ),
-    ),
+def _autonomous(number: int, printed: str) -> AutonomousEquation:
+    """One of (31)-(33) from its printed form ``rate = (terms) / (trig(phi)^2 + D)`` (or ``- D``):
+    each term a number, signed and 1 where omitted, times factors of ``_MONOMIAL_FACTORS`` with
+    powers ``^k``, one term a monomial (the inverse of ``_term_label``)."""
+    shape = r"(\w+) = \((.+)\) / \((cos|sin)\(phi\)\^2 ([+-]) (\d+(?:\.\d+)?)\)"
+    match = re.fullmatch(shape, printed)
+    if match is None:
+        raise ValueError(
+            f"({number}) {printed!r}: valid: 'rate = (terms) / (cos(phi)^2 +- D)', or sin(phi)"
+        )
+    rate, terms, trig, sign, constant = match.groups()
+    numerator: list[tuple[Monomial, str]] = []
+    for term in re.split(r" (?=[+-] )", terms):  # before each " + " or " - " between terms
+        words = term.split()
+        negative = words[0] == "-"
+        if words[0] in ("+", "-"):
+            words.pop(0)
+        coefficient = words.pop(0) if re.fullmatch(r"-?\d+(\.\d+)?", words[0]) else "1"
+        powers = dict.fromkeys(_MONOMIAL_FACTORS, 0)
+        for word in words:
+            name, _, power = word.partition("^")
+            if name not in powers:
+                raise ValueError(
+                    f"({number}) term {term!r}: no factor {name!r}; valid: {_MONOMIAL_FACTORS}"
+                )
+            powers[name] += int(power or 1)
+        mono = cast(Monomial, tuple(powers.values()))
+        numerator.append((mono, f"-{coefficient}" if negative else coefficient))
+    return AutonomousEquation(
+        number,
+        rate,
+        "cos" if trig == "cos" else "sin",
+        f"-{constant}" if sign == "-" else constant,
+        tuple(numerator),
+    )
+
+
+#: (31)-(33) as the README transcribes them, each product of the reconstructed grouping
+#: multiplied out into its monomials.
+AUTONOMOUS: tuple[AutonomousEquation, ...] = tuple(
+    _autonomous(number, printed)
+    for number, printed in {
+        31: "x_ddot = (-0.564 sin(phi) phi_dot^2 + 0.212 sin(phi) cos(phi)^2 psi_dot^2"
+        " - 0.564 sin(phi) psi_dot^2 + 9.81 sin(phi) cos(phi)) / (cos(phi)^2 - 2.885)",
+        32: "psi_ddot = (-2 sin(phi) cos(phi) psi_dot phi_dot) / (sin(phi)^2 + 0.987)",
+        33: "phi_ddot = (-50.154 sin(phi) - 0.084 sin(phi) cos(phi) psi_dot^2"
+        " + sin(phi) cos(phi) phi_dot^2) / (cos(phi)^2 - 2.885)",
+    }.items()
 )
 
 

@@ -50,41 +50,24 @@ typedef struct {
     double last_successful_time; /* NAN: unknown */
 } shim_state;
 
+/* The FMI 2.0 functions the shim takes from pythonfmu's binary, named once: X(Name) for
+   fmi2Name. They are inner's members (inner.Name) and load_inner looks up each. */
+#define INNER_FUNCTIONS(X)                                                                     \
+    X(Instantiate) X(FreeInstance) X(SetDebugLogging) X(SetupExperiment)                       \
+    X(EnterInitializationMode) X(ExitInitializationMode) X(Terminate) X(Reset) X(GetReal)      \
+    X(GetInteger) X(GetBoolean) X(GetString) X(SetReal) X(SetInteger) X(SetBoolean)            \
+    X(SetString) X(GetFMUstate) X(SetFMUstate) X(FreeFMUstate) X(SerializedFMUstateSize)       \
+    X(SerializeFMUstate) X(DeSerializeFMUstate) X(GetDirectionalDerivative)                    \
+    X(SetRealInputDerivatives) X(GetRealOutputDerivatives) X(DoStep) X(CancelStep)             \
+    X(GetStatus) X(GetIntegerStatus) X(GetBooleanStatus) X(GetStringStatus)
+
+#define MEMBER(NAME) fmi2##NAME##TYPE *NAME;
+
 /* pythonfmu's binary, loaded once per process and never unloaded (it cannot be: its
    STB_GNU_UNIQUE symbols pin it, twip_fmu/fmu/exit_guard.py). */
 static struct {
     void *library;
-    fmi2InstantiateTYPE *instantiate;
-    fmi2FreeInstanceTYPE *freeInstance;
-    fmi2SetDebugLoggingTYPE *setDebugLogging;
-    fmi2SetupExperimentTYPE *setupExperiment;
-    fmi2EnterInitializationModeTYPE *enterInitializationMode;
-    fmi2ExitInitializationModeTYPE *exitInitializationMode;
-    fmi2TerminateTYPE *terminate;
-    fmi2ResetTYPE *reset;
-    fmi2GetRealTYPE *getReal;
-    fmi2GetIntegerTYPE *getInteger;
-    fmi2GetBooleanTYPE *getBoolean;
-    fmi2GetStringTYPE *getString;
-    fmi2SetRealTYPE *setReal;
-    fmi2SetIntegerTYPE *setInteger;
-    fmi2SetBooleanTYPE *setBoolean;
-    fmi2SetStringTYPE *setString;
-    fmi2GetFMUstateTYPE *getFMUstate;
-    fmi2SetFMUstateTYPE *setFMUstate;
-    fmi2FreeFMUstateTYPE *freeFMUstate;
-    fmi2SerializedFMUstateSizeTYPE *serializedFMUstateSize;
-    fmi2SerializeFMUstateTYPE *serializeFMUstate;
-    fmi2DeSerializeFMUstateTYPE *deSerializeFMUstate;
-    fmi2GetDirectionalDerivativeTYPE *getDirectionalDerivative;
-    fmi2SetRealInputDerivativesTYPE *setRealInputDerivatives;
-    fmi2GetRealOutputDerivativesTYPE *getRealOutputDerivatives;
-    fmi2DoStepTYPE *doStep;
-    fmi2CancelStepTYPE *cancelStep;
-    fmi2GetStatusTYPE *getStatus;
-    fmi2GetIntegerStatusTYPE *getIntegerStatus;
-    fmi2GetBooleanStatusTYPE *getBooleanStatus;
-    fmi2GetStringStatusTYPE *getStringStatus;
+    INNER_FUNCTIONS(MEMBER)
     void (*finalize)(void);
 } inner;
 
@@ -268,28 +251,8 @@ static int load_inner(char *why, size_t size)
         snprintf(why, size, "pythonfmu's binary %s does not load: %s", path, dlerror());
         return 0;
     }
-    if (!(LOAD(instantiate, "fmi2Instantiate") && LOAD(freeInstance, "fmi2FreeInstance")
-          && LOAD(setDebugLogging, "fmi2SetDebugLogging")
-          && LOAD(setupExperiment, "fmi2SetupExperiment")
-          && LOAD(enterInitializationMode, "fmi2EnterInitializationMode")
-          && LOAD(exitInitializationMode, "fmi2ExitInitializationMode")
-          && LOAD(terminate, "fmi2Terminate") && LOAD(reset, "fmi2Reset")
-          && LOAD(getReal, "fmi2GetReal") && LOAD(getInteger, "fmi2GetInteger")
-          && LOAD(getBoolean, "fmi2GetBoolean") && LOAD(getString, "fmi2GetString")
-          && LOAD(setReal, "fmi2SetReal") && LOAD(setInteger, "fmi2SetInteger")
-          && LOAD(setBoolean, "fmi2SetBoolean") && LOAD(setString, "fmi2SetString")
-          && LOAD(getFMUstate, "fmi2GetFMUstate") && LOAD(setFMUstate, "fmi2SetFMUstate")
-          && LOAD(freeFMUstate, "fmi2FreeFMUstate")
-          && LOAD(serializedFMUstateSize, "fmi2SerializedFMUstateSize")
-          && LOAD(serializeFMUstate, "fmi2SerializeFMUstate")
-          && LOAD(deSerializeFMUstate, "fmi2DeSerializeFMUstate")
-          && LOAD(getDirectionalDerivative, "fmi2GetDirectionalDerivative")
-          && LOAD(setRealInputDerivatives, "fmi2SetRealInputDerivatives")
-          && LOAD(getRealOutputDerivatives, "fmi2GetRealOutputDerivatives")
-          && LOAD(doStep, "fmi2DoStep") && LOAD(cancelStep, "fmi2CancelStep")
-          && LOAD(getStatus, "fmi2GetStatus") && LOAD(getIntegerStatus, "fmi2GetIntegerStatus")
-          && LOAD(getBooleanStatus, "fmi2GetBooleanStatus")
-          && LOAD(getStringStatus, "fmi2GetStringStatus"))) {
+#define LOADED(NAME) && LOAD(NAME, "fmi2" #NAME)
+    if (!(1 INNER_FUNCTIONS(LOADED))) {
         snprintf(why, size, "%s lacks an FMI 2.0 function (%s)", path, dlerror());
         inner.library = NULL;
         return 0;
@@ -321,12 +284,12 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         say(functions, instanceName, why);
         return NULL;
     }
-    component = inner.instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation,
+    component = inner.Instantiate(instanceName, fmuType, fmuGUID, fmuResourceLocation,
                                   functions, visible, loggingOn);
     if (component == NULL) return NULL;
     c = (shim_instance *)calloc(1, sizeof *c);
     if (c == NULL) {
-        inner.freeInstance(component);
+        inner.FreeInstance(component);
         say(functions, instanceName, "fmi2Instantiate: out of memory");
         return NULL;
     }
@@ -337,21 +300,21 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
 void fmi2FreeInstance(fmi2Component c)
 {
     if (c == NULL) return;
-    inner.freeInstance(IN(c));
+    inner.FreeInstance(IN(c));
     free(c);
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
                                const fmi2String categories[])
 {
-    return inner.setDebugLogging(IN(c), on, n, categories);
+    return inner.SetDebugLogging(IN(c), on, n, categories);
 }
 
 fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
                                fmi2Real startTime, fmi2Boolean stopTimeDefined,
                                fmi2Real stopTime)
 {
-    fmi2Status s = inner.setupExperiment(IN(c), toleranceDefined, tolerance, startTime,
+    fmi2Status s = inner.SetupExperiment(IN(c), toleranceDefined, tolerance, startTime,
                                          stopTimeDefined, stopTime);
     if (s <= fmi2Warning) {
         ((shim_instance *)c)->start_time = startTime;
@@ -362,19 +325,19 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)
 {
-    return inner.enterInitializationMode(IN(c));
+    return inner.EnterInitializationMode(IN(c));
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c)
 {
-    return inner.exitInitializationMode(IN(c));
+    return inner.ExitInitializationMode(IN(c));
 }
 
-fmi2Status fmi2Terminate(fmi2Component c) { return inner.terminate(IN(c)); }
+fmi2Status fmi2Terminate(fmi2Component c) { return inner.Terminate(IN(c)); }
 
 fmi2Status fmi2Reset(fmi2Component c)
 {
-    fmi2Status s = inner.reset(IN(c));
+    fmi2Status s = inner.Reset(IN(c));
     if (s <= fmi2Warning) {
         /* fmi2Reset returns to the instantiated state: setupExperiment comes again. */
         ((shim_instance *)c)->start_time = 0.0;
@@ -384,20 +347,20 @@ fmi2Status fmi2Reset(fmi2Component c)
 }
 
 /* The value calls: the inner FMU's, as they are. */
-#define FORWARD_VALUES(NAME, FIELD, TYPE)                                                      \
+#define FORWARD_VALUES(NAME, TYPE)                                                      \
     fmi2Status fmi2##NAME(fmi2Component c, const fmi2ValueReference vr[], size_t n, TYPE v[]) \
     {                                                                                          \
-        return inner.FIELD(IN(c), vr, n, v);                                                   \
+        return inner.NAME(IN(c), vr, n, v);                                                    \
     }
 
-FORWARD_VALUES(GetReal, getReal, fmi2Real)
-FORWARD_VALUES(GetInteger, getInteger, fmi2Integer)
-FORWARD_VALUES(GetBoolean, getBoolean, fmi2Boolean)
-FORWARD_VALUES(GetString, getString, fmi2String)
-FORWARD_VALUES(SetReal, setReal, const fmi2Real)
-FORWARD_VALUES(SetInteger, setInteger, const fmi2Integer)
-FORWARD_VALUES(SetBoolean, setBoolean, const fmi2Boolean)
-FORWARD_VALUES(SetString, setString, const fmi2String)
+FORWARD_VALUES(GetReal, fmi2Real)
+FORWARD_VALUES(GetInteger, fmi2Integer)
+FORWARD_VALUES(GetBoolean, fmi2Boolean)
+FORWARD_VALUES(GetString, fmi2String)
+FORWARD_VALUES(SetReal, const fmi2Real)
+FORWARD_VALUES(SetInteger, const fmi2Integer)
+FORWARD_VALUES(SetBoolean, const fmi2Boolean)
+FORWARD_VALUES(SetString, const fmi2String)
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
 {
@@ -405,7 +368,7 @@ fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state)
     int created = s == NULL;
     fmi2Status status;
     if (created && (s = (shim_state *)calloc(1, sizeof *s)) == NULL) return fmi2Error;
-    status = inner.getFMUstate(IN(c), &s->inner);
+    status = inner.GetFMUstate(IN(c), &s->inner);
     if (status > fmi2Warning) {
         if (created) free(s);
         return status;
@@ -419,8 +382,8 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state)
 {
     shim_state *s = (shim_state *)state;
     fmi2Status status;
-    if (s == NULL) return inner.setFMUstate(IN(c), NULL);
-    status = inner.setFMUstate(IN(c), s->inner);
+    if (s == NULL) return inner.SetFMUstate(IN(c), NULL);
+    status = inner.SetFMUstate(IN(c), s->inner);
     if (status <= fmi2Warning && !isnan(s->last_successful_time))
         ((shim_instance *)c)->last_successful_time = s->last_successful_time;
     return status;
@@ -432,7 +395,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
     fmi2Status status = fmi2OK;
     if (state == NULL || *state == NULL) return fmi2OK;
     s = (shim_state *)*state;
-    if (s->inner != NULL) status = inner.freeFMUstate(IN(c), &s->inner);
+    if (s->inner != NULL) status = inner.FreeFMUstate(IN(c), &s->inner);
     free(s);
     *state = NULL;
     return status;
@@ -440,14 +403,14 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state)
 
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate state, size_t *size)
 {
-    return inner.serializedFMUstateSize(IN(c), state != NULL ? ((shim_state *)state)->inner
+    return inner.SerializedFMUstateSize(IN(c), state != NULL ? ((shim_state *)state)->inner
                                                              : NULL, size);
 }
 
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate state, fmi2Byte bytes[],
                                  size_t size)
 {
-    return inner.serializeFMUstate(IN(c), state != NULL ? ((shim_state *)state)->inner : NULL,
+    return inner.SerializeFMUstate(IN(c), state != NULL ? ((shim_state *)state)->inner : NULL,
                                    bytes, size);
 }
 
@@ -482,7 +445,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size
     int created = s == NULL;
     fmi2Status status;
     if (created && (s = (shim_state *)calloc(1, sizeof *s)) == NULL) return fmi2Error;
-    status = inner.deSerializeFMUstate(IN(c), bytes, size, &s->inner);
+    status = inner.DeSerializeFMUstate(IN(c), bytes, size, &s->inner);
     if (status > fmi2Warning) {
         if (created) free(s);
         return status;
@@ -496,34 +459,34 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
                                         size_t nu, const fmi2ValueReference k[], size_t nk,
                                         const fmi2Real dk[], fmi2Real du[])
 {
-    return inner.getDirectionalDerivative(IN(c), u, nu, k, nk, dk, du);
+    return inner.GetDirectionalDerivative(IN(c), u, nu, k, nk, dk, du);
 }
 
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                        size_t n, const fmi2Integer order[],
                                        const fmi2Real v[])
 {
-    return inner.setRealInputDerivatives(IN(c), vr, n, order, v);
+    return inner.SetRealInputDerivatives(IN(c), vr, n, order, v);
 }
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                         size_t n, const fmi2Integer order[], fmi2Real v[])
 {
-    return inner.getRealOutputDerivatives(IN(c), vr, n, order, v);
+    return inner.GetRealOutputDerivatives(IN(c), vr, n, order, v);
 }
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean noSetPrior)
 {
-    fmi2Status s = inner.doStep(IN(c), t, h, noSetPrior);
+    fmi2Status s = inner.DoStep(IN(c), t, h, noSetPrior);
     if (s <= fmi2Warning) ((shim_instance *)c)->last_successful_time = t + h;
     return s;
 }
 
-fmi2Status fmi2CancelStep(fmi2Component c) { return inner.cancelStep(IN(c)); }
+fmi2Status fmi2CancelStep(fmi2Component c) { return inner.CancelStep(IN(c)); }
 
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind k, fmi2Status *v)
 {
-    return inner.getStatus(IN(c), k, v);
+    return inner.GetStatus(IN(c), k, v);
 }
 
 fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *v)
@@ -535,15 +498,15 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind k, fmi2Real *
 
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind k, fmi2Integer *v)
 {
-    return inner.getIntegerStatus(IN(c), k, v);
+    return inner.GetIntegerStatus(IN(c), k, v);
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind k, fmi2Boolean *v)
 {
-    return inner.getBooleanStatus(IN(c), k, v);
+    return inner.GetBooleanStatus(IN(c), k, v);
 }
 
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind k, fmi2String *v)
 {
-    return inner.getStringStatus(IN(c), k, v);
+    return inner.GetStringStatus(IN(c), k, v);
 }

@@ -640,40 +640,30 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return none_of_type(c, "getString:", vr, nvr, "String");
 }
 
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       const fmi2Real value[])
+static fmi2Status set_value(instance *m, fmi2ValueReference vr, double value, int integer)
 {
-    instance *m = (instance *)c;
-    fmi2Status status = fmi2OK;
+    const char *call = integer ? "setInteger rejected" : "setReal rejected";
     char why[TWIP_MESSAGE_SIZE], message[TWIP_MESSAGE_SIZE];
-    size_t i;
-    if (unusable(c, vr, nvr, value)) return fmi2Error;
-    for (i = 0; i < nvr; ++i) {
-        const twip_variable *v = vr[i] < TWIP_N_VARIABLES ? &twip_variables[vr[i]] : NULL;
-        if (v == NULL || v->kind == TWIP_BOOLEAN || is_integer(v)) {
-            format(message, sizeof message, "setReal rejected: value reference %u is not a "
-                   "Real variable", vr[i]);
-            reject(m, message);
-            status = fmi2Error;
-            continue;
-        }
-        if (!settable(m, v, why, sizeof why) || !valid(v, value[i], why, sizeof why)) {
-            /* The value is not applied: the previous one stays. */
-            format(message, sizeof message, "setReal rejected: %s", why);
-            reject(m, message);
-            status = fmi2Error;
-            continue;
-        }
-        if (v->kind == TWIP_STATE) {
-            m->s.y[v->index] = value[i];
-        } else {
-            m->s.values[vr[i]] = value[i];
-            /* Kept current so that calculated outputs read before initialization are right. */
-            if (v->kind == TWIP_PARAMETER) twip_coefficients(m->s.values, m->s.k);
-        }
+    const twip_variable *v = vr < TWIP_N_VARIABLES ? &twip_variables[vr] : NULL;
+    if (v == NULL || v->kind == TWIP_BOOLEAN || is_integer(v) != integer)
+        return not_of_type(m, call, vr, integer ? "an Integer" : "a Real", 1);
+    if (!settable(m, v, why, sizeof why) || !valid(v, value, why, sizeof why)) {
+        /* The value is not applied: the previous one stays. */
+        format(message, sizeof message, "%s: %s", call, why);
+        reject(m, message);
+        return fmi2Error;
     }
-    return status;
+    if (v->kind == TWIP_STATE) {
+        m->s.y[v->index] = value;
+    } else {
+        m->s.values[vr] = value;
+        /* Kept current so that calculated outputs read before initialization are right. */
+        if (v->kind == TWIP_PARAMETER) twip_coefficients(m->s.values, m->s.k);
+    }
+    return fmi2OK;
 }
+
+TWIP_SET_VALUES(fmi2SetReal, fmi2Real, 0)
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Boolean value[])

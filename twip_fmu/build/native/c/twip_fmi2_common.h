@@ -132,6 +132,25 @@ static void explain(const model_state *s, const double *y, int with_largest, cha
 /* Logs that an output computed at the state y is not finite; fmi2Error. */
 static fmi2Status not_finite(const instance *m, const char *caller, const twip_variable *v,
                              double value, const double *y);
+/* Sets value reference vr to value, by fmi2SetReal (integer 0) or fmi2SetInteger (1): refused,
+   the instance failed and the value not applied, if vr is no variable of that type, cannot be
+   set now or value is out of its range; fmi2OK or fmi2Error. */
+static fmi2Status set_value(instance *m, fmi2ValueReference vr, double value, int integer);
+/* fmi2SetReal (INTEGER 0) or fmi2SetInteger (1): set_value on every value reference, each one
+   tried; fmi2Error if any is refused. */
+#define TWIP_SET_VALUES(NAME, TYPE, INTEGER)                                                   \
+    fmi2Status NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,               \
+                    const TYPE value[])                                                        \
+    {                                                                                          \
+        fmi2Status status = fmi2OK;                                                            \
+        size_t i;                                                                              \
+        if (unusable(c, vr, nvr, value)) return fmi2Error;                                     \
+        for (i = 0; i < nvr; ++i) {                                                            \
+            if (set_value((instance *)c, vr[i], (double)value[i], INTEGER) != fmi2OK)          \
+                status = fmi2Error;                                                            \
+        }                                                                                      \
+        return status;                                                                         \
+    }
 /* 1 if v can be set now; else 0 with the reason in why. */
 static int settable(const instance *m, const twip_variable *v, char *why, size_t size);
 /* 1 if value is in the variable's range (and whole, for an Integer); else 0 with the reason. */

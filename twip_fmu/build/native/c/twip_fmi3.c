@@ -18,7 +18,7 @@
    forward, the Float64 and Boolean loops, and all that neither native FMI 3.0 FMU has (other
    types, clocks, derivatives, ...) are twip_fmi3_common.c's, shared with twip_lqr_fmi3.c and
    included at the end; this file gives it what twip_fmi3_common.h lists (inner, log_error3,
-   reject3, the phase and modes, the added Float64s). */
+   reject3, instantiate3, do_step3, discrete_states3, the phase and modes, the added Float64s). */
 #define FMI2_FUNCTION_PREFIX twip_fmi2_
 #include "twip_fmi2.c"
 
@@ -74,74 +74,33 @@ static int state3_acceptable(const void *owner, const void *state, const char *c
 
 static const state_kind STATE3 = {STATE3_MAGIC, sizeof(state3), state3_acceptable};
 
-static instance3 *instantiate(fmi3String instanceName, fmi2Type type,
-                              fmi3String instantiationToken, fmi3Boolean loggingOn,
-                              fmi3InstanceEnvironment environment,
-                              fmi3LogMessageCallback logMessage, const char *caller)
+/* -- common functions ---------------------------------------------------------------------- */
+
+static fmi3Instance instantiate3(const instantiation3 *how)
 {
+    const char *caller = how->type == fmi2ModelExchange ? "fmi3InstantiateModelExchange"
+                                                        : "fmi3InstantiateCoSimulation";
     instance3 *w;
     fmi2Component m;
     char message[TWIP_MESSAGE_SIZE];
-    if (instantiationToken == NULL || strcmp(instantiationToken, TWIP_GUID) != 0) {
-        if (logMessage != NULL) {
+    if (how->token == NULL || strcmp(how->token, TWIP_GUID) != 0) {
+        if (how->log != NULL) {
             format(message, sizeof message, "%s: instantiationToken %s is not this FMU's, %s",
-                   caller, instantiationToken != NULL ? instantiationToken : "(NULL)",
-                   TWIP_GUID);
-            logMessage(environment, fmi3Error, CATEGORY[CAT_ERROR], message);
+                   caller, how->token != NULL ? how->token : "(NULL)", TWIP_GUID);
+            how->log(how->environment, fmi3Error, CATEGORY[CAT_ERROR], message);
         }
         return NULL;
     }
-    w = (instance3 *)new_instance3(sizeof *w, &m, twip_fmi2_fmi2Instantiate, instanceName, type,
-                                   TWIP_GUID, loggingOn, environment, logMessage);
+    w = (instance3 *)new_instance3(sizeof *w, &m, twip_fmi2_fmi2Instantiate, how->name,
+                                   how->type, TWIP_GUID, how->logging_on, how->environment,
+                                   how->log);
     if (w == NULL) return NULL;
     w->m = (instance *)m;
+    w->event_mode_used = how->event_mode_used;
+    w->early_return_allowed = how->early_return_allowed;
     /* The FMI 2.0 code serializes this adapter's state (the event mode flag too). */
     w->m->state = &STATE3;
     w->m->state_owner = w;
-    return w;
-}
-
-/* -- common functions ---------------------------------------------------------------------- */
-
-fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
-                                          fmi3String resourcePath, fmi3Boolean visible,
-                                          fmi3Boolean loggingOn,
-                                          fmi3InstanceEnvironment instanceEnvironment,
-                                          fmi3LogMessageCallback logMessage)
-{
-    (void)resourcePath; /* the model needs no resources */
-    (void)visible;
-    return instantiate(instanceName, fmi2ModelExchange, instantiationToken, loggingOn,
-                       instanceEnvironment, logMessage, "fmi3InstantiateModelExchange");
-}
-
-fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
-                                         fmi3String resourcePath, fmi3Boolean visible,
-                                         fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
-                                         fmi3Boolean earlyReturnAllowed,
-                                         const fmi3ValueReference requiredIntermediateVariables[],
-                                         size_t nRequiredIntermediateVariables,
-                                         fmi3InstanceEnvironment instanceEnvironment,
-                                         fmi3LogMessageCallback logMessage,
-                                         fmi3IntermediateUpdateCallback intermediateUpdate)
-{
-    instance3 *w;
-    (void)resourcePath;
-    (void)visible;
-    (void)intermediateUpdate; /* providesIntermediateUpdate = false: never called */
-    if (nRequiredIntermediateVariables > 0 && logMessage != NULL) {
-        (void)requiredIntermediateVariables;
-        logMessage(instanceEnvironment, fmi3Error, CATEGORY[CAT_ERROR],
-                   "fmi3InstantiateCoSimulation: requiredIntermediateVariables given, but this "
-                   "FMU provides no intermediate update (providesIntermediateUpdate = false)");
-    }
-    if (nRequiredIntermediateVariables > 0) return NULL;
-    w = instantiate(instanceName, fmi2CoSimulation, instantiationToken, loggingOn,
-                    instanceEnvironment, logMessage, "fmi3InstantiateCoSimulation");
-    if (w != NULL) {
-        w->event_mode_used = eventModeUsed;
-        w->early_return_allowed = earlyReturnAllowed;
-    }
     return w;
 }
 
@@ -295,35 +254,13 @@ fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 
 /* -- events -------------------------------------------------------------------------------- */
 
-fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
-                                    fmi3Boolean *terminateSimulation,
-                                    fmi3Boolean *nominalsOfContinuousStatesChanged,
-                                    fmi3Boolean *valuesOfContinuousStatesChanged,
-                                    fmi3Boolean *nextEventTimeDefined,
-                                    fmi3Float64 *nextEventTime)
+static fmi2Status discrete_states3(fmi3Instance instance, fmi2EventInfo *info)
 {
     instance3 *w = (instance3 *)instance;
-    fmi2EventInfo info;
-    fmi2Status status;
-    if (w == NULL || discreteStatesNeedUpdate == NULL || terminateSimulation == NULL
-        || nominalsOfContinuousStatesChanged == NULL || valuesOfContinuousStatesChanged == NULL
-        || nextEventTimeDefined == NULL || nextEventTime == NULL)
-        return fmi3Error;
-    memset(&info, 0, sizeof info);
-    if (w->m->s.type == fmi2ModelExchange) {
-        status = twip_fmi2_fmi2NewDiscreteStates(w->m, &info);
-    } else {
-        /* Co-Simulation: the step that found the fall has already put the body on the
-           ground; the event only shows the host the instant. */
-        status = cs_event_allowed(w, "updateDiscreteStates", 1) ? fmi2Error : fmi2OK;
-    }
-    *discreteStatesNeedUpdate = info.newDiscreteStatesNeeded != fmi2False;
-    *terminateSimulation = info.terminateSimulation != fmi2False;
-    *nominalsOfContinuousStatesChanged = info.nominalsOfContinuousStatesChanged != fmi2False;
-    *valuesOfContinuousStatesChanged = info.valuesOfContinuousStatesChanged != fmi2False;
-    *nextEventTimeDefined = info.nextEventTimeDefined != fmi2False;
-    *nextEventTime = info.nextEventTime;
-    return status3(status);
+    if (w->m->s.type == fmi2ModelExchange) return twip_fmi2_fmi2NewDiscreteStates(w->m, info);
+    /* Co-Simulation: the step that found the fall has already put the body on the ground; the
+       event only shows the host the instant. */
+    return cs_event_allowed(w, "updateDiscreteStates", 1) ? fmi2Error : fmi2OK;
 }
 
 /* -- Model Exchange ------------------------------------------------------------------------ */
@@ -393,38 +330,30 @@ fmi3Status fmi3EnterStepMode(fmi3Instance instance)
 /* The FMI 2.0 step; with earlyReturnAllowed it ends at the fall, the body on the ground, and
    with eventModeUsed it asks for event mode there. Without, the outputs are the FMI 2.0 FMU's
    at every communication point. */
-fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
-                      fmi3Float64 communicationStepSize,
-                      fmi3Boolean noSetFMUStatePriorToCurrentPoint,
-                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
-                      fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime)
+static fmi2Status do_step3(fmi3Instance instance, const step3 *step)
 {
     instance3 *w = (instance3 *)instance;
     fmi2Status status;
     int was_fallen;
-    if (w == NULL
-        || step_outputs(eventHandlingNeeded, terminateSimulation, earlyReturn, lastSuccessfulTime))
-        return fmi3Error;
-    *lastSuccessfulTime = w->m->s.time;
+    *step->last_successful_time = w->m->s.time;
     if (w->cs_event) {
         log3(w, fmi2Error, "doStep rejected: the instance is in event mode (call "
              "fmi3EnterStepMode first)");
-        return fmi3Error;
+        return fmi2Error;
     }
     was_fallen = w->m->s.fallen;
-    status = twip_fmi2_fmi2DoStep(w->m, currentCommunicationPoint, communicationStepSize,
-                                  noSetFMUStatePriorToCurrentPoint ? fmi2True : fmi2False);
+    status = twip_fmi2_fmi2DoStep(w->m, step->t, step->h, step->no_set_prior);
     if (status == fmi2OK && !was_fallen && w->m->s.fallen && w->early_return_allowed
         && !TWIP_DO_NOTHING) {
         const double t_fall = w->m->s.solver.event_time;
         if (t_fall < w->m->s.time) {
             set_time(&w->m->s, t_fall);
-            *earlyReturn = true;
+            *step->early_return = true;
         }
-        *eventHandlingNeeded = w->event_mode_used != 0;
+        *step->event_handling_needed = w->event_mode_used != 0;
     }
-    *lastSuccessfulTime = w->m->s.time;
-    return status3(status);
+    *step->last_successful_time = w->m->s.time;
+    return status;
 }
 
 /* The functions both FMI 3.0 adapters answer alike, on what this one gives them. */

@@ -62,6 +62,47 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
                                        nCategories, categories));
 }
 
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
+                                          fmi3String resourcePath, fmi3Boolean visible,
+                                          fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage)
+{
+    const instantiation3 how = {instanceName, instantiationToken, fmi2ModelExchange, loggingOn,
+                                fmi3False, fmi3False, instanceEnvironment, logMessage};
+    (void)resourcePath; /* neither model needs resources */
+    (void)visible;
+    return instantiate3(&how);
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
+                                         fmi3String resourcePath, fmi3Boolean visible,
+                                         fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+                                         fmi3Boolean earlyReturnAllowed,
+                                         const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables,
+                                         fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage,
+                                         fmi3IntermediateUpdateCallback intermediateUpdate)
+{
+    const instantiation3 how = {instanceName, instantiationToken, fmi2CoSimulation, loggingOn,
+                                eventModeUsed, earlyReturnAllowed, instanceEnvironment,
+                                logMessage};
+    (void)resourcePath;
+    (void)visible;
+    (void)requiredIntermediateVariables;
+    (void)intermediateUpdate; /* providesIntermediateUpdate = false: never called */
+    if (nRequiredIntermediateVariables > 0) {
+        if (logMessage != NULL)
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       "fmi3InstantiateCoSimulation: requiredIntermediateVariables given, but "
+                       "this FMU provides no intermediate update (providesIntermediateUpdate = "
+                       "false)");
+        return NULL;
+    }
+    return instantiate3(&how);
+}
+
 fmi3Instance fmi3InstantiateScheduledExecution(
     fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
     fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
@@ -81,6 +122,45 @@ fmi3Instance fmi3InstantiateScheduledExecution(
                    "fmi3InstantiateScheduledExecution: " TWIP_FMI3_NO_SCHEDULED_EXECUTION);
     }
     return NULL;
+}
+
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
+                                    fmi3Boolean *terminateSimulation,
+                                    fmi3Boolean *nominalsOfContinuousStatesChanged,
+                                    fmi3Boolean *valuesOfContinuousStatesChanged,
+                                    fmi3Boolean *nextEventTimeDefined,
+                                    fmi3Float64 *nextEventTime)
+{
+    fmi2EventInfo info;
+    fmi2Status status;
+    if (instance == NULL || discreteStatesNeedUpdate == NULL || terminateSimulation == NULL
+        || nominalsOfContinuousStatesChanged == NULL || valuesOfContinuousStatesChanged == NULL
+        || nextEventTimeDefined == NULL || nextEventTime == NULL)
+        return fmi3Error;
+    memset(&info, 0, sizeof info);
+    status = discrete_states3(instance, &info);
+    *discreteStatesNeedUpdate = info.newDiscreteStatesNeeded != fmi2False;
+    *terminateSimulation = info.terminateSimulation != fmi2False;
+    *nominalsOfContinuousStatesChanged = info.nominalsOfContinuousStatesChanged != fmi2False;
+    *valuesOfContinuousStatesChanged = info.valuesOfContinuousStatesChanged != fmi2False;
+    *nextEventTimeDefined = info.nextEventTimeDefined != fmi2False;
+    *nextEventTime = info.nextEventTime;
+    return status3(status);
+}
+
+fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
+                      fmi3Float64 communicationStepSize,
+                      fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
+                      fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime)
+{
+    const step3 step = {currentCommunicationPoint, communicationStepSize,
+                        noSetFMUStatePriorToCurrentPoint ? fmi2True : fmi2False,
+                        eventHandlingNeeded, earlyReturn, lastSuccessfulTime};
+    if (instance == NULL
+        || step_outputs(eventHandlingNeeded, terminateSimulation, earlyReturn, lastSuccessfulTime))
+        return fmi3Error;
+    return status3(do_step3(instance, &step));
 }
 
 fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators)

@@ -5,7 +5,9 @@
    FMI2_FUNCTION_PREFIX set, so fmi2DoStep, fmi2GetBoolean, ... name that adapter's hidden
    functions here too; the shared code calls them on inner(instance). It holds the host side
    of the logger (host3, forward_log), the argument checks of array-valued calls, the calls
-   that only forward (debug logging, freeing, Boolean values) and the part of FMI 3.0 that
+   that only forward (debug logging, freeing, Boolean values), the entry points whose long
+   signatures the standard fixes (instantiation, fmi3DoStep, fmi3UpdateDiscreteStates: each
+   checks its arguments and hands the rest to the adapter's hook) and the part of FMI 3.0 that
    neither FMU has: the types without a variable (Float32, the integers, String, Binary,
    Clock), per-element dependencies, directional and adjoint derivatives, configuration mode,
    clocks, Scheduled Execution and output derivatives. Each refusal is written once, so both
@@ -126,6 +128,36 @@ static int added_float64(fmi3ValueReference vr);
 static fmi2Status get_added_float64(fmi3Instance instance, fmi3ValueReference vr,
                                     fmi3Float64 *value);
 static fmi2Status set_added_float64(fmi3Instance instance, fmi3ValueReference vr);
+
+/* What fmi3InstantiateModelExchange and fmi3InstantiateCoSimulation pass on to the adapter's
+   instantiate3: their arguments that the adapters use (the Co-Simulation flags false in Model
+   Exchange). */
+typedef struct {
+    fmi3String name, token;
+    fmi2Type type;
+    fmi3Boolean logging_on, event_mode_used, early_return_allowed;
+    fmi3InstanceEnvironment environment;
+    fmi3LogMessageCallback log;
+} instantiation3;
+
+/* Given by each adapter: a new instance as asked, or NULL with the refusal logged to how->log
+   (when there is one). twip_fmi3_common.c refuses what neither FMU offers first. */
+static fmi3Instance instantiate3(const instantiation3 *how);
+
+/* What fmi3DoStep passes on to the adapter's do_step3, its out arguments checked and set to
+   "no event, no early return, go on". */
+typedef struct {
+    fmi3Float64 t, h;
+    fmi2Boolean no_set_prior;
+    fmi3Boolean *event_handling_needed, *early_return;
+    fmi3Float64 *last_successful_time;
+} step3;
+
+/* Given by each adapter: fmi3DoStep of a non-NULL instance. */
+static fmi2Status do_step3(fmi3Instance instance, const step3 *step);
+
+/* Given by each adapter: fmi3UpdateDiscreteStates of a non-NULL instance, into info (zeroed). */
+static fmi2Status discrete_states3(fmi3Instance instance, fmi2EventInfo *info);
 
 /* In twip_fmi3_common.c. A get or set of a type this FMU has no variable of, an error per value
    reference; a set (set != 0) fails the instance, as fmi2SetInteger does. */

@@ -49,59 +49,28 @@ static void reject3(fmi3Instance instance, const char *text)
 
 /* -- common functions ---------------------------------------------------------------------- */
 
-fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken,
-                                         fmi3String resourcePath, fmi3Boolean visible,
-                                         fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
-                                         fmi3Boolean earlyReturnAllowed,
-                                         const fmi3ValueReference requiredIntermediateVariables[],
-                                         size_t nRequiredIntermediateVariables,
-                                         fmi3InstanceEnvironment instanceEnvironment,
-                                         fmi3LogMessageCallback logMessage,
-                                         fmi3IntermediateUpdateCallback intermediateUpdate)
+static fmi3Instance instantiate3(const instantiation3 *how)
 {
     lqr_instance3 *w;
     fmi2Component c;
     const char *refusal = NULL;
-    (void)resourcePath; /* the controller needs no resources */
-    (void)visible;
-    (void)earlyReturnAllowed; /* a step never returns early: nothing to allow */
-    (void)requiredIntermediateVariables;
-    (void)intermediateUpdate; /* providesIntermediateUpdate = false: never called */
-    if (eventModeUsed) {
+    /* A step never returns early: earlyReturnAllowed has nothing to allow. */
+    if (how->type != fmi2CoSimulation) {
+        refusal = "fmi3InstantiateModelExchange: " LQR_MODEL_IDENTIFIER " is a Co-Simulation "
+                  "FMU only; valid: fmi3InstantiateCoSimulation";
+    } else if (how->event_mode_used) {
         refusal = "fmi3InstantiateCoSimulation: eventModeUsed = true, but this FMU has no event "
                   "mode (hasEventMode = false); valid: eventModeUsed = false";
-    } else if (nRequiredIntermediateVariables > 0) {
-        refusal = "fmi3InstantiateCoSimulation: requiredIntermediateVariables given, but this "
-                  "FMU provides no intermediate update (providesIntermediateUpdate = false)";
     }
     if (refusal != NULL) {
-        if (logMessage != NULL)
-            logMessage(instanceEnvironment, fmi3Error, "logStatusError", refusal);
+        if (how->log != NULL) how->log(how->environment, fmi3Error, "logStatusError", refusal);
         return NULL;
     }
-    w = (lqr_instance3 *)new_instance3(sizeof *w, &c, twip_lqr_fmi2_fmi2Instantiate, instanceName,
-                                       fmi2CoSimulation, instantiationToken, loggingOn,
-                                       instanceEnvironment, logMessage);
+    w = (lqr_instance3 *)new_instance3(sizeof *w, &c, twip_lqr_fmi2_fmi2Instantiate, how->name,
+                                       fmi2CoSimulation, how->token, how->logging_on,
+                                       how->environment, how->log);
     if (w != NULL) w->c = (lqr_instance *)c;
     return w;
-}
-
-fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken,
-                                          fmi3String resourcePath, fmi3Boolean visible,
-                                          fmi3Boolean loggingOn,
-                                          fmi3InstanceEnvironment instanceEnvironment,
-                                          fmi3LogMessageCallback logMessage)
-{
-    (void)instanceName;
-    (void)instantiationToken;
-    (void)resourcePath;
-    (void)visible;
-    (void)loggingOn;
-    if (logMessage != NULL)
-        logMessage(instanceEnvironment, fmi3Error, "logStatusError",
-                   "fmi3InstantiateModelExchange: " LQR_MODEL_IDENTIFIER " is a Co-Simulation "
-                   "FMU only; valid: fmi3InstantiateCoSimulation");
-    return NULL;
 }
 
 static int instantiated3(fmi3Instance instance, const char **name)
@@ -173,21 +142,12 @@ fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState)
 
 /* -- events: none (hasEventMode = false) ------------------------------------------------------ */
 
-fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
-                                    fmi3Boolean *terminateSimulation,
-                                    fmi3Boolean *nominalsOfContinuousStatesChanged,
-                                    fmi3Boolean *valuesOfContinuousStatesChanged,
-                                    fmi3Boolean *nextEventTimeDefined,
-                                    fmi3Float64 *nextEventTime)
+static fmi2Status discrete_states3(fmi3Instance instance, fmi2EventInfo *info)
 {
-    (void)discreteStatesNeedUpdate;
-    (void)terminateSimulation;
-    (void)nominalsOfContinuousStatesChanged;
-    (void)valuesOfContinuousStatesChanged;
-    (void)nextEventTimeDefined;
-    (void)nextEventTime;
-    return not_provided(instance, "updateDiscreteStates: this FMU has no event mode "
-                        "(hasEventMode = false)");
+    (void)info;
+    log_error3(instance, "updateDiscreteStates: this FMU has no event mode (hasEventMode = "
+               "false)");
+    return fmi2Error;
 }
 
 /* -- Model Exchange: not offered; exported because hosts load every FMI 3.0 function ------- */
@@ -240,21 +200,12 @@ fmi3Status fmi3EnterStepMode(fmi3Instance instance)
 }
 
 /* The FMI 2.0 step: the command at t + h from the inputs set before it. */
-fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
-                      fmi3Float64 communicationStepSize,
-                      fmi3Boolean noSetFMUStatePriorToCurrentPoint,
-                      fmi3Boolean *eventHandlingNeeded, fmi3Boolean *terminateSimulation,
-                      fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime)
+static fmi2Status do_step3(fmi3Instance instance, const step3 *step)
 {
-    lqr_instance3 *w = (lqr_instance3 *)instance;
-    fmi2Status status;
-    if (w == NULL
-        || step_outputs(eventHandlingNeeded, terminateSimulation, earlyReturn, lastSuccessfulTime))
-        return fmi3Error;
-    status = twip_lqr_fmi2_fmi2DoStep(w->c, currentCommunicationPoint, communicationStepSize,
-                                      noSetFMUStatePriorToCurrentPoint ? fmi2True : fmi2False);
-    *lastSuccessfulTime = w->c->s.last_successful_time;
-    return status3(status);
+    lqr_instance *c = ((lqr_instance3 *)instance)->c;
+    const fmi2Status status = twip_lqr_fmi2_fmi2DoStep(c, step->t, step->h, step->no_set_prior);
+    *step->last_successful_time = c->s.last_successful_time;
+    return status;
 }
 
 /* The functions both FMI 3.0 adapters answer alike, on what this one gives them. */

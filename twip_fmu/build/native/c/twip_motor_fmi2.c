@@ -191,75 +191,55 @@ static fmi2Status publish_step(instance *m, const double *y_before, int fallen_b
 
 /* -- Integer variables --------------------------------------------------------------------- */
 
+/* fmi2GetInteger of value reference vr into *value: a parameter's value or an output's, from
+   the outputs computed once a call (cache); else 0 and the refusal logged: vr is no Integer, or
+   its value has no fmi2Integer. */
+static fmi2Status get_integer(instance *m, fmi2ValueReference vr, output_cache *cache,
+                              fmi2Integer *value)
+{
+    const twip_variable *v = vr < TWIP_N_TABLE ? &twip_variables[vr] : NULL;
+    char message[TWIP_MESSAGE_SIZE], text[32];
+    double x;
+    *value = 0;
+    if (v == NULL || !v->integer) return not_of_type(m, "getInteger", vr, "an Integer", 0);
+    if (v->kind == TWIP_PARAMETER) {
+        x = m->s.values[vr];
+    } else {
+        if (!cache->have) outputs(&m->s, cache->out);
+        cache->have = 1;
+        x = cache->out[vr];
+    }
+    /* An encoder count beyond a C int (a wheel turned 2^31 / enc_cpr times) or of a state that
+       overflowed has no fmi2Integer. */
+    if (fabs(x) <= 2147483647.0) {
+        *value = (fmi2Integer)x;
+        return fmi2OK;
+    }
+    repr(x, text, sizeof text);
+    format(message, sizeof message, "getInteger: %s = %s is not a 32-bit integer at t = ",
+           v->name, text);
+    repr(m->s.time, text, sizeof text);
+    append(message, sizeof message, "%s", text);
+    explain(&m->s, m->s.y, 1, message, sizeof message);
+    log_message(m, fmi2Error, message);
+    return fmi2Error;
+}
+
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Integer value[])
 {
-    instance *m = (instance *)c;
+    output_cache cache;
     fmi2Status status = fmi2OK;
-    char message[TWIP_MESSAGE_SIZE];
-    double out[TWIP_N_TABLE];
-    int have_out = 0;
     size_t i;
     if (unusable(c, vr, nvr, value)) return fmi2Error;
+    cache.have = 0;
     for (i = 0; i < nvr; ++i) {
-        const twip_variable *v = vr[i] < TWIP_N_TABLE ? &twip_variables[vr[i]] : NULL;
-        double x;
-        value[i] = 0;
-        if (v == NULL || !v->integer) {
-            status = not_of_type(m, "getInteger", vr[i], "an Integer", 0);
-            continue;
-        }
-        if (v->kind == TWIP_PARAMETER) {
-            x = m->s.values[vr[i]];
-        } else {
-            if (!have_out) outputs(&m->s, out);
-            have_out = 1;
-            x = out[vr[i]];
-        }
-        /* An encoder count beyond a C int (a wheel turned 2^31 / enc_cpr times) or of a state
-           that overflowed has no fmi2Integer. */
-        if (!(fabs(x) <= 2147483647.0)) {
-            char text[32];
-            repr(x, text, sizeof text);
-            format(message, sizeof message, "getInteger: %s = %s is not a 32-bit integer at "
-                   "t = ", v->name, text);
-            repr(m->s.time, text, sizeof text);
-            append(message, sizeof message, "%s", text);
-            explain(&m->s, m->s.y, 1, message, sizeof message);
-            log_message(m, fmi2Error, message);
-            status = fmi2Error;
-            continue;
-        }
-        value[i] = (fmi2Integer)x;
+        if (get_integer((instance *)c, vr[i], &cache, &value[i]) != fmi2OK) status = fmi2Error;
     }
     return status;
 }
 
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Integer value[])
-{
-    instance *m = (instance *)c;
-    fmi2Status status = fmi2OK;
-    char why[TWIP_MESSAGE_SIZE], message[TWIP_MESSAGE_SIZE];
-    size_t i;
-    if (unusable(c, vr, nvr, value)) return fmi2Error;
-    for (i = 0; i < nvr; ++i) {
-        const twip_variable *v = vr[i] < TWIP_N_TABLE ? &twip_variables[vr[i]] : NULL;
-        if (v == NULL || !v->integer) {
-            status = not_of_type(m, "setInteger rejected", vr[i], "an Integer", 1);
-            continue;
-        }
-        if (!settable(m, v, why, sizeof why) || !valid(v, (double)value[i], why, sizeof why)) {
-            format(message, sizeof message, "setInteger rejected: %s", why);
-            reject(m, message);
-            status = fmi2Error;
-            continue;
-        }
-        m->s.values[vr[i]] = (double)value[i];
-        twip_coefficients(m->s.values, m->s.k);
-    }
-    return status;
-}
+TWIP_SET_VALUES(fmi2SetInteger, fmi2Integer, 1)
 
 /* -- the shared FMI functions ------------------------------------------------------------- */
 
