@@ -39,9 +39,6 @@ from twip_fmu.simulate.importers import (
 )
 
 VR = CONTROLLER_VALUE_REFERENCE
-#: The offset basis of twip_lqr_fmi2.c's state checksum: one digit short of FNV-1a's standard
-#: 14695981039346656037, so the crafted states are hashed from it as the C code does.
-CONTROLLER_FNV_BASIS = 1469598103934665603
 PHI0 = 0.1
 STOP, STEP = 5.0, 1e-3
 
@@ -268,7 +265,7 @@ def test_crafted_states_are_refused(slave: Slave) -> None:
     def crafted(vr: int, value: float) -> bytes:
         data = bytearray(good)
         data[values_at + 8 * vr : values_at + 8 * vr + 8] = struct.pack("<d", value)
-        data[-8:] = struct.pack("<Q", fnv1a(bytes(data[:-8]), CONTROLLER_FNV_BASIS))
+        data[-8:] = struct.pack("<Q", fnv1a(bytes(data[:-8])))
         return bytes(data)
 
     flipped = bytearray(good)

@@ -35,7 +35,7 @@ static const char *const PHASE_NAME[] = {"instantiated", "initialization mode", 
                                          "terminated"};
 /* The longest communication step accepted [s], as the Python slaves (table_slave.py). */
 #define MAX_STEP_SIZE 1e4
-#define STATE_MAGIC "twip-lqr-state-1"
+#define STATE_MAGIC "twip-lqr-state-2"
 #define MESSAGE_SIZE 512
 
 /* Everything a later call depends on. The fields leave no padding, and the unused bytes of the
@@ -64,11 +64,12 @@ typedef struct {
     int logging_on;
 } lqr_instance;
 
-/* FNV-1a over the state's bytes up to the checksum. */
+/* FNV-1a (64-bit offset basis and prime) over the state's bytes up to the checksum. Layout 1
+   started from a mistyped basis, one digit short: its states are refused by their magic. */
 static uint64_t checksum(const lqr_state *s)
 {
     const unsigned char *p = (const unsigned char *)s;
-    uint64_t h = 1469598103934665603u;
+    uint64_t h = 14695981039346656037u;
     size_t i;
     for (i = 0; i < offsetof(lqr_state, checksum); ++i) h = (h ^ p[i]) * 1099511628211u;
     return h;
