@@ -50,35 +50,6 @@ def test_bad_parameter_file_builds_nothing(tmp_path: Path) -> None:
     assert not out.exists()
 
 
-@pytest.mark.parametrize(
-    ("argv", "message"),
-    [
-        (["--params", "missing.ssv"], "--params missing.ssv: cannot read it (No such file"),
-        (["--params", "."], "--params .: is a folder; give a .ssv file"),
-        (["-o", "existing"], "is a folder; give the path of the FMU file to write"),
-        (["-o", "file/TWIP.fmu"], "is a file, not a folder"),
-        (["-o", "/proc/nope/TWIP.fmu"], "cannot write in /proc"),
-    ],
-)
-def test_user_errors_exit_2_with_a_message_and_build_nothing(
-    tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
-    capsys: pytest.CaptureFixture[str],
-    argv: list[str],
-    message: str,
-) -> None:
-    monkeypatch.chdir(tmp_path)
-    (tmp_path / "existing").mkdir()
-    (tmp_path / "file").write_text("")
-    before = sorted(p.name for p in tmp_path.rglob("*"))
-    with pytest.raises(SystemExit) as exit_info:
-        main(["-o", "out.fmu", *argv])
-    assert exit_info.value.code == 2
-    err = capsys.readouterr().err
-    assert message in err and err.count("\n") == 1
-    assert sorted(p.name for p in tmp_path.rglob("*")) == before
-
-
 def test_a_failed_write_leaves_no_partial_fmu(tmp_path: Path) -> None:
     from twip_fmu.build.fmu import build_fmu
 

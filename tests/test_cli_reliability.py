@@ -389,26 +389,42 @@ def test_run_all_needs_a_folder_of_scenarios(
 
 
 @pytest.mark.parametrize(
-    ("option", "message"),
+    ("command", "option", "message"),
     [
-        (["--params", "missing.ssv"], "cannot read it"),
-        (["--params", "."], "is a folder"),
-        (["-o", "."], "is a folder"),
-        (["--json", "/proc/nope/d.json"], "cannot write in /proc"),
+        (
+            "build",
+            ["--params", "missing.ssv"],
+            "--params missing.ssv: cannot read it (No such file",
+        ),
+        ("build", ["--params", "."], "--params .: is a folder; give a .ssv file"),
+        ("build", ["-o", "existing"], "is a folder; give the path of the FMU file to write"),
+        ("build", ["-o", "file/TWIP.fmu"], "is a file, not a folder"),
+        ("build", ["-o", "/proc/nope/TWIP.fmu"], "cannot write in /proc"),
+        ("build-controller", ["--params", "missing.ssv"], "cannot read it"),
+        ("build-controller", ["--params", "."], "is a folder"),
+        ("build-controller", ["-o", "."], "is a folder"),
+        ("build-controller", ["--json", "/proc/nope/d.json"], "cannot write in /proc"),
     ],
 )
-def test_build_controller_user_errors(
+def test_build_commands_refuse_bad_files_with_one_line_and_write_nothing(
     tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
     monkeypatch: pytest.MonkeyPatch,
+    command: str,
     option: list[str],
     message: str,
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    argv = ["build-controller", "-o", str(tmp_path / "c.fmu"), *option]
-    status, err = _main(argv, capsys)
-    assert status == 2 and message in err and "Traceback" not in err
-    assert _files(tmp_path) == []
+    (tmp_path / "existing").mkdir()
+    (tmp_path / "file").write_text("")
+    before = _files(tmp_path)
+    try:
+        status = cli.main([command, "-o", "out.fmu", *option])
+    except SystemExit as exit_info:  # ``build`` is build.fmu's main, which exits
+        status = exit_info.code
+    err = capsys.readouterr().err
+    assert status == 2 and message in err and err.count("\n") == 1 and "Traceback" not in err
+    assert _files(tmp_path) == before
 
 
 def test_recovery_limit_refuses_a_grid_it_cannot_hold(

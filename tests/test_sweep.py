@@ -346,12 +346,9 @@ def one_by_one(
     run = cosimulate(
         fmu,
         controller,
-        stop_time=scenario.stop_time,
-        step=scenario.step,
         plant_starts={**scenario.plant_starts(), **values},
         controller_starts=gains,
-        references=scenario.reference_functions(),
-        disturbance=scenario.disturbance_functions(),
+        **scenario.run_arguments(),
     )
     table = run.result.copy()
     table["tau_L"] += table["d_tau_L"]

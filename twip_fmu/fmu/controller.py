@@ -57,11 +57,13 @@ from typing import Any, NamedTuple
 
 from ..model.controller_variables import (
     COMMANDS,
+    CONTROLLER_DESCRIPTION,
     CONTROLLER_VALUE_REFERENCE,
     CONTROLLER_VARIABLES,
     GAINS,
     MEASURED,
     REFERENCES,
+    gain_error,
 )
 from .state_checks import check_bounded
 from .table_slave import StateHeader, TableSlave
@@ -137,7 +139,7 @@ def _overflow_message(law: Law, errors: Sequence[float]) -> str:
     )
 
 
-_ERROR_NAMES = ("(x - x_ref)", "phi", "(x_dot - v_ref)", "phi_dot", "(psi - psi_ref)", "psi_dot")
+_ERROR_NAMES = tuple(gain_error(name, REFERENCES) for name in GAINS)
 _VR = CONTROLLER_VALUE_REFERENCE
 _LAW_VR = tuple(_VR[n] for n in (*GAINS, "tau_max", "track_speed"))
 _MEASURED_VR = tuple(_VR[n] for n in MEASURED)
@@ -146,26 +148,23 @@ _TAU_L, _TAU_R = (_VR[n] for n in COMMANDS)
 _SATURATED = _VR["saturated"]
 
 
+def _law_of(values: Sequence[Any]) -> Law:
+    return Law._make([*(float(values[vr]) for vr in _LAW_VR[:-1]), bool(values[_LAW_VR[-1]])])
+
+
 # The class name is the FMU's model identifier, hence not CapWords.
 class TWIP_LQR(TableSlave):
-    description = (
-        "LQR state-feedback controller for the TWIP plant: balance, position or speed tracking "
-        "and yaw; measured states and references in, saturated wheel torques out"
-    )
+    description = CONTROLLER_DESCRIPTION
     TABLE = CONTROLLER_VARIABLES
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
-        self._law = self._read_law()
-
-    def _read_law(self) -> Law:
-        values = self._values
-        return Law._make([*(float(values[vr]) for vr in _LAW_VR[:-1]), bool(values[_LAW_VR[-1]])])
+        self._law = _law_of(self._values)
 
     STATE_FORMAT = "twip-fmu-lqr-state-1"
 
     def _initialize(self) -> None:
-        self._law = self._read_law()
+        self._law = _law_of(self._values)
         self._command("exitInitializationMode")
 
     def _step(self, current_time: float, step_size: float) -> bool:
@@ -189,7 +188,7 @@ class TWIP_LQR(TableSlave):
 
     def _parse_state_extra(self, state: dict[str, Any], header: StateHeader) -> Callable[[], None]:
         values = header.values
-        law = Law._make([*(float(values[vr]) for vr in _LAW_VR[:-1]), bool(values[_LAW_VR[-1]])])
+        law = _law_of(values)
         check_bounded(values, CONTROLLER_VARIABLES, (_TAU_L, _TAU_R), "tau_max", law.tau_max)
 
         def apply() -> None:

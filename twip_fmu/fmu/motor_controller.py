@@ -45,6 +45,7 @@ from typing import Any, NamedTuple
 from ..model.estimator import Estimate, EstimatorConstants, Sample, start, update
 from ..model.motor_controller_variables import (
     ESTIMATES,
+    MOTOR_CONTROLLER_DESCRIPTION,
     MOTOR_CONTROLLER_VARIABLES,
     MOTOR_CONTROLLER_VR,
     MOTOR_GAINS,
@@ -127,10 +128,7 @@ def _constants_of(values: Sequence[Any]) -> EstimatorConstants:
 
 
 class TWIP_motor_LQR(TableSlave):  # the class name is the FMU's model identifier
-    description = (
-        "Voltage LQR balancing controller for the motor-driven TWIP (TWIP_motor): gyro, "
-        "accelerometer and encoder counts in, state estimate and saturated motor voltages out"
-    )
+    description = MOTOR_CONTROLLER_DESCRIPTION
     TABLE = MOTOR_CONTROLLER_VARIABLES
     STATE_FORMAT = _STATE_FORMAT
     STATE_FIELDS = ("estimate", "sample_time")

@@ -34,6 +34,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import fields
 from typing import Any, cast
 
+from ..model import robot_variables
 from ..model.integrator import DEFAULT_TOLERANCE, Dop853, Rhs
 from ..model.physics import wheel_angles
 from ..model.robot import (
@@ -140,10 +141,7 @@ def _extreme(values: Sequence[float | bool], y: Sequence[float]) -> str:
 
 
 class TWIP_motor(PlantSlave):  # the class name is the FMU's model identifier
-    description = (
-        "Two-wheeled inverted pendulum robot with DC motors (voltage in), IMU and encoders, "
-        "ground slope and pushes; derived with Kane's method"
-    )
+    description = robot_variables.ROBOT_DESCRIPTION
     TABLE = ROBOT_VARIABLES
     STATE_FORMAT = _STATE_FORMAT
     STATE_FIELDS = ("tolerance", "y", "inputs", "sample", "solver")
@@ -294,13 +292,14 @@ class TWIP_motor(PlantSlave):  # the class name is the FMU's model identifier
     # -- FMU state ---------------------------------------------------------------------------
 
     def _state_extra(self) -> dict[str, Any]:
-        return {
-            "tolerance": self._tolerance,
-            "y": list(self._y),
-            "inputs": list(self._inputs),
-            "sample": self._sample,
-            "solver": self._solver.snapshot(),
-        }
+        values = (
+            self._tolerance,
+            list(self._y),
+            list(self._inputs),
+            self._sample,
+            self._solver.snapshot(),
+        )
+        return dict(zip(self.STATE_FIELDS, values, strict=True))
 
     def _parse_state_extra(self, state: dict[str, Any], header: StateHeader) -> Callable[[], None]:
         values = header.values

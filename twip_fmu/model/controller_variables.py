@@ -20,7 +20,7 @@ This module is bundled inside the controller FMU: it imports only the standard l
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 
 from .variables import BY_NAME, SIDES, Variable
 
@@ -31,28 +31,49 @@ REFERENCES = ("x_ref", "v_ref", "psi_ref")
 GAINS = ("K_x", "K_phi", "K_x_dot", "K_phi_dot", "K_psi", "K_psi_dot")
 COMMANDS = ("tau_L", "tau_R")
 
+#: The FMU's description in its modelDescription.xml.
+CONTROLLER_DESCRIPTION = (
+    "LQR state-feedback controller for the TWIP plant: balance, position or speed tracking "
+    "and yaw; measured states and references in, saturated wheel torques out"
+)
+
 #: Torque limit of each wheel [N.m] unless a design or the importer sets another.
 DEFAULT_TAU_MAX = 15.0
 
-_GAIN_TEXT = {
-    "K_x": ("tau_sum", "x - x_ref", "N.m/m"),
-    "K_phi": ("tau_sum", "phi", "N.m/rad"),
-    "K_x_dot": ("tau_sum", "x_dot - v_ref", "N.m.s/m"),
-    "K_phi_dot": ("tau_sum", "phi_dot", "N.m.s/rad"),
-    "K_psi": ("tau_diff", "psi - psi_ref", "N.m/rad"),
-    "K_psi_dot": ("tau_diff", "psi_dot", "N.m.s/rad"),
-}
+#: The reference a state's error is taken against (the other states are regulated to 0).
+_REFERENCE_OF = {"x": "x_ref", "x_dot": "v_ref", "psi": "psi_ref"}
+
+
+def gain_error(gain: str, references: Collection[str]) -> str:
+    """The error the gain ``K_<state>`` multiplies, as its description writes it: ``(x -
+    x_ref)`` where the controller has the state's reference among ``references``, else the
+    state."""
+    state = gain.removeprefix("K_")
+    reference = _REFERENCE_OF.get(state)
+    return f"({state} - {reference})" if reference in references else state
+
+
+def gain_unit(gain: str, command_unit: str) -> str:
+    """The unit of the gain ``K_<state>`` from the plant's state to a command in
+    ``command_unit``: ``N.m/m`` on x, ``N.m.s/rad`` on phi_dot (a rate's gain carries the
+    second)."""
+    state = BY_NAME[gain.removeprefix("K_")]
+    if state.unit is None:
+        raise ValueError(f"{gain}: its state {state.name} has no unit; valid: a state with one")
+    per, _, rate = state.unit.partition("/")
+    return f"{command_unit}.{rate}/{per}" if rate else f"{command_unit}/{per}"
 
 
 def _gain(name: str) -> Variable:
-    command, error, unit = _GAIN_TEXT[name]
-    term = f"{name} ({error})" if " - " in error else f"{name} {error}"
+    # tau_diff = tau_R - tau_L turns: its gains are the yaw's.
+    command = "tau_diff" if name.startswith("K_psi") else "tau_sum"
+    unit = gain_unit(name, "N.m")
     return Variable.parameter(
         name,
         0.0,
         unit,
-        f"State-feedback gain [{unit}]: {command} = -(... + {term} + ...); the default is the "
-        "build's LQR design",
+        f"State-feedback gain [{unit}]: {command} = -(... + {name} "
+        f"{gain_error(name, REFERENCES)} + ...); the default is the build's LQR design",
     )
 
 

@@ -15,10 +15,16 @@ Bundled inside the FMU: standard library and sibling modules only.
 
 from __future__ import annotations
 
-from .controller_variables import command_outputs
+from .controller_variables import command_outputs, gain_error, gain_unit
 from .robot import ROBOT_DEFAULTS, SensorParameters
 from .robot_variables import ROBOT_BY_NAME
 from .variables import Variable
+
+#: The FMU's description in its modelDescription.xml.
+MOTOR_CONTROLLER_DESCRIPTION = (
+    "Voltage LQR balancing controller for the motor-driven TWIP (TWIP_motor): gyro, "
+    "accelerometer and encoder counts in, state estimate and saturated motor voltages out"
+)
 
 #: Gains of ``v_sum = v_L + v_R`` on (x - x_ref, phi, x_dot, phi_dot, the v_sum in flight).
 PITCH_GAINS = ("K_x", "K_phi", "K_x_dot", "K_phi_dot", "K_v_sum")
@@ -36,20 +42,14 @@ ESTIMATOR_PARAMETERS = ("enc_cpr", "tilt_time", "speed_time", "yaw_gyro")
 DEFAULT_TILT_TIME = 1.0
 DEFAULT_SPEED_TIME = 0.02
 
-_GAIN_TEXT = {
-    "K_x": ("v_sum", "(x - x_ref)", "V/m"),
-    "K_phi": ("v_sum", "phi", "V/rad"),
-    "K_x_dot": ("v_sum", "x_dot", "V.s/m"),
-    "K_phi_dot": ("v_sum", "phi_dot", "V.s/rad"),
-    "K_v_sum": ("v_sum", "v_sum_applied", None),
-    "K_psi": ("v_diff", "(psi - psi_ref)", "V/rad"),
-    "K_psi_dot": ("v_diff", "psi_dot", "V.s/rad"),
-    "K_v_diff": ("v_diff", "v_diff_applied", None),
-}
-
 
 def _gain(name: str) -> Variable:
-    command, error, unit = _GAIN_TEXT[name]
+    command = "v_sum" if name in PITCH_GAINS else "v_diff"
+    if name == f"K_{command}":
+        # The gain on the command still in flight: a voltage on a voltage, no unit.
+        error, unit = f"{command}_applied", None
+    else:
+        error, unit = gain_error(name, MOTOR_REFERENCES), gain_unit(name, "V")
     return Variable.parameter(
         name,
         0.0,
@@ -64,7 +64,18 @@ def _sensed(name: str) -> Variable:
     return Variable.fed_by(plant, f"From the motor FMU's output {name}: {plant.description}")
 
 
-def _estimate(name: str, unit: str, what: str) -> Variable:
+#: The robot's states the estimator estimates, in ``estimator.Estimate``'s order, and what each is.
+_ESTIMATED = {
+    "x": "the distance along the heading",
+    "psi": "the yaw",
+    "phi": "the tilt",
+    "x_dot": "the forward speed",
+    "psi_dot": "the yaw rate",
+    "phi_dot": "the tilt rate",
+}
+
+
+def _estimate(name: str, unit: str | None, what: str) -> Variable:
     return Variable.output(
         name, unit, f"Estimate of {what} from the sensors, at the last sample", discrete=True
     )
@@ -138,13 +149,11 @@ MOTOR_CONTROLLER_VARIABLES: tuple[Variable, ...] = (
         "V_max",
     ),
     # In ``estimator.Estimate``'s order of the states, then the gyro bias (``ESTIMATES``).
-    _estimate("x_est", "m", "x, the distance along the heading"),
-    _estimate("psi_est", "rad", "psi, the yaw"),
-    _estimate("phi_est", "rad", "phi, the tilt"),
-    _estimate("x_dot_est", "m/s", "x_dot, the forward speed"),
-    _estimate("psi_dot_est", "rad/s", "psi_dot, the yaw rate"),
-    _estimate("phi_dot_est", "rad/s", "phi_dot, the tilt rate"),
-    _estimate("gyro_bias_est", "rad/s", "the gyro's bias about b_y"),
+    *(
+        _estimate(f"{state}_est", ROBOT_BY_NAME[state].unit, f"{state}, {what}")
+        for state, what in _ESTIMATED.items()
+    ),
+    _estimate("gyro_bias_est", ROBOT_BY_NAME["gyro_bias_y"].unit, "the gyro's bias about b_y"),
 )
 
 #: The estimate outputs, in ``estimator.Estimate``'s order of the states, then the gyro bias.

@@ -49,7 +49,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from .physics import Parameters
+from .physics import Parameters, solve_motion
 
 #: Order of the robot's integrated state vector: the plant's eight, then the armature currents.
 ROBOT_STATE_NAMES = ("x", "psi", "phi", "x_dot", "psi_dot", "phi_dot", "X", "Y", "i_L", "i_R")
@@ -236,15 +236,16 @@ def held_derivatives(k: RobotCoefficients, u: RobotInputs) -> Callable[[RobotSta
             f_x += m_2g_s * cp
             f_psi -= m_dg_s * s * sin(p)
             f_phi += m_dg_s * c * cp
-        m_c = m_d * c + c_0
-        det = m_t * J_3 - m_c * m_c
+        x_ddot, psi_ddot, phi_ddot = solve_motion(
+            m_t, J_3, m_d * c + c_0, J_0 + ks * s, f_x, f_psi, f_phi
+        )
         return (
             x_dot,
             psi_dot,
             phi_dot,
-            (J_3 * f_x - m_c * f_phi) / det,
-            f_psi / (J_0 + ks * s),
-            (m_t * f_phi - m_c * f_x) / det,
+            x_ddot,
+            psi_ddot,
+            phi_ddot,
             x_dot * cos(psi),
             x_dot * sin(psi),
             di_L,

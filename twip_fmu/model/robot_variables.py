@@ -16,6 +16,12 @@ from dataclasses import fields
 from .robot import ROBOT_DEFAULTS, ROBOT_STATE_NAMES, RobotParameters, SensorParameters
 from .variables import BY_NAME, SIDES, Variable
 
+#: The FMU's description in its modelDescription.xml.
+ROBOT_DESCRIPTION = (
+    "Two-wheeled inverted pendulum robot with DC motors (voltage in), IMU and encoders, "
+    "ground slope and pushes; derived with Kane's method"
+)
+
 _SENSORS = SensorParameters()
 #: The body axes a sensor reads along, in the order of their variables.
 _AXES = ("x", "y", "z")

@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from twip_fmu.io.options import add_params_option
 from twip_fmu.model.physics import TABLE1, Parameters
 from twip_fmu.report.command import add_out_file, command_main, fail, wrote
 
@@ -551,12 +552,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="T",
         help="for a .png: the result time of the still [s] (default: the end)",
     )
-    parser.add_argument(
-        "--params",
-        default=None,
-        metavar="FILE.ssv",
-        help="SSP parameter set for the geometry (R, L, d); default Table 1",
-    )
+    add_params_option(parser, "SSP parameter set for the geometry (R, L, d); default Table 1")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -67,19 +67,10 @@ from typing import Any, Literal
 import numpy as np
 
 from twip_fmu.analysis.linearize import parameters_from
-from twip_fmu.control.lqr import (
-    LOOP_COLUMNS,
-    PHI_SETTLED,
-    LqrDesign,
-    Signal,
-    settling_time,
-)
-from twip_fmu.model.controller_variables import (
-    COMMANDS,
-    CONTROLLER_BY_NAME,
-    MEASURED,
-    REFERENCES,
-)
+from twip_fmu.build.controller import DEFAULT_CONTROLLER_FMU as DEFAULT_CONTROLLER
+from twip_fmu.build.fmu import DEFAULT_OUTPUT as DEFAULT_PLANT
+from twip_fmu.control.lqr import LOOP_COLUMNS, PHI_SETTLED, LqrDesign, Signal, settling_time
+from twip_fmu.model.controller_variables import COMMANDS, CONTROLLER_BY_NAME, MEASURED, REFERENCES
 from twip_fmu.model.physics import Parameters
 from twip_fmu.model.variables import BY_NAME, PARAMETERS
 
@@ -89,8 +80,6 @@ from twip_fmu.simulate.instance import Port, logged_errors
 from twip_fmu.simulate.instance import instantiate as instantiate
 from twip_fmu.simulate.timegrid import grid_steps
 
-DEFAULT_PLANT = Path("dist") / "TWIP.fmu"
-DEFAULT_CONTROLLER = Path("dist") / "TWIP_LQR.fmu"
 #: Plant outputs recorded besides the measured states.
 PLANT_EXTRA = ("X", "Y", "E", "fallen")
 COLUMNS = (*LOOP_COLUMNS, *PLANT_EXTRA)

@@ -12,14 +12,7 @@ from pathlib import Path
 from twip_fmu.build.ssp import COMPONENT, CONTROLLER_COMPONENT
 from twip_fmu.model.controller_variables import COMMANDS
 from twip_fmu.model.variables import VALUE_REFERENCE
-from twip_fmu.simulate.importers_base import (
-    REAL_OUTPUTS,
-    ImporterError,
-    Result,
-    Run,
-    _observed,
-    _result,
-)
+from twip_fmu.simulate import importers_base as base
 
 _NS_PER_S = 1_000_000_000
 
@@ -29,10 +22,10 @@ _NS_PER_S = 1_000_000_000
 
 def run_libcosim(
     path: Path,
-    run: Run,
-    outputs: Sequence[str] = REAL_OUTPUTS,
+    run: base.Run,
+    outputs: Sequence[str] = base.REAL_OUTPUTS,
     value_references: Mapping[str, int] = VALUE_REFERENCE,
-) -> Result:
+) -> base.Result:
     """The experiment in libcosim: an ``.fmu`` alone, or an ``.ssp`` with its parameter set
     (``value_references``: the FMU's, the torque plant's by default).
 
@@ -60,12 +53,12 @@ def run_libcosim(
             CosimLocalSlave(fmu_path=str(path), instance_name=COMPONENT)
         )
     if index < 0:
-        raise ImporterError(f"libcosim could not load {path}")
+        raise base.ImporterError(f"libcosim could not load {path}")
     observer = CosimObserver.create_last_value()
     execution.add_observer(observer)
     for name, value in run.starts.items():
         if not execution.real_initial_value(index, value_references[name], value):
-            raise ImporterError(f"libcosim refused the initial value {name} = {value!r}")
+            raise base.ImporterError(f"libcosim refused the initial value {name} = {value!r}")
     if run.inputs:
         override = CosimManipulator.create_override()
         execution.add_manipulator(override)
@@ -76,18 +69,18 @@ def run_libcosim(
     times, rows = [], []
     for _ in range(run.steps):
         if not execution.step():
-            raise ImporterError(f"libcosim failed a step: {execution.status()}")
+            raise base.ImporterError(f"libcosim failed a step: {execution.status()}")
         times.append(execution.status().current_time / _NS_PER_S)
         rows.append(observer.last_real_values(index, vrs))
-    return _result(times, rows, outputs)
+    return base._result(times, rows, outputs)
 
 
 def run_libcosim_closed_loop(
     ssp: Path,
-    run: Run,
-    outputs: Sequence[str] = REAL_OUTPUTS,
+    run: base.Run,
+    outputs: Sequence[str] = base.REAL_OUTPUTS,
     controller_outputs: Sequence[str] = COMMANDS,
-) -> Result:
+) -> base.Result:
     """A closed-loop SSP (``ssp.build_closed_loop_ssp``: the torque loop or the motor loop) in
     libcosim.
 
@@ -106,7 +99,7 @@ def run_libcosim_closed_loop(
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
 
-    observed, types = _observed(ssp, run, outputs, controller_outputs)
+    observed, types = base._observed(ssp, run, outputs, controller_outputs)
     log_output_level(CosimLogLevel.WARNING)
     execution = CosimExecution.from_ssp_file(str(ssp), step_size=round(run.step_size * _NS_PER_S))
     index = {
@@ -114,7 +107,7 @@ def run_libcosim_closed_loop(
         for name in (COMPONENT, CONTROLLER_COMPONENT)
     }
     if min(index.values()) < 0:
-        raise ImporterError(f"libcosim could not load {ssp}")
+        raise base.ImporterError(f"libcosim could not load {ssp}")
     reference = {
         (component, v.name.decode()): int(v.reference)
         for component, i in index.items()
@@ -130,7 +123,7 @@ def run_libcosim_closed_loop(
     for name, value in run.starts.items():
         setter, cast = setters[types[(COMPONENT, name)]]
         if not setter(index[COMPONENT], reference[(COMPONENT, name)], cast(value)):
-            raise ImporterError(f"libcosim refused the initial value {name} = {value!r}")
+            raise base.ImporterError(f"libcosim refused the initial value {name} = {value!r}")
     getters = {
         "Real": observer.last_real_values,
         "Integer": observer.last_integer_values,
@@ -151,11 +144,11 @@ def run_libcosim_closed_loop(
     times, rows = [], []
     for _ in range(run.steps):
         if not execution.step():
-            raise ImporterError(f"libcosim failed a step: {execution.status()}")
+            raise base.ImporterError(f"libcosim failed a step: {execution.status()}")
         times.append(execution.status().current_time / _NS_PER_S)
         row = [0.0] * len(observed)
         for getter, slave, vrs, slots in groups:
             for slot, value in zip(slots, getter(slave, vrs), strict=True):
                 row[slot] = float(value)
         rows.append(row)
-    return _result(times, rows, [column for column, _, _ in observed])
+    return base._result(times, rows, [column for column, _, _ in observed])

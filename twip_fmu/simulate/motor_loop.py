@@ -48,6 +48,10 @@ from typing import Any
 
 import numpy as np
 
+from twip_fmu.build.motor_controller import (
+    DEFAULT_MOTOR_CONTROLLER_FMU as DEFAULT_MOTOR_CONTROLLER,
+)
+from twip_fmu.build.robot import DEFAULT_MOTOR_FMU as DEFAULT_MOTOR_PLANT
 from twip_fmu.control.lqr import Signal
 from twip_fmu.control.voltage_lqr import (
     VoltageLqrDesign,
@@ -69,8 +73,6 @@ from twip_fmu.simulate.cosim import fall_time_of, peak_of, settled_time_of
 from twip_fmu.simulate.instance import FMI2_ERROR, Port, logged_errors
 from twip_fmu.simulate.timegrid import grid_steps
 
-DEFAULT_MOTOR_PLANT = Path("dist") / "TWIP_motor.fmu"
-DEFAULT_MOTOR_CONTROLLER = Path("dist") / "TWIP_motor_LQR.fmu"
 #: The plant's disturbance inputs (its inputs other than the voltages).
 MOTOR_DISTURBED = tuple(n for n in ROBOT_INPUT_NAMES if n not in VOLTAGES)
 #: |phi| below this is "upright" for the motor loop's settling time, by default [rad].

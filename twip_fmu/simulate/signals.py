@@ -47,24 +47,32 @@ class Step:
 
 
 @dataclass(frozen=True)
-class Pulse:
+class _Window:
+    """The time a shape acts over, from ``start`` to ``end``: its first fields."""
+
     start: float
     duration: float
+
+    @property
+    def end(self) -> float:
+        return self.start + self.duration
+
+
+@dataclass(frozen=True)
+class Pulse(_Window):
     amplitude: float
     offset: float = 0.0
 
     def value_at(self, t: float) -> float:
-        on = _reached(t, self.start) and not _reached(t, self.start + self.duration)
+        on = _reached(t, self.start) and not _reached(t, self.end)
         return self.offset + (self.amplitude if on else 0.0)
 
     def events(self) -> tuple[float, ...]:
-        return (self.start, self.start + self.duration)
+        return (self.start, self.end)
 
 
 @dataclass(frozen=True)
-class Ramp:
-    start: float
-    duration: float
+class Ramp(_Window):
     height: float
     offset: float = 0.0
 

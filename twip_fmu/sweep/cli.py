@@ -7,15 +7,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from twip_fmu.io.files import (
-    OutputError,
-)
-from twip_fmu.simulate.cosim import DEFAULT_CONTROLLER
-from twip_fmu.simulate.options import add_out_folder
-from twip_fmu.simulate.scenario import (
-    DEFAULT_FMU,
-    DEFAULT_OUT,
-)
+from twip_fmu.io.files import OutputError
+from twip_fmu.io.options import add_params_option
+from twip_fmu.simulate.options import add_fmu_options, add_out_folder
+from twip_fmu.simulate.scenario import DEFAULT_OUT
 from twip_fmu.sweep.base import SweepError
 from twip_fmu.sweep.execute import SweepInterrupted, run_sweep
 from twip_fmu.sweep.outputs import SweepResult, check_output_paths, write_outputs
@@ -36,21 +31,11 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         ".parquet (with pyarrow) and .png.",
     )
     parser.add_argument("spec", type=Path, metavar="SPEC.toml")
-    parser.add_argument(
-        "--fmu", type=Path, default=DEFAULT_FMU, help=f"FMU to run (default {DEFAULT_FMU})"
-    )
-    parser.add_argument(
-        "--controller",
-        type=Path,
-        default=DEFAULT_CONTROLLER,
-        help=f"controller FMU of a closed-loop sweep (default {DEFAULT_CONTROLLER})",
-    )
-    parser.add_argument(
-        "--params",
-        type=Path,
-        metavar="FILE.ssv",
-        help="SSP parameter set under every run: over the scenario's values, "
-        "under the spec's [start] and the swept values",
+    add_fmu_options(parser, " of a closed-loop sweep")
+    add_params_option(
+        parser,
+        "SSP parameter set under every run: over the scenario's values, under the spec's "
+        "[start] and the swept values",
     )
     parser.add_argument(
         "--scheduler",

@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import TypedDict
 
 from twip_fmu.analysis.linearize import parameters_from
-from twip_fmu.control.lqr import design_lqr
 from twip_fmu.model.variables import OUTPUT_NAMES
 from twip_fmu.simulate.cosim import DEFAULT_CONTROLLER, built_parameters
 from twip_fmu.simulate.scenario import (
@@ -92,12 +91,7 @@ def make_plan(
 
     own = built_parameters(read_model_description(str(fmu)))
     # The nominal design, as `twip-fmu closed-loop` makes it for the scenario's robot.
-    nominal = design_lqr(
-        parameters_from(starts, own),
-        mode=scenario.mode,
-        weights=scenario.weights,
-        tau_max=scenario.tau_max,
-    )
+    nominal = scenario.lqr_design(parameters_from(starts, own))
     return RunPlan(
         scenario=scenario,
         starts=starts,

@@ -14,7 +14,6 @@ from typing import Literal
 import numpy as np
 
 from twip_fmu.analysis.linearize import parameters_from
-from twip_fmu.control.lqr import design_lqr
 from twip_fmu.model.physics import Parameters
 from twip_fmu.model.variables import INPUT_NAMES, OUTPUT_NAMES
 from twip_fmu.simulate.closed_loop import (
@@ -142,23 +141,16 @@ def closed_loop(plant: FmuInstance, plan: RunPlan, starts: Mapping[str, float]) 
     gains = plan.controller_starts
     if plan.design == "matched":
         assert plan.plant_parameters is not None
-        gains = design_lqr(
-            parameters_from(starts, plan.plant_parameters),
-            mode=scenario.mode,
-            weights=scenario.weights,
-            tau_max=scenario.tau_max,
-        ).fmu_start_values()
+        robot = parameters_from(starts, plan.plant_parameters)
+        gains = scenario.lqr_design(robot).fmu_start_values()
     gains = {**gains, **settings}  # the LQR gains do not depend on the torque limit
     try:
         table = drive(
             plant.port,
             controller.port,
-            stop_time=scenario.stop_time,
-            step=scenario.step,
             plant_starts=starts,
             controller_starts=gains,
-            references=scenario.reference_functions(),
-            disturbance=scenario.disturbance_functions(),
+            **scenario.run_arguments(),
         )
     except FMICallException as error:
         logged = [

@@ -210,6 +210,15 @@ def _generator(seed: int | None, name: str) -> np.random.Generator:
     return np.random.default_rng([seed, zlib.crc32(name.encode())])
 
 
+#: The spec's tables whose entries ``variable = <value>`` name sweepable variables: what each
+#: is, and its value.
+_VARIABLE_TABLES = {
+    "start": ("start values for every run", "value"),
+    "grid": ("every combination of these values", "values"),
+    "random": ("Monte Carlo draws", "{ distribution = ... }"),
+}
+
+
 #: The spec's keys (what each names, a variable, a metric, a runner, is checked by :func:`_parse`).
 SCHEMA = Schema(
     (
@@ -221,20 +230,9 @@ SCHEMA = Schema(
         Key("runner", "any", "how one run executes, a name in RUNNERS; default open_loop"),
         Key("design", "any", "the closed loop's gains: nominal (default) or matched"),
         Key("metrics", "any", "the metrics of each run, names in METRICS"),
-        Key("start", "table", "start values for every run", default={}, entries="variable = value"),
-        Key(
-            "grid",
-            "table",
-            "every combination of these values",
-            default={},
-            entries="variable = values",
-        ),
-        Key(
-            "random",
-            "table",
-            "Monte Carlo draws",
-            default={},
-            entries="variable = { distribution = ... }",
+        *(
+            Key(name, "table", description, default={}, entries=f"variable = {value}")
+            for name, (description, value) in _VARIABLE_TABLES.items()
         ),
         Key("runs", "any", "with [random]: draws per grid point"),
         Key("seed", "any", "with [random]: the seed"),

@@ -21,42 +21,39 @@ from twip_fmu.sweep.base import CONTROLLER_SWEEPABLE
 from twip_fmu.sweep.runs import CLOSED_LOOP_RUNNERS
 
 
+class _Drawn:
+    """What the distributions of ``[random]`` share: ``draw``, by the kind of distribution."""
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """``n`` values drawn from ``rng``."""
+        match self:
+            case Normal(mean, std):
+                return rng.normal(mean, std, n)
+            case Uniform(low, high):
+                return rng.uniform(low, high, n)
+            case LogNormal(median, sigma):
+                return rng.lognormal(math.log(median), sigma, n)
+        raise TypeError(f"{self!r} is not one of {', '.join(DISTRIBUTIONS)}")
+
+
 @dataclass(frozen=True)
-class Normal:
+class Normal(_Drawn):
     mean: float
     std: float
 
-    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        return rng.normal(self.mean, self.std, n)
-
-    def checked(self) -> tuple[float, ...]:
-        return (self.mean,)
-
 
 @dataclass(frozen=True)
-class Uniform:
+class Uniform(_Drawn):
     low: float
     high: float
 
-    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        return rng.uniform(self.low, self.high, n)
-
-    def checked(self) -> tuple[float, ...]:
-        return (self.low, self.high)
-
 
 @dataclass(frozen=True)
-class LogNormal:
+class LogNormal(_Drawn):
     """``exp(N(ln(median), sigma^2))``: positive, ``sigma`` is about the relative spread."""
 
     median: float
     sigma: float
-
-    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
-        return rng.lognormal(math.log(self.median), self.sigma, n)
-
-    def checked(self) -> tuple[float, ...]:
-        return (self.median,)
 
 
 Distribution = Normal | Uniform | LogNormal
@@ -125,9 +122,17 @@ def _variable(
     return None
 
 
-def _checked(variable: Variable, value: float, where: str, problems: list[str]) -> None:
-    if (why := variable.check(value)) is not None:
-        problems.append(f"{where}: {why}")
+def _admitted(
+    variable: Variable | None, values: Iterable[float], where: str, problems: list[str]
+) -> bool:
+    """Whether ``variable`` is one (not None, its problem already entered), with ``values``
+    checked against its range; a value out of range is entered as a problem."""
+    if variable is None:
+        return False
+    for value in values:
+        if (why := variable.check(value)) is not None:
+            problems.append(f"{where}: {why}")
+    return True
 
 
 def _values(
@@ -137,8 +142,7 @@ def _values(
     for name, value in table.items():
         variable = _variable(name, where, problems, sweepable)
         number = _attempt(problems, finite_number, value, f"{where} {name}")
-        if variable is not None and number is not None:
-            _checked(variable, number, where, problems)
+        if number is not None and _admitted(variable, (number,), where, problems):
             values[name] = number
     return values
 
@@ -167,9 +171,7 @@ def _grid(
             problems.append(f"{where}: no values")
         if len(set(values)) != len(values):
             problems.append(f"{where}: repeated values {list(values)}")
-        if variable is not None:
-            for value in values:
-                _checked(variable, value, "[grid]", problems)
+        if _admitted(variable, values, "[grid]", problems):
             grid[name] = values
     return grid
 
@@ -209,6 +211,24 @@ def _spaced(
     return tuple(float(v) for v in space(start, stop, num))
 
 
+def _bounded(dist: Distribution) -> tuple[tuple[float, ...], str | None]:
+    """The values of ``dist`` that must lie in its variable's range, and why its parameters
+    are invalid (or None)."""
+    match dist:
+        case Normal(mean, std):
+            return (mean,), None if std > 0 else f"std must be > 0, not {std!r}"
+        case Uniform(low, high):
+            return (low, high), (
+                None if low < high else f"low must be < high, not {low!r} and {high!r}"
+            )
+        case LogNormal(median, sigma):
+            return (median,), (
+                None
+                if sigma > 0 and median > 0
+                else f"median and sigma must be > 0, not {median!r} and {sigma!r}"
+            )
+
+
 def _random(
     table: Mapping[str, Any], problems: list[str], sweepable: Mapping[str, Variable]
 ) -> dict[str, Distribution]:
@@ -243,16 +263,9 @@ def _random(
         if len(problems) > before:
             continue
         dist = cls(**{a: float(v) for a, v in numbers.items() if v is not None})
-        if isinstance(dist, Normal) and not dist.std > 0:
-            problems.append(f"{where}: std must be > 0, not {dist.std!r}")
-        if isinstance(dist, Uniform) and not dist.low < dist.high:
-            problems.append(f"{where}: low must be < high, not {dist.low!r} and {dist.high!r}")
-        if isinstance(dist, LogNormal) and not (dist.sigma > 0 and dist.median > 0):
-            problems.append(
-                f"{where}: median and sigma must be > 0, not {dist.median!r} and {dist.sigma!r}"
-            )
-        if variable is not None:
-            for value in dist.checked():
-                _checked(variable, value, "[random]", problems)
+        bounded, why = _bounded(dist)
+        if why is not None:
+            problems.append(f"{where}: {why}")
+        if _admitted(variable, bounded, "[random]", problems):
             random[name] = dist
     return random

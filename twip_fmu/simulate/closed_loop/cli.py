@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from twip_fmu.control.lqr import design_lqr
+from twip_fmu.io.options import add_params_option
 from twip_fmu.model.controller_variables import DEFAULT_TAU_MAX
 from twip_fmu.simulate.closed_loop.format import (
     DEFAULT_OUT,
@@ -20,14 +21,12 @@ from twip_fmu.simulate.closed_loop.format import (
 )
 from twip_fmu.simulate.closed_loop.runner import run_closed_loop
 from twip_fmu.simulate.cosim import (
-    DEFAULT_CONTROLLER,
-    DEFAULT_PLANT,
     ClosedLoop,
     CosimError,
     CosimResult,
     largest_recoverable_tilt,
 )
-from twip_fmu.simulate.options import add_out_folder
+from twip_fmu.simulate.options import add_fmu_options, add_out_folder
 from twip_fmu.simulate.timegrid import grid_steps
 
 if TYPE_CHECKING:
@@ -93,23 +92,13 @@ def add_parser(subparsers: Any) -> None:
 
 
 def _fmu_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--fmu", type=Path, default=DEFAULT_PLANT, help=f"plant FMU (default {DEFAULT_PLANT})"
-    )
+    add_fmu_options(parser)
     # The option's first name, kept for scripts written before --fmu was every command's.
     parser.add_argument("--plant", type=Path, dest="fmu", help=argparse.SUPPRESS)
-    parser.add_argument(
-        "--controller",
-        type=Path,
-        default=DEFAULT_CONTROLLER,
-        help=f"controller FMU (default {DEFAULT_CONTROLLER})",
-    )
-    parser.add_argument(
-        "--params",
-        type=Path,
-        metavar="FILE.ssv",
-        help="SSP parameter set applied to the plant, over the scenario's "
-        "parameters and start values; the controller is designed for it",
+    add_params_option(
+        parser,
+        "SSP parameter set applied to the plant, over the scenario's parameters and start "
+        "values; the controller is designed for it",
     )
 
 

@@ -129,7 +129,7 @@ def parse_loop_fields(
     parameter_file, parameters, warnings = parse_parameter_file(data, path, table)
     return {
         "name": name,
-        "title": scenario_title(data["title"], variables, parameters, starts),
+        "title": scenario_title(data["title"], variables, {**parameters, **starts}),
         "stop_time": stop_time,
         "step": step,
         "start": starts,
@@ -156,16 +156,13 @@ def parse_loop_signals(
 
 
 def scenario_title(
-    template: str,
-    variables: Mapping[str, Variable],
-    parameters: Mapping[str, float],
-    starts: Mapping[str, float],
+    template: str, variables: Mapping[str, Variable], values: Mapping[str, float]
 ) -> str:
     """The title with its ``{name}`` fields (names of ``variables``) filled with the run's
-    values: the table's start value, under the parameter file's, under ``[start]``."""
+    values: ``values`` (the parameter file's under ``[start]``) over the table's start values."""
     title_fields(template, list(variables))
     defaults = {n: float(v.start) for n, v in variables.items()}
-    return format_title(template, {**defaults, **parameters, **starts})
+    return format_title(template, {**defaults, **values})
 
 
 def parse_signals(

@@ -6,12 +6,13 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
-from twip_fmu.control.lqr import MODES, Mode, Signal, Weights
+from twip_fmu.control.lqr import MODES, LqrDesign, Mode, Signal, Weights, design_lqr
 from twip_fmu.io.files import problem_report, read_toml
 from twip_fmu.io.schema import SCENARIO_KEYS, Key, Schema, parse_checked
 from twip_fmu.model.controller_variables import CONTROLLER_BY_NAME, DEFAULT_TAU_MAX, REFERENCES
+from twip_fmu.model.physics import Parameters
 from twip_fmu.simulate.closed_loop import common
 from twip_fmu.simulate.cosim import COLUMNS, DISTURBED, column_unit
 from twip_fmu.simulate.scenario import SCENARIO_DIR
@@ -47,6 +48,16 @@ _DEFAULT_PANELS = (
 )
 
 
+class RunArguments(TypedDict):
+    """What a scenario gives every run of it, as the keyword arguments of ``cosim.drive``,
+    ``ClosedLoop.run`` and ``LqrDesign.predict``: its time grid and its signals."""
+
+    stop_time: float
+    step: float
+    references: dict[str, Signal]
+    disturbance: dict[str, Signal]
+
+
 @dataclass(frozen=True)
 class ClosedLoopScenario(common.LoopScenario):
     mode: Mode = "position"
@@ -63,11 +74,25 @@ class ClosedLoopScenario(common.LoopScenario):
     #: What ``ssv.read_parameter_file`` warned about ``parameter_file``.
     parameter_warnings: tuple[str, ...] = ()
 
+    def lqr_design(self, parameters: Parameters) -> LqrDesign:
+        """The LQR design of this scenario's mode, weights and torque limit for ``parameters``
+        (the robot of a run)."""
+        return design_lqr(parameters, mode=self.mode, weights=self.weights, tau_max=self.tau_max)
+
     def reference_functions(self) -> dict[str, Signal]:
         return {n: s.value_at for n, s in self.references.items()}
 
     def disturbance_functions(self) -> dict[str, Signal]:
         return {n: s.value_at for n, s in self.disturbance.items()}
+
+    def run_arguments(self) -> RunArguments:
+        """This scenario's part of the keyword arguments of each of its runs."""
+        return RunArguments(
+            stop_time=self.stop_time,
+            step=self.step,
+            references=self.reference_functions(),
+            disturbance=self.disturbance_functions(),
+        )
 
 
 #: The closed-loop file's keys (the torque plant's; the motor FMU's are ``motor_loop.SCHEMA``).

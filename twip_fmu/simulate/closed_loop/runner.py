@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from twip_fmu.control.lqr import PHI_SETTLED, LqrDesign, Weights, design_lqr, settling_time
+from twip_fmu.control.lqr import PHI_SETTLED, LqrDesign, Weights, settling_time
 from twip_fmu.io.ssv import ParameterFile
 from twip_fmu.model.controller_variables import MEASURED
 from twip_fmu.simulate.closed_loop.format import (
@@ -179,24 +179,16 @@ def run_closed_loop(
         }
         identities = _identities(loop)
         try:
-            design = design_lqr(
-                loop.plant_parameters(scenario.plant_starts()),
-                mode=scenario.mode,
-                weights=scenario.weights,
-                tau_max=scenario.tau_max,
-            )
+            design = scenario.lqr_design(loop.plant_parameters(scenario.plant_starts()))
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as error:
             raise CosimError(
                 f"no LQR design for this scenario ({error}); its most extreme values: {extremes()}"
             ) from None
         try:
             run = loop.run(
-                stop_time=scenario.stop_time,
-                step=scenario.step,
                 plant_starts=scenario.plant_starts(),
                 controller_starts=design.fmu_start_values(),
-                references=scenario.reference_functions(),
-                disturbance=scenario.disturbance_functions(),
+                **scenario.run_arguments(),
             )
         except CosimError as error:
             raise CosimError(f"{error}; the scenario's most extreme values: {extremes()}") from None
@@ -210,13 +202,7 @@ def run_closed_loop(
         )
     initial = {n: float(run.result[n][0]) for n in MEASURED}
     try:
-        prediction = design.predict(
-            step=scenario.step,
-            stop_time=scenario.stop_time,
-            initial=initial,
-            references=scenario.reference_functions(),
-            disturbance=scenario.disturbance_functions(),
-        )
+        prediction = design.predict(initial=initial, **scenario.run_arguments())
     except (ArithmeticError, ValueError) as error:
         raise CosimError(
             f"the linear prediction failed ({error}); the scenario's most "

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from twip_fmu.analysis.reference import initial_state
+from twip_fmu.build.fmu import DEFAULT_OUTPUT as DEFAULT_FMU
 from twip_fmu.build.robot import DEFAULT_MOTOR_FMU
 from twip_fmu.io.shipped import examples_dir
 from twip_fmu.io.ssv import settable
@@ -29,7 +30,6 @@ SHIPPED = ("positive_tilt", "negative_tilt", "drive_forward", "turn_on_spot", "k
 #: The shipped motor scenarios (``scenarios/motor/``), in the order the docs present them.
 MOTOR_DIR = SCENARIO_DIR / "motor"
 SHIPPED_MOTOR = ("voltage_step", "slope_climb", "slope_across", "push", "sensor_trace")
-DEFAULT_FMU = Path("dist") / "TWIP.fmu"
 DEFAULT_OUT = Path("out")
 
 
