@@ -462,7 +462,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.callgrind and not shutil.which("valgrind"):
         parser.error("--callgrind needs valgrind on PATH (apt-get install valgrind)")
     quick = args.quick
-    rounds, repeats, long = (2, 2, 1.05) if quick else (3, 3, 2.05)
+    rounds, repeats, long = (2, 2, 1.05) if quick else (7, 5, 2.05)
     tilt = {"phi": 1e-4}
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
