@@ -141,6 +141,29 @@ def dask_sweep(sweep: Sweep, fmu: Path, client: Client) -> tuple[float, float, M
     return result.elapsed, busy, [dict(r.metrics) for r in result.rows]
 
 
+def _noop(k: int) -> int:
+    return k
+
+
+#: Tasks of ``scheduler_cost``: enough that start-up and the last result's trip are a small part.
+NOOP_TASKS = 2000
+
+
+def scheduler_cost(client: Client) -> tuple[float, float]:
+    """``(seconds per task, seconds of one round trip)``: ``NOOP_TASKS`` do-nothing tasks
+    submitted at once and gathered (what the scheduler, the client and a worker spend on each
+    task when many are in flight, as in a sweep), and one task submitted and awaited alone."""
+    start = time.perf_counter()
+    client.gather(client.map(_noop, range(NOOP_TASKS), pure=False))
+    per_task = (time.perf_counter() - start) / NOOP_TASKS
+    trips = []
+    for k in range(20):
+        start = time.perf_counter()
+        client.submit(_noop, k, pure=False).result()
+        trips.append(time.perf_counter() - start)
+    return per_task, min(trips)
+
+
 def _same(a: Metrics, b: Metrics) -> bool:
     return len(a) == len(b) and all(
         x.keys() == y.keys()
@@ -166,6 +189,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     startup: dict[int, float] = {}
     busy: dict[int, float] = {}  # share of the best round's time its workers were computing
     rounds: list[dict[str, float]] = []
+    overhead: dict[int, tuple[float, float]] = {}  # workers -> best (per task, round trip)
     agree = True
     with tempfile.TemporaryDirectory() as tmp, ExitStack() as stack:
         fmu = build_fmu(Path(tmp) / "TWIP.fmu")
@@ -211,6 +235,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             for workers in (1, 2):
                 if seconds[str(workers)] < best[str(workers)]:
                     busy[workers] = shares[workers]
+                cost = scheduler_cost(clients[workers])
+                known = overhead.get(workers, (math.inf, math.inf))
+                overhead[workers] = (min(known[0], cost[0]), min(known[1], cost[1]))
             best = {way: min(best[way], seconds[way]) for way in best}
             rounds.append(seconds)
             print(
@@ -260,6 +287,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"loop; rounds: {each('task', 'plain')})"
     )
     print(f"  sweep metrics equal the loop's    : {'yes' if agree else 'NO'}")
+    print(f"Dask's cost per task ({NOOP_TASKS} do-nothing tasks in flight; one alone):")
+    for workers, (per_task, trip) in overhead.items():
+        print(
+            f"  {workers} worker{'s' if workers > 1 else ' '}                         : "
+            f"{per_task * 1e3:6.2f} ms per task, {trip * 1e3:6.2f} ms round trip"
+        )
+    # On paper, for a cluster: one scheduler hands out about 1 / per_task tasks a second, so
+    # it keeps busy about (runs per task x seconds per run) / per_task workers.
+    per_task = overhead[2][0]
+    run = one / n
+    print(
+        f"  one scheduler keeps busy about    : {run / per_task:6.0f} workers at 1 run a task, "
+        f"{16 * run / per_task:.0f} at 16 (the sweep's largest batch), for runs of "
+        f"{run * 1e3:.0f} ms; for 11 ms runs (the native closed loop): "
+        f"{0.011 / per_task:.0f} and {16 * 0.011 / per_task:.0f}"
+    )
     return 0
 
 
