@@ -14,8 +14,10 @@ energy and
   computed once per parameter set; the variable table becomes a C table; DOP853's step and dense
   output are unrolled from scipy's tableau in the same order of operations as the Python FMU's.
 * ``c/``: hand-written and physics-free: ``twip_fmi2_common.c`` (the FMI functions, shared with
-  the motor FMU; ``twip_fmi2.c``, ``twip_motor_fmi2.c`` add what each FMU has of its own and
-  compile it into their translation unit), ``twip_solver.c``
+  the motor FMU, and the parts it includes by concern: ``twip_fmi2_messages.c``,
+  ``twip_fmi2_values.c``, ``twip_fmi2_fmu_state.c``, ``twip_fmi2_me_cs.c``; ``twip_fmi2.c``,
+  ``twip_motor_fmi2.c`` add what each FMU has of its own and compile it into their translation
+  unit), ``twip_solver.c``
   (a port of ``twip_fmu.model.integrator.Dop853``: PI step control, stepping ahead with dense
   output,
   restart on an input change, Illinois location of the fall), and the FMI 2.0 headers of

@@ -61,12 +61,22 @@ FMI2_HEADERS = tuple(
         "LICENSE-fmi-standard.txt",
     )
 )
+#: The FMI 2.0 core of the native plants, shared by the torque and motor adapters: one
+#: translation unit with the adapter (its .c files are included, not listed in SourceFiles):
+#: twip_fmi2_common.c includes its parts by concern and twip_fmi2_optional.c at its end.
+FMI2_COMMON_FILES = (
+    "twip_fmi2_common.h",
+    "twip_fmi2_common.c",
+    "twip_fmi2_messages.c",
+    "twip_fmi2_values.c",
+    "twip_fmi2_fmu_state.c",
+    "twip_fmi2_me_cs.c",
+    "twip_fmi2_optional.c",
+)
 #: Copied into sources/ as they are: the hand-written C and the standard's headers.
 STATIC_FILES = (
     "twip_fmi2.c",
-    "twip_fmi2_common.h",
-    "twip_fmi2_common.c",
-    "twip_fmi2_optional.c",
+    *FMI2_COMMON_FILES,
     "twip_solver.c",
     "twip_solver.h",
     *FMI2_HEADERS,

@@ -73,10 +73,13 @@ from twip_fmu.model.variables import Variable
 
 MODEL_IDENTIFIER = "TWIP_LQR_native"
 DEFAULT_OUTPUT = Path("dist") / f"{MODEL_IDENTIFIER}.fmu"
-#: Copied into sources/ as they are.
+#: Copied into sources/ as they are. twip_lqr_fmi2.c, the one translation unit of the FMI 2.0
+#: adapter (SourceFiles), includes its parts (values, FMU state) and twip_fmi2_optional.c.
 STATIC_FILES = (
     "twip_lqr.h",
     "twip_lqr_fmi2.c",
+    "twip_lqr_fmi2_values.c",
+    "twip_lqr_fmi2_state.c",
     "twip_fmi2_optional.c",
     *FMI2_HEADERS,
 )

@@ -29,6 +29,7 @@ from twip_fmu.build.fmu import add_out_option, read_params_file, validated_start
 from twip_fmu.build.native import codegen
 from twip_fmu.build.native.build import (
     _GUID_PLACEHOLDER,
+    FMI2_COMMON_FILES,
     FMI2_HEADERS,
     hashed_sources,
     package_fmi2_fmu,
@@ -44,9 +45,7 @@ DEFAULT_MOTOR_OUTPUT = Path("dist") / f"{MOTOR_IDENTIFIER}.fmu"
 #: Copied into sources/ as they are.
 MOTOR_STATIC_FILES = (
     "twip_motor_fmi2.c",
-    "twip_fmi2_common.h",
-    "twip_fmi2_common.c",
-    "twip_fmi2_optional.c",
+    *FMI2_COMMON_FILES,
     "twip_solver.c",
     "twip_solver.h",
     "twip_sensors.c",

@@ -101,7 +101,7 @@ typedef struct {
     unsigned long long checksum;
 } state_header;
 
-/* -- shared helpers (twip_fmi2_common.c) --------------------------------------------------- */
+/* -- shared helpers (twip_fmi2_common.c and the parts it includes) ----------------------------- */
 
 /* v as Python's repr writes it; the Python FMUs' messages print numbers so. */
 static void repr(double v, char *out, size_t size);
