@@ -145,6 +145,23 @@ def test_encoders_are_integers_that_follow_the_wheels(motor_unzipped: Path) -> N
     m.fmu.freeInstance()
 
 
+def test_an_encoder_count_beyond_a_c_int_is_an_error_not_a_crash(motor_unzipped: Path) -> None:
+    """enc_bias = 1e300 rad is a valid bias, but the counts it gives have no fmi2Integer: the
+    read logs an error naming the encoder (pythonfmu gives getInteger no error status) and
+    reads 0, as the native FMU refuses it; the instance stays usable (found by
+    tests/test_fuzz_motor.py: pythonfmu failed converting the count)."""
+    m = Motor(motor_unzipped)
+    m.set(enc_bias=1e300)
+    m.initialize()
+    assert m.integer("enc_L", "enc_R", "enc_cpr") == [0, 0, 4096]
+    errors = " ".join(m.errors())
+    assert "getInteger: enc_L = " in errors and "is not a 32-bit integer" in errors
+    assert "enc_R" in errors
+    m.fmu.doStep(0.0, 1e-3)
+    assert all(math.isfinite(v) for v in m.real("phi", "theta_L"))
+    m.fmu.freeInstance()
+
+
 def test_bad_values_are_refused_with_the_name_and_range(motor_unzipped: Path) -> None:
     """pythonfmu gives setReal no error status: the value is not applied, the error is logged
     and the instance's next doStep is discarded (the torque FMU's contract)."""

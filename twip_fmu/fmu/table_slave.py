@@ -54,6 +54,16 @@ PHASE_NAME = ("instantiated", "initialization mode", "step mode", "terminated")
 MAX_STEP_SIZE = 1e4
 
 
+#: The range of an fmi2Integer (a C int).
+_INT_MIN, _INT_MAX = -(2**31), 2**31 - 1
+
+
+def _as_number(value: float | bool | int) -> int | float:
+    """An Integer variable's value as an int, or as the float it holds if that has none
+    (infinite or NaN), for ``get_integer`` to refuse."""
+    return int(value) if math.isfinite(value) else float(value)
+
+
 #: The fields every FMU state holds; subclasses add theirs in ``STATE_FIELDS``.
 _COMMON_STATE_FIELDS = ("format", "values", "phase", "failure", "time")
 
@@ -244,7 +254,22 @@ class TableSlave(Fmi2Slave):
         return self._get_all("getBoolean", "Boolean", self._boolean_vrs, bool, vrs)
 
     def get_integer(self, vrs: Iterable[int]) -> list[int]:
-        return self._get_all("getInteger", "Integer", self._integer_vrs, int, vrs)
+        values = self._get_all("getInteger", "Integer", self._integer_vrs, _as_number, vrs)
+        out = []
+        for vr, value in zip(vrs, values, strict=False):
+            # An fmi2Integer is a C int: a count beyond it (an encoder of a wheel turned 2^31 /
+            # cpr times, or offset by a huge bias) has none. pythonfmu would fail converting
+            # it; as the native FMU does, the read names the variable (and reads 0).
+            if isinstance(value, int) and _INT_MIN <= value <= _INT_MAX:
+                out.append(value)
+            else:
+                self.log(
+                    f"getInteger: {self.TABLE[vr].name} = {value!r} is not a 32-bit integer "
+                    f"at t = {self._time!r}",
+                    Fmi2Status.error,
+                )
+                out.append(0)
+        return out
 
     def get_string(self, vrs: Iterable[int]) -> list[str]:
         self.log(
