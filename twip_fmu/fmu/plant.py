@@ -69,9 +69,9 @@ from ..model.physics import (
     Coefficients,
     Parameters,
     State,
+    derivative_binder,
     derivatives,
     energy,
-    held_derivatives,
     wheel_angles,
 )
 from ..model.variables import (
@@ -118,11 +118,12 @@ def _state_of(y: Sequence[float]) -> State:
     return (x, psi, phi, x_dot, psi_dot, phi_dot, p_x, p_y)
 
 
-def _bind(k: Coefficients, tau_L: float, tau_R: float) -> Rhs:
-    """The right-hand side with the parameters and the held torques bound: a new object per
-    held input, which tells the solver that the inputs changed. Typed as the solver's ``Rhs``:
-    the solver only passes back the 8-state tuples it was started from."""
-    return cast(Rhs, held_derivatives(k, tau_L, tau_R))
+def _binder(k: Coefficients) -> Callable[[float, float], Rhs]:
+    """``(tau_L, tau_R) ->`` the right-hand side with the parameters and the held torques
+    bound: a new object per held input, which tells the solver that the inputs changed. Typed
+    as making the solver's ``Rhs``: the solver only passes back the 8-state tuples it was
+    started from."""
+    return cast(Callable[[float, float], Rhs], derivative_binder(k))
 
 
 def _parameters_of(values: Sequence[float | bool]) -> Parameters:
@@ -177,7 +178,8 @@ class TWIP(PlantSlave):
         self._k = Coefficients.of(self._params)
         self._solver = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
         self._rhs_inputs = (math.nan, math.nan)  # never equal: the first step binds the inputs
-        self._rhs = _bind(self._k, 0.0, 0.0)
+        self._binder = _binder(self._k)
+        self._rhs = self._binder(0.0, 0.0)
         # Whether a torque may differ from ``_rhs_inputs``: set by every setReal (and when the
         # instance starts or takes an FMU state), so that a step with no setReal before it
         # (the tilt test) does not compare the torques.
@@ -237,7 +239,7 @@ class TWIP(PlantSlave):
         self._inputs_changed = True
         inputs_only = self._phase == STEPPING
         stored = self._values
-        for vr, value in zip(vrs, values, strict=False):
+        for vr, value in zip(vrs, values):  # no strict=: a keyword costs zip 1.5k instructions
             # The hot path of a co-simulation: a finite torque set while stepping (v - v is 0.0
             # for a finite float, NaN for inf and NaN: no call to math.isfinite).
             if inputs_only and vr in _INPUTS and value - value == 0.0:
@@ -253,6 +255,7 @@ class TWIP(PlantSlave):
         values = self._values
         self._params = _parameters_of(values)
         self._k = Coefficients.of(self._params)
+        self._binder = _binder(self._k)
         self._rhs_inputs = (math.nan, math.nan)
         self._inputs_changed = True
         self._pending = self._vetted = None
@@ -281,7 +284,7 @@ class TWIP(PlantSlave):
                 if inputs != self._rhs_inputs:  # NaN before the first step: never equal
                     # A new right-hand side object tells the solver that the inputs changed.
                     self._rhs_inputs = inputs
-                    self._rhs = _bind(self._k, *inputs)
+                    self._rhs = self._binder(*inputs)
             solver = self._solver
             segment = solver._segment
             # The hot path: the step already taken covers t_end; publish when read. The test
@@ -330,7 +333,8 @@ class TWIP(PlantSlave):
         k = Coefficients.of(params)
         if not math.isfinite(sum(k)):
             raise ValueError(f"values: the parameter groups overflow, {_extreme(values, y)}")
-        rhs = _bind(k, *rhs_inputs)
+        binder = _binder(k)
+        rhs = binder(*rhs_inputs)
         solver = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
         solver.restore(state["solver"], rhs)
         if len(solver.y) != len(STATE_NAMES) or solver.h_max != _SOLVER_H_MAX:
@@ -343,7 +347,7 @@ class TWIP(PlantSlave):
 
         def apply() -> None:
             self._tolerance, self._params, self._k, self._solver = tolerance, params, k, solver
-            self._rhs_inputs, self._rhs, self._y = rhs_inputs, rhs, y
+            self._binder, self._rhs_inputs, self._rhs, self._y = binder, rhs_inputs, rhs, y
             self._pending = self._vetted = None
             self._inputs_changed = True
 

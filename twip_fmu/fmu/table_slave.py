@@ -189,7 +189,7 @@ class TableSlave(Fmi2Slave):
     ) -> None:
         """``function`` (``setReal``, ...) setting ``vrs`` to ``values``, the variables of
         ``allowed`` (those of FMI type ``kind``), each value made that type by ``coerce``."""
-        for vr, value in zip(vrs, values, strict=False):
+        for vr, value in zip(vrs, values):
             if vr in allowed:
                 self._set(vr, coerce(value), function)
             elif not allowed:
@@ -256,7 +256,7 @@ class TableSlave(Fmi2Slave):
     def get_integer(self, vrs: Iterable[int]) -> list[int]:
         values = self._get_all("getInteger", "Integer", self._integer_vrs, _as_number, vrs)
         out = []
-        for vr, value in zip(vrs, values, strict=False):
+        for vr, value in zip(vrs, values):
             # An fmi2Integer is a C int: a count beyond it (an encoder of a wheel turned 2^31 /
             # cpr times, or offset by a huge bias) has none. pythonfmu would fail converting
             # it; as the native FMU does, the read names the variable (and reads 0).
