@@ -19,9 +19,11 @@ from pathlib import Path
 import pytest
 from harness import VR, Harness, time_limit
 
+from twip_fmu.fmu import plant
 from twip_fmu.model import _dop853
 from twip_fmu.model.integrator import DEFAULT_TOLERANCE, Dop853
 from twip_fmu.model.physics import (
+    IGNORED_BY_RHS,
     STATE_NAMES,
     Coefficients,
     Parameters,
@@ -176,3 +178,69 @@ def test_the_log_queue_reaches_the_host_after_the_speed_up(unzipped: Path) -> No
     h.step_status(STEP, STEP)
     wrong = [m for m in h.errors() if "currentCommunicationPoint = 5.0" in m]
     assert len(wrong) == 1, h.messages
+
+
+def test_the_right_hand_side_reads_none_of_the_ignored_states() -> None:
+    """``physics.IGNORED_BY_RHS``: whatever those states hold, the derivatives are the same,
+    bit for bit, so the landing step may leave their stage values uncomputed."""
+    rng = random.Random(11)
+    k = Coefficients.of(Parameters())
+    ignored = [STATE_NAMES.index(name) for name in IGNORED_BY_RHS]
+    assert tuple(ignored) == _dop853.IGNORED
+    for _ in range(200):
+        f = held_derivatives(k, rng.uniform(-2, 2), rng.uniform(-2, 2))
+        y = [rng.uniform(-3, 3) for _ in STATE_NAMES]
+        moved = list(y)
+        for i in ignored:
+            moved[i] = rng.choice([0.0, -1e300, 1e300, rng.uniform(-1e6, 1e6)])
+        assert f(tuple(moved)) == f(tuple(y))  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_landing_step_that_skips_them_equals_the_full_one(seed: int) -> None:
+    rng = random.Random(seed)
+    k = Coefficients.of(Parameters())
+    for _ in range(100):
+        f = held_derivatives(k, rng.uniform(-1, 1), rng.uniform(-1, 1))
+        y: State = tuple(rng.uniform(-2, 2) for _ in STATE_NAMES)  # type: ignore[assignment]
+        h, tol = rng.choice([1e-3, 0.05]), rng.choice([1e-10, 1e-6])
+        full = _dop853.step4(f, y, f(y), h, tol, tol)
+        assert _dop853.step4_ignoring(f, y, f(y), h, tol, tol) == full
+
+
+EXTREME_PARAMETERS = [
+    {},
+    {"m_B": 1e300},
+    {"m_B": 1e-300, "m_W": 1e-300},
+    {"R": 1e-300},
+    {"R": 1e300},
+    {"L": 1e308},
+    {"d": 1e150},
+    {"I_1": 1e300, "I_2": 1e-300},
+    {"I_3": 1e307, "m_W": 1e300, "L": 1e10},
+    {"g": 1e200, "d": 1e100},
+]
+
+
+@pytest.mark.parametrize("changes", EXTREME_PARAMETERS, ids=str)
+def test_a_state_within_the_lazy_bound_gives_finite_outputs(changes: dict[str, float]) -> None:
+    """A step publishes lazily only within ``plant._lazy_bound`` (and ``X + Y`` within
+    ``_XY_BOUND``): every state there, corners of the box included, must pass the check the
+    eager publication makes (``plant._derived``), whatever the parameters."""
+    p = Parameters().replace(**changes)
+    k = Coefficients.of(p)
+    b = plant._lazy_bound(p, k)
+    assert b >= 0.0 and math.isfinite(b)
+    if not changes:
+        assert b > 1e100  # Table 1: every state a run can reach is published lazily
+    if b == 0.0:  # no room (R^2 or m_B g d too large): the strict bounds let no state through
+        return
+    edge = b * (1.0 - 1e-15)
+    xy = plant._XY_BOUND * (1.0 - 1e-15)
+    rng = random.Random(3)
+    for _ in range(300):
+        x, psi, x_dot, psi_dot, phi_dot = (rng.choice([edge, -edge, 0.5 * edge]) for _ in range(5))
+        phi = rng.choice([0.0, 0.3, -1.2, 0.5 * math.pi])
+        p_x = rng.choice([xy, -xy, 0.0])
+        y: State = (x, psi, phi, x_dot, psi_dot, phi_dot, p_x, rng.choice([0.0, -p_x]))
+        assert plant._derived(p, k, y) is not None, (changes, y)

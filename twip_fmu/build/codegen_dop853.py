@@ -48,14 +48,72 @@ def _scaled(terms: list[tuple[float, int]], scale: str) -> list[str]:
 _HORNER = "a + x * (f0 + z * (f1 + x * (f2 + z * (f3 + x * (f4 + z * (f5 + x * f6))))))"
 
 
-def _rk4_stage(out: list[str], dst: str, src: str, scale: str, n: int) -> None:
-    """``dst0, ..., = f((y0 + scale * src0, ...))``: one stage, unrolled."""
-    args = ", ".join(f"y{i} + {scale} * {src}{i}" for i in range(n))
+def _dense_used(tab: Any, n_stages: int, nonzero: Any) -> list[int]:
+    """The step's stages that the extra stages and D read (the rest are computed by ``dense``)."""
+    return sorted(
+        {
+            j
+            for r in range(n_stages + 1, tab.N_STAGES_EXTENDED)
+            for _, j in nonzero(tab.A[r], n_stages + 1)
+        }
+        | {j for row in tab.D for _, j in nonzero(row, n_stages + 1)}
+        | {0, n_stages}
+    )
+
+
+def _unrolled_dense(
+    tab: Any, n_stages: int, n: int, nonzero: Any, ignored: frozenset[int]
+) -> list[str]:
+    """The body of ``dense`` over ``n`` named components, in the arithmetic of ``_dense_any``
+    (the same order, so the same floats); a component in ``ignored`` enters the extra stages
+    as ``y0_i``."""
+
+    def names(prefix: str) -> str:
+        return ", ".join(f"{prefix}{i}" for i in range(n))
+
+    def combination(terms: list[tuple[float, int]], i: int) -> str:
+        return " + ".join(f"c{j} * k{j}_{i}" for _, j in terms)
+
+    used = _dense_used(tab, n_stages, nonzero)
+    out = [f"    {names('a')} = y0", f"    {names('b')} = y1"]
+    out += [f"    {names(f'k{j}_')} = stages[{j}]" for j in used]
+    for s in range(n_stages + 1, tab.N_STAGES_EXTENDED):
+        terms = nonzero(tab.A[s], s)
+        out += _scaled(terms, "h")
+        args = ", ".join(
+            f"a{i}" if i in ignored else f"a{i} + {combination(terms, i)}" for i in range(n)
+        )
+        out.append(f"    {names(f'k{s}_')} = f(({args}))")
+    for r, row in enumerate(tab.D):
+        terms = nonzero(row, tab.N_STAGES_EXTENDED)
+        out += _scaled(terms, "h")
+        out += [f"    d{r}_{i} = {combination(terms, i)}" for i in range(n)]
+    d_rows = range(len(tab.D))
+    for i in range(n):
+        out.append(f"    dy = b{i} - a{i}")
+        out.append(
+            f"    r{i} = (a{i}, dy, h * k0_{i} - dy, 2.0 * dy - h * (k{n_stages}_{i} + k0_{i}), "
+            + ", ".join(f"d{r}_{i}" for r in d_rows)
+            + ")"
+        )
+    out.append(f"    return ({names('r')})")
+    return out
+
+
+def _rk4_stage(
+    out: list[str], dst: str, src: str, scale: str, n: int, ignored: frozenset[int]
+) -> None:
+    """``dst0, ..., = f((y0 + scale * src0, ...))``: one stage, unrolled; a component ``f``
+    does not read (in ``ignored``) is passed as ``y_i``, unchanged."""
+    args = ", ".join(f"y{i}" if i in ignored else f"y{i} + {scale} * {src}{i}" for i in range(n))
     out.append(f"    {', '.join(f'{dst}{i}' for i in range(n))} = f(({args}))")
 
 
-def _unrolled_step(tab: Any, n_stages: int, n: int, nonzero: Any) -> list[str]:
-    """The body of ``step`` over ``n`` named components: no list, no ``zip`` per stage."""
+def _unrolled_step(
+    tab: Any, n_stages: int, n: int, nonzero: Any, ignored: frozenset[int]
+) -> list[str]:
+    """The body of ``step`` over ``n`` named components: no list, no ``zip`` per stage; a
+    component in ``ignored`` enters every stage as ``y_i``."""
 
     def names(prefix: str) -> str:
         return ", ".join(f"{prefix}{i}" for i in range(n))
@@ -67,7 +125,9 @@ def _unrolled_step(tab: Any, n_stages: int, n: int, nonzero: Any) -> list[str]:
     for s in range(1, n_stages):
         terms = nonzero(tab.A[s], s)
         out += _scaled(terms, "h")
-        args = ", ".join(f"y{i} + {combination(terms, i)}" for i in range(n))
+        args = ", ".join(
+            f"y{i}" if i in ignored else f"y{i} + {combination(terms, i)}" for i in range(n)
+        )
         out.append(f"    k{s} = f(({args}))")
         out.append(f"    {names(f'k{s}_')} = k{s}")
     b_terms = nonzero(tab.B, n_stages)
@@ -100,22 +160,19 @@ def _unrolled_step(tab: Any, n_stages: int, n: int, nonzero: Any) -> list[str]:
     return out
 
 
-def _generate_step4(n: int) -> list[str]:
+def _generate_step4(name: str, n: int, ignored: frozenset[int], doc: list[str]) -> list[str]:
     out = [
         "",
         "",
-        "def step4(f, y, a, h, atol, rtol):",
-        '    """One classical Runge-Kutta step of size ``h`` from ``y`` (``STATES`` components)',
-        "    with ``a = f(y)``. Returns ``(y_new, error_norm, f(y_new))``; the norm measures the",
-        "    embedded 3rd-order solution's distance, ``h (k4 - f(y_new)) / 6``, in the mixed",
-        '    tolerance ``atol + rtol max(|y|, |y_new|)`` (RMS, as ``step``); <= 1 accepts."""',
+        f"def {name}(f, y, a, h, atol, rtol):",
+        *doc,
         f"    {', '.join(f'y{i}' for i in range(n))} = y",
         f"    {', '.join(f'a{i}' for i in range(n))} = a",
         "    c = 0.5 * h",
     ]
-    _rk4_stage(out, "b", "a", "c", n)
-    _rk4_stage(out, "c", "b", "c", n)
-    _rk4_stage(out, "d", "c", "h", n)
+    _rk4_stage(out, "b", "a", "c", n, ignored)
+    _rk4_stage(out, "c", "b", "c", n, ignored)
+    _rk4_stage(out, "d", "c", "h", n, ignored)
     out += [
         "    p = h / 6.0",
         "    q = h / 3.0",
@@ -126,22 +183,39 @@ def _generate_step4(n: int) -> list[str]:
         "    e = f(y_new)",
         f"    {', '.join(f'e{i}' for i in range(n))} = e",
     ]
-    # The error norm unrolled too (no zip, no loop): the terms summed in the same order from
-    # the first, so the same floats as a loop accumulating from 0.0.
+    # The error norm unrolled too (no zip, no loop, no abs() call: a comparison costs less in
+    # CPython 3.11, and gives the same float; a square as a product, not ``** 2``, which calls
+    # pow()): the terms summed in the same order from the first, as a loop accumulating from 0.
     for i in range(n):
-        out.append(f"    u = abs(y{i})")
-        out.append(f"    v = abs(w{i})")
-        out.append(f"    s{i} = ((d{i} - e{i}) / (atol + rtol * (u if u > v else v))) ** 2")
-    out.append(
-        f"    return y_new, abs(p) * math.sqrt(({' + '.join(f's{i}' for i in range(n))}) / {n}), e"
-    )
+        out.append(f"    u = y{i} if y{i} >= 0.0 else -y{i}")
+        out.append(f"    v = w{i} if w{i} >= 0.0 else -w{i}")
+        out.append(f"    s{i} = (d{i} - e{i}) / (atol + rtol * (u if u > v else v))")
+    squares = " + ".join(f"s{i} * s{i}" for i in range(n))
+    out.append(f"    return y_new, (p if p >= 0.0 else -p) * math.sqrt(({squares}) / {n}), e")
     return out
+
+
+_STEP4_DOC = [
+    '    """One classical Runge-Kutta step of size ``h`` from ``y`` (``STATES`` components)',
+    "    with ``a = f(y)``. Returns ``(y_new, error_norm, f(y_new))``; the norm measures the",
+    "    embedded 3rd-order solution's distance, ``h (k4 - f(y_new)) / 6``, in the mixed",
+    '    tolerance ``atol + rtol max(|y|, |y_new|)`` (RMS, as ``step``); <= 1 accepts."""',
+]
+
+
+def _step4_ignoring_doc(ignored: list[str]) -> list[str]:
+    return [
+        f'    """``step4`` for a right-hand side that does not read {", ".join(ignored)}',
+        "    (``physics.IGNORED_BY_RHS``, an ignorable coordinate and the position): their stage",
+        "    values are not computed, which changes no bit of the result (the stages pass",
+        '    ``y``\'s own there) and saves 18 of the step\'s 100 or so float operations."""',
+    ]
 
 
 def generate() -> str:
     from scipy.integrate._ivp import dop853_coefficients as tab
 
-    from twip_fmu.model.physics import STATE_NAMES
+    from twip_fmu.model.physics import IGNORED_BY_RHS, STATE_NAMES
 
     n_stages = tab.N_STAGES  # 12 stages per step; stage 12 is f(y_new), reused by the next step
 
@@ -153,13 +227,15 @@ def generate() -> str:
         "twip_fmu/build/codegen_dop853.py: do not edit; run",
         '``python -m twip_fmu.build.codegen_dop853`` instead."""',
         "",
-        "# ruff: noqa: E501",
+        "# ruff: noqa: E501, RUF059",
         "from __future__ import annotations",
         "",
         "import math",
         "",
         "#: The number of states ``step4`` and the unrolled ``evaluate`` are written for.",
         f"STATES = {len(STATE_NAMES)}",
+        "#: The components whose stage values the ``_ignoring`` variants do not compute.",
+        f"IGNORED = {tuple(STATE_NAMES.index(name) for name in IGNORED_BY_RHS)!r}",
         "",
         "",
         "def step(f, y, k0, h, atol, rtol):",
@@ -173,7 +249,18 @@ def generate() -> str:
         "    if len(y) != STATES:",
         "        return _step_any(f, y, k0, h, atol, rtol)",
     ]
-    out += _unrolled_step(tab, n_stages, len(STATE_NAMES), nonzero)
+    n = len(STATE_NAMES)
+    ignored = frozenset(STATE_NAMES.index(name) for name in IGNORED_BY_RHS)
+    out += _unrolled_step(tab, n_stages, n, nonzero, frozenset())
+    out += [
+        "",
+        "",
+        "def step_ignoring(f, y, k0, h, atol, rtol):",
+        '    """``step`` for ``STATES`` components and a right-hand side that does not read the',
+        "    components ``IGNORED``: their stage values are not computed (the stages pass",
+        '    ``y``\'s own there), which changes no bit of the result."""',
+    ]
+    out += _unrolled_step(tab, n_stages, n, nonzero, ignored)
     out += [
         "",
         "",
@@ -211,18 +298,28 @@ def generate() -> str:
         "def dense(f, y0, y1, stages, h):",
         '    """Coefficients of the order-7 interpolant over the step ``y0 -> y1`` of size ``h``:',
         "    one row ``(y0, F0, ..., F6)`` per state, for ``evaluate``. Costs three more",
-        '    evaluations of ``f``."""',
+        "    evaluations of ``f``. Unrolled over ``STATES`` components (the arithmetic of",
+        "    ``_dense_any``, in the same order, so the same floats: a third of its cost in",
+        '    CPython 3.11); any other length goes to ``_dense_any``."""',
+        "    if len(y0) != STATES:",
+        "        return _dense_any(f, y0, y1, stages, h)",
     ]
-    # The step's stages that the extra stages and D read (the rest are computed below).
-    used = sorted(
-        {
-            j
-            for r in range(n_stages + 1, tab.N_STAGES_EXTENDED)
-            for _, j in nonzero(tab.A[r], n_stages + 1)
-        }
-        | {j for row in tab.D for _, j in nonzero(row, n_stages + 1)}
-        | {0, n_stages}
-    )
+    out += _unrolled_dense(tab, n_stages, n, nonzero, frozenset())
+    out += [
+        "",
+        "",
+        "def dense_ignoring(f, y0, y1, stages, h):",
+        '    """``dense`` for ``STATES`` components and a right-hand side that does not read the',
+        '    components ``IGNORED`` (as ``step_ignoring``)."""',
+    ]
+    out += _unrolled_dense(tab, n_stages, n, nonzero, ignored)
+    out += [
+        "",
+        "",
+        "def _dense_any(f, y0, y1, stages, h):",
+        '    """``dense`` for any number of states, over lists."""',
+    ]
+    used = _dense_used(tab, n_stages, nonzero)
     out.append(
         "    " + ", ".join(f"k{j}" for j in used) + " = " + ", ".join(f"stages[{j}]" for j in used)
     )
@@ -257,7 +354,6 @@ def generate() -> str:
         "            ]",
         "        )",
     ]
-    n = len(STATE_NAMES)
     out.append(f"    {', '.join(f'r{i}' for i in range(n))} = rows")
     for i in range(n):
         out.append(f"    a, f0, f1, f2, f3, f4, f5, f6 = r{i}")
@@ -278,7 +374,13 @@ def generate() -> str:
         f"        values.append({_HORNER})",
         "    return values",
     ]
-    out += _generate_step4(n)
+    out += _generate_step4("step4", n, frozenset(), _STEP4_DOC)
+    out += _generate_step4(
+        "step4_ignoring",
+        n,
+        frozenset(STATE_NAMES.index(name) for name in IGNORED_BY_RHS),
+        _step4_ignoring_doc([f"``{name}``" for name in IGNORED_BY_RHS]),
+    )
     out.append("")
     return "\n".join(out)
 

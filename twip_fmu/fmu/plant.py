@@ -7,11 +7,13 @@ Step contract
   its own steps, with the relative and absolute tolerance given to ``setupExperiment`` or, if none
   is given, ``DEFAULT_TOLERANCE``; its step size carries over from one communication step to the
   next.
-* Outputs are published lazily when the solver answers a step from the dense output of a step
-  it already took (held inputs): ``getReal`` of states evaluates only the states asked for, and
-  any other read (a derived output, ``getFMUstate``) evaluates them all first. Before a step
-  publishes lazily, bounds on the interpolant's coefficients show that every output it can give
-  is finite; otherwise the step publishes at once, with the same checks as any other.
+* Outputs are published lazily: a step keeps the state it reached (or, when the solver answers
+  it from the dense output of a step already taken, the interpolant and the point), ``getReal``
+  of states reads or evaluates only the states asked for, and any other read (a derived output,
+  ``getFMUstate``) publishes them all first. Before a step publishes lazily, bounds show that
+  every output it can give is finite (on the interpolant's coefficients, or on the state
+  against ``_lazy_bound`` of the parameters); otherwise the step publishes at once, with the
+  same checks as any other.
 * The start values of the states (``x``, ``psi``, ``phi``, ``x_dot``, ``psi_dot``, ``phi_dot``,
   ``X``, ``Y``; ``initial="exact"``) are the initial condition; they can be set until
   ``exitInitializationMode``. Parameters are ``fixed``: settable until then as well. For hosts
@@ -62,8 +64,9 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Any, cast
 
 from ..model import _dop853
-from ..model.integrator import DEFAULT_TOLERANCE, Dop853, Rhs
+from ..model.integrator import DEFAULT_TOLERANCE, Dop853, IntegrationError, Rhs
 from ..model.physics import (
+    IGNORED_BY_RHS,
     STATE_NAMES,
     TABLE1,
     Coefficients,
@@ -101,7 +104,16 @@ _PHI = STATE_NAMES.index("phi")
 _HALF_PI = 0.5 * math.pi
 #: Version of the FMU state layout, checked when a state (or serialized bytes) comes back.
 _STATE_FORMAT = "twip-fmu-state-1"
-_SOLVER_H_MAX = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE).h_max
+_IGNORED = tuple(STATE_NAMES.index(name) for name in IGNORED_BY_RHS)
+
+
+def _new_solver(tolerance: float) -> Dop853:
+    """The plant's solver: ``tolerance`` relative and absolute, told which states the
+    right-hand side does not read."""
+    return Dop853(tolerance, tolerance, ignored=_IGNORED)
+
+
+_SOLVER_H_MAX = _new_solver(DEFAULT_TOLERANCE).h_max
 
 
 _evaluate_some = _dop853.evaluate_some  # a global, not a module attribute: the read's hot path
@@ -124,6 +136,42 @@ def _binder(k: Coefficients) -> Callable[[float, float], Rhs]:
     as making the solver's ``Rhs``: the solver only passes back the 8-state tuples it was
     started from."""
     return cast(Callable[[float, float], Rhs], derivative_binder(k))
+
+
+#: A step's pending publication: the dense output's rows and the point, or no rows and the state.
+_Pending = tuple[tuple[tuple[float, ...], ...], float] | tuple[None, State]
+
+
+#: The bound on ``X + Y`` of a state published lazily (``_lazy_bound`` bounds the rest).
+_XY_BOUND = 1e307
+
+
+def _lazy_bound(p: Parameters, k: Coefficients) -> float:
+    """A magnitude ``B`` such that a finite state whose ``x``, ``psi`` and speeds lie within
+    ``(-B, B)``, and whose ``X + Y`` lies within ``_XY_BOUND``, passes ``_derived``: every
+    product on the way is below 1e292 (a margin of 1e8 for rounding, as ``_vet``), as
+    ``B (1 + L) <= 1e292 min(1, R)`` bounds ``x +- L psi`` and the wheel angles, and ``B^2 S
+    <= 1e292`` the energy, with ``S`` the sum of the inertia groups' magnitudes. 0 (every step
+    publishes at once, fully checked) if the parameters leave no such room."""
+    s = k.m_t + 2.0 * abs(k.m_d) + k.J_3 + k.J_0 + abs(k.K)
+    if not (math.isfinite(s) and abs(k.m_gd) < 1e291):
+        return 0.0
+    b = min(1e292 * min(1.0, p.R) / (1.0 + p.L), math.sqrt(1e292 / s) if s > 0.0 else 1e292)
+    return b if math.isfinite(b) and b > 0.0 else 0.0
+
+
+def _derived(p: Parameters, k: Coefficients, y: State) -> tuple[float, float, float] | None:
+    """The derived outputs ``(theta_L, theta_R, E)`` of the state ``y``, or ``None`` if an
+    output would not be finite (their sum with ``X`` and ``Y``: theta_L + theta_R holds x and
+    psi, E the tilt and speeds)."""
+    try:
+        theta_L, theta_R = wheel_angles(p, y[0], y[1])
+        e = energy(k, y)
+    except (ArithmeticError, ValueError):  # sin(inf): math domain error
+        return None
+    if not math.isfinite(theta_L + theta_R + e + y[6] + y[7]):
+        return None
+    return theta_L, theta_R, e
 
 
 def _parameters_of(values: Sequence[float | bool]) -> Parameters:
@@ -171,12 +219,26 @@ class TWIP(PlantSlave):
     )
     TABLE = VARIABLES
 
+    __slots__ = (
+        "_binder",
+        "_bound",
+        "_inputs_changed",
+        "_k",
+        "_params",
+        "_pending",
+        "_rhs",
+        "_rhs_inputs",
+        "_solver",
+        "_vetted",
+        "_y",
+    )
+
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
         self._y = _state_of([float(self._values[vr]) for vr in _STATE_VR])
         self._params = Parameters()
         self._k = Coefficients.of(self._params)
-        self._solver = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
+        self._solver = _new_solver(DEFAULT_TOLERANCE)
         self._rhs_inputs = (math.nan, math.nan)  # never equal: the first step binds the inputs
         self._binder = _binder(self._k)
         self._rhs = self._binder(0.0, 0.0)
@@ -184,10 +246,13 @@ class TWIP(PlantSlave):
         # instance starts or takes an FMU state), so that a step with no setReal before it
         # (the tilt test) does not compare the torques.
         self._inputs_changed = True
-        # A step answered from the solver's dense output publishes lazily: ``(rows, x)`` until
-        # a read needs the values. ``_vetted`` is the last rows shown to give finite outputs.
-        self._pending: tuple[tuple[tuple[float, ...], ...], float] | None = None
+        # A step publishes lazily: ``(rows, x)`` (answered from the solver's dense output) or
+        # ``(None, y)`` (the state it reached) until a read needs the values. ``_vetted`` is the
+        # last rows shown to give finite outputs; ``_bound`` the speeds and positions below
+        # which every output is finite.
+        self._pending: _Pending | None = None
         self._vetted: object = None
+        self._bound = _lazy_bound(self._params, self._k)
 
     # -- lazy publication --------------------------------------------------------------------
 
@@ -196,7 +261,9 @@ class TWIP(PlantSlave):
         pending = self._pending
         if pending is not None:
             self._pending = None
-            if not self._publish(_dop853.evaluate(*pending)):  # excluded by _vet: defensive
+            rows, x = pending
+            y = cast(State, x) if rows is None else _dop853.evaluate(rows, x)
+            if not self._publish(y):  # excluded by _vet and _bound: defensive
                 self._reject(f"the outputs overflow at t = {self._time!r}")
 
     def _vet(self, rows: tuple[tuple[float, ...], ...]) -> bool:
@@ -221,9 +288,14 @@ class TWIP(PlantSlave):
         pending = self._pending
         if pending is not None:
             try:
-                if _STATE_SET.issuperset(vrs):  # only states: evaluate just those
+                if _STATE_SET.issuperset(vrs):  # only states: evaluate or read just those
                     rows, x = pending
-                    return _evaluate_some(rows, x, vrs, _FIRST_STATE)
+                    if rows is not None:
+                        return _evaluate_some(rows, x, vrs, _FIRST_STATE)
+                    out = []
+                    for vr in vrs:  # no rows: x is the state (mypy does not pair the two)
+                        out.append(x[vr - _FIRST_STATE])  # type: ignore[index]
+                    return out
             except TypeError:
                 pass  # not a list of ints: the table's get_real says why
             self._materialize()
@@ -256,10 +328,11 @@ class TWIP(PlantSlave):
         self._params = _parameters_of(values)
         self._k = Coefficients.of(self._params)
         self._binder = _binder(self._k)
+        self._bound = _lazy_bound(self._params, self._k)
         self._rhs_inputs = (math.nan, math.nan)
         self._inputs_changed = True
         self._pending = self._vetted = None
-        self._solver = Dop853(self._tolerance, self._tolerance)
+        self._solver = _new_solver(self._tolerance)
         # The one rule of the initial-state parameters: start value + offset (0 by default).
         y = _state_of(
             [values[vr] + values[offset] for vr, offset in zip(_STATE_VR, _INITIAL_VR, strict=True)]
@@ -276,36 +349,63 @@ class TWIP(PlantSlave):
 
     def _step(self, current_time: float, step_size: float) -> bool:
         values = self._values
+        if values[_FALLEN]:
+            return True
+        solver = self._solver
         t_end = current_time + step_size
-        if not values[_FALLEN]:
-            if self._inputs_changed:
-                self._inputs_changed = False
-                inputs = (values[_TAU_L], values[_TAU_R])
-                if inputs != self._rhs_inputs:  # NaN before the first step: never equal
-                    # A new right-hand side object tells the solver that the inputs changed.
-                    self._rhs_inputs = inputs
-                    self._rhs = self._binder(*inputs)
-            solver = self._solver
+        rhs = self._rhs
+        if self._inputs_changed:
+            self._inputs_changed = False
+            inputs = (values[_TAU_L], values[_TAU_R])
+            if inputs != self._rhs_inputs:  # NaN before the first step: never equal
+                # A new right-hand side object tells the solver that the inputs changed.
+                self._rhs_inputs = inputs
+                self._rhs = rhs = self._binder(*inputs)
+        # ``PlantSlave._advance`` written out, with ``Dop853.advance``'s first tests made here
+        # (the hot paths of the tilt test and of a plant under a controller: each call they
+        # save is about 1 % of a step, callgrind).
+        if rhs is solver._key:
             segment = solver._segment
-            # The hot path: the step already taken covers t_end; publish when read. The test
-            # is the first of ``Dop853.advance``, read here from the solver's node: a method
-            # call for it cost 1% of a tilt test's step (callgrind), the margin to its target.
-            if self._rhs is solver._key and t_end < solver.t and segment is not None:
+            if t_end < solver.t and segment is not None:
+                # The step already taken covers t_end: publish when read.
                 t0, h, rows = segment
                 if rows is self._vetted or self._vet(rows):
                     self._pending = (rows, (t_end - t0) / h)
                     return True
-            self._materialize()  # a failing step must leave the last step's outputs
-            span = (current_time, step_size)
-            y = self._advance(solver, self._rhs, span, _fall_event, _state_of, self._rest_on_ground)
-            if y is None:
-                return False
-            if not self._publish(y):
-                self._reject(
-                    f"doStep({current_time!r}, {step_size!r}) failed: the outputs "
-                    f"overflow at t = {t_end!r}, {_extreme(values, y)}"
-                )
-                return False
+            go = solver.advance
+        else:
+            go = solver.land  # new inputs
+        try:
+            # The solver returns the 8-state tuples it was started from (unchecked here: a
+            # ``_state_of`` call costs more than the typing is worth on this path).
+            y: State = go(rhs, current_time, t_end, _fall_event)  # type: ignore[assignment]
+        except IntegrationError as error:
+            self._step_failed((current_time, step_size), error)
+            self._materialize()  # a failing step leaves the last step's outputs
+            return False
+        event_time = solver.event_time
+        if event_time is not None and event_time <= t_end:
+            y = self._on_ground(event_time, _state_of(y), self._rest_on_ground)
+        else:
+            b = self._bound
+            x, psi, _, x_dot, psi_dot, phi_dot, p_x, p_y = y
+            if (
+                -b < x < b
+                and -b < psi < b
+                and -b < x_dot < b
+                and -b < psi_dot < b
+                and -b < phi_dot < b
+                and -_XY_BOUND < p_x + p_y < _XY_BOUND
+            ):
+                self._pending = (None, y)
+                return True
+        self._materialize()  # a failing step must leave the last step's outputs
+        if not self._publish(y):
+            self._reject(
+                f"doStep({current_time!r}, {step_size!r}) failed: the outputs "
+                f"overflow at t = {t_end!r}, {_extreme(values, y)}"
+            )
+            return False
         return True
 
     # -- FMU state: fmi2Get/SetFMUstate and their serialization ----------------------------------
@@ -335,7 +435,7 @@ class TWIP(PlantSlave):
             raise ValueError(f"values: the parameter groups overflow, {_extreme(values, y)}")
         binder = _binder(k)
         rhs = binder(*rhs_inputs)
-        solver = Dop853(DEFAULT_TOLERANCE, DEFAULT_TOLERANCE)
+        solver = _new_solver(DEFAULT_TOLERANCE)
         solver.restore(state["solver"], rhs)
         if len(solver.y) != len(STATE_NAMES) or solver.h_max != _SOLVER_H_MAX:
             raise ValueError(
@@ -348,6 +448,7 @@ class TWIP(PlantSlave):
         def apply() -> None:
             self._tolerance, self._params, self._k, self._solver = tolerance, params, k, solver
             self._binder, self._rhs_inputs, self._rhs, self._y = binder, rhs_inputs, rhs, y
+            self._bound = _lazy_bound(params, k)
             self._pending = self._vetted = None
             self._inputs_changed = True
 
@@ -399,17 +500,12 @@ class TWIP(PlantSlave):
     def _publish(self, y: State) -> bool:
         """Make ``y`` the state, copied into the variables with the derived outputs; ``False``
         (and nothing changed) if an output would not be finite."""
-        try:
-            theta_L, theta_R = wheel_angles(self._params, y[0], y[1])
-            e = energy(self._k, y)
-        except (ArithmeticError, ValueError):  # sin(inf): math domain error
-            return False
-        # One sum covers every output: theta_L + theta_R holds x and psi, E the tilt and speeds.
-        if not math.isfinite(theta_L + theta_R + e + y[6] + y[7]):
+        derived = _derived(self._params, self._k, y)
+        if derived is None:
             return False
         values = self._values
         values[_FIRST_STATE : _LAST_STATE + 1] = y
-        values[_THETA_L], values[_THETA_R], values[_E] = theta_L, theta_R, e
+        values[_THETA_L], values[_THETA_R], values[_E] = derived
         self._y = y
         return True
 

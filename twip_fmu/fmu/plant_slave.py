@@ -51,6 +51,8 @@ def extreme_causes(
 
 
 class PlantSlave(TableSlave):
+    __slots__ = ("_tolerance",)
+
     def __init__(self, **kwargs: object) -> None:
         super().__init__(**kwargs)
         #: The solver's tolerance (rtol = atol) from the next exitInitializationMode on.
@@ -90,16 +92,27 @@ class PlantSlave(TableSlave):
         try:
             y = solver.advance(rhs, current_time, t_end, event)
         except IntegrationError as error:
-            self._reject(
-                f"doStep({current_time!r}, {step_size!r}) failed: {error.cause} at "
-                f"t = {error.t!r} (tolerance = {self._tolerance!r}), {self._extreme(error.y)}"
-            )
+            self._step_failed(span, error)
             return None
         state = state_of(y)
         if solver.event_time is None or solver.event_time > t_end:
             return state
+        return self._on_ground(solver.event_time, state, rest_on_ground)
+
+    def _step_failed(self, span: tuple[float, float], error: IntegrationError) -> None:
+        """Reject the step ``span = (current_time, step_size)`` with the solver's ``error``:
+        the cause, where the solver stood and ``_extreme(y)`` there."""
+        current_time, step_size = span
+        self._reject(
+            f"doStep({current_time!r}, {step_size!r}) failed: {error.cause} at "
+            f"t = {error.t!r} (tolerance = {self._tolerance!r}), {self._extreme(error.y)}"
+        )
+
+    def _on_ground(self, event_time: float, state: _S, rest_on_ground: Callable[[_S], _S]) -> _S:
+        """``state`` at rest on the ground (``rest_on_ground``), the fall at ``event_time``
+        logged."""
         self.log(
-            f"the body reached the ground at t = {solver.event_time!r} s; the states stay there",
+            f"the body reached the ground at t = {event_time!r} s; the states stay there",
             Fmi2Status.ok,
         )
         return rest_on_ground(state)

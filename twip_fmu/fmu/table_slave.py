@@ -84,6 +84,21 @@ class StateHeader(NamedTuple):
 
 
 class TableSlave(Fmi2Slave):
+    # The instance's own attributes in slots, not in its __dict__: CPython 3.11 reads an
+    # attribute fast from a slot, and from a dict only while the instance has at most 26 (a
+    # shared-keys dict); pythonfmu's base class sets 13, the plant slave adds 20 more, and each
+    # read of a dict past the limit costs about 90 instructions more (callgrind).
+    __slots__ = (
+        "_boolean_vrs",
+        "_failure",
+        "_get_log_queue",
+        "_integer_vrs",
+        "_phase",
+        "_real_vrs",
+        "_time",
+        "_values",
+    )
+
     #: The model description's author, of every FMU of this project (pythonfmu reads the class's).
     author: ClassVar[str] = "twip-fmu"
     #: The FMU's variable table, in value-reference order.

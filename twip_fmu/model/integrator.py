@@ -105,10 +105,15 @@ class Dop853:
     of the request and lands its steps on the requested end, because inputs that changed once are
     likely to change again (a controller in the loop), and a step past the end would be wasted.
     A landing interval no longer than the proposed step is first tried with one RK4(3) step
-    (``_land_low_order``); DOP853 takes over if that step is rejected.
+    (``land``); DOP853 takes over if that step is rejected.
+
+    ``ignored`` names the state components the right-hand side does not read (by index): when
+    they include ``_dop853.IGNORED``, the RK4(3) step does not compute their stage values.
     """
 
-    def __init__(self, rtol: float, atol: float, h_max: float = 0.25) -> None:
+    def __init__(
+        self, rtol: float, atol: float, h_max: float = 0.25, ignored: Sequence[int] = ()
+    ) -> None:
         if not (MIN_TOLERANCE <= rtol < 1.0 and MIN_TOLERANCE <= atol < 1.0):
             raise ValueError(
                 f"tolerances must lie in [{MIN_TOLERANCE:g}, 1), got rtol={rtol!r}, atol={atol!r}"
@@ -129,10 +134,28 @@ class Dop853:
         self._key: object = _NO_KEY
         self._k: Vector | None = None  # f(y) for the current right-hand side, if known
         self._segment: Segment | None = None  # the step that ended at the node, if dense
+        self._ignoring = set(_dop853.IGNORED) <= set(ignored)
+        # The generated functions for the state's length (set with the node).
+        self._rk_step: Any = _dop853.step
+        self._rk_dense: Any = _dop853.dense
+        self._step4: Any = None  # the RK4(3) step, for STATES components only
+
+    def _set_node(self, t: float, y: Vector) -> None:
+        """``(t, y)`` becomes the node, with the generated functions for ``y``'s length: the
+        ``_ignoring`` variants for ``STATES`` components if the right-hand side ignores
+        ``_dop853.IGNORED``."""
+        self.t, self.y = t, y
+        if len(y) != _dop853.STATES:
+            self._rk_step, self._rk_dense, self._step4 = _dop853.step, _dop853.dense, None
+        elif self._ignoring:
+            self._rk_step, self._rk_dense = _dop853.step_ignoring, _dop853.dense_ignoring
+            self._step4 = _dop853.step4_ignoring
+        else:
+            self._rk_step, self._rk_dense, self._step4 = _dop853.step, _dop853.dense, _dop853.step4
 
     def start(self, t: float, y: Vector) -> None:
         """Forget all history and start from ``y`` at ``t``."""
-        self.t, self.y = t, tuple(y)
+        self._set_node(t, tuple(y))
         self.h = None
         self.event_time = None
         self._err_prev = 1e-4
@@ -218,7 +241,8 @@ class Dop853:
                 )
             rows = tuple(_vector(r, f"solver.segment row {i}", 8) for i, r in enumerate(seg[2]))
             segment = Segment(t0, seg_h, rows)
-        self.rtol, self.atol, self.h_max, self.h, self.t, self.y = rtol, atol, h_max, h, t, y
+        self.rtol, self.atol, self.h_max, self.h = rtol, atol, h_max, h
+        self._set_node(t, y)
         self.steps, self.rejected, self.event_time, self._err_prev = (
             steps,
             rejected,
@@ -253,32 +277,73 @@ class Dop853:
         holds the time and, once ``t_end`` reaches it, the node state (at the root) is returned
         for every later request.
         """
+        if f is not self._key:
+            return self.land(f, t_start, t_end, event)
         segment = self._segment
-        if f is self._key and t_end < self.t and segment is not None:
+        if t_end < self.t and segment is not None:
             # The hot path: answered by the step already taken (Segment.__call__, inlined).
             t0, h, rows = segment
             return _evaluate(rows, (t_end - t0) / h)
         if self.event_time is not None and t_end >= self.event_time:
             return self.y
-        landing = f is not self._key
-        if landing:
-            if t_start < self.t and segment is not None:
-                # The last step ran ahead with the old right-hand side: restart from the state at
-                # t_start, which the previous call returned from the same dense output.
-                self.t, self.y = t_start, segment(t_start)
-                self.event_time = None
-            self._key, self._k, self._segment = f, None, None
-            remaining = t_end - self.t
-            if (
-                self.event_time is None
-                and 0.0 < remaining
-                and len(self.y) == _dop853.STATES
-                and self.h is not None
-                and remaining <= self.h
-            ):
-                y_low = self._land_low_order(f, t_end, event)
-                if y_low is not None:
-                    return y_low
+        return self._integrate(f, t_end, event, False)
+
+    def land(self, f: Rhs, t_start: float, t_end: float, event: Event | None = None) -> Vector:
+        """``advance`` with a new right-hand side ``f`` (the held inputs changed): restart
+        from the state at ``t_start`` and land on ``t_end``.
+
+        An interval no longer than the proposed step is tried with one RK4(3) step first: one
+        step lands on it, and at the short intervals a controller in the loop gives (1 ms) its
+        five evaluations meet the tolerance where DOP853 spends thirteen. If that step is
+        rejected (error above tolerance, not finite, or the fall inside it), DOP853 takes over
+        from ``t`` with ``f(y)`` kept.
+
+        Only DOP853 sets the scale: the proposed step comes from its steps (the first step of a
+        run is DOP853's), and the RK4(3) step may shrink it but never grows it. The RK4(3)
+        estimate compares two evaluations at the end of the step, so it can be blind where
+        DOP853's thirteen stages are not: a state whose derivative depends only on components
+        the step integrates exactly (the position under a constant yaw rate far beyond 1 / h)
+        would get a zero estimate. Within a step DOP853 accepts, the solution is smooth and it
+        is not.
+        """
+        if self.event_time is not None and t_end >= self.event_time:
+            return self.y
+        segment = self._segment
+        if t_start < self.t and segment is not None:
+            # The last step ran ahead with the old right-hand side: restart from the state at
+            # t_start, which the previous call returned from the same dense output.
+            self.t, self.y = t_start, segment(t_start)
+            self.event_time = None
+        self._key, self._k, self._segment = f, None, None
+        y, h, step4 = self.y, t_end - self.t, self._step4
+        if 0.0 < h and step4 is not None and self.h is not None and h <= self.h:
+            if self.event_time is None:
+                try:
+                    k1 = f(y)
+                    y_new, e, k_end = step4(f, y, k1, h, self.atol, self.rtol)
+                except (ArithmeticError, ValueError) as error:
+                    raise IntegrationError(
+                        f"the derivatives overflowed ({error})", self.t, y
+                    ) from None
+                if e <= 1.0 and math.isfinite(sum(y_new)):
+                    if event is None or event(y_new) < 0.0:
+                        self.steps += 1
+                        if e < _SCAN_BELOW:
+                            y_new, k_end = _flushed(y_new), _flushed(k_end)
+                        self.t, self.y, self._k = t_end, y_new, k_end
+                        if e > 0.5:  # close to the tolerance: the next interval may need less
+                            self.h = min(self.h, h * _SAFETY * e**-_EXPONENT_LOW)
+                        return y_new
+                    # The fall inside the step: DOP853 locates it.
+                elif math.isfinite(e):  # NaN and inf: DOP853 names the cause
+                    self.rejected += 1
+                    self.h = h * max(_FAC_MIN, _SAFETY * e**-_EXPONENT_LOW)
+                self._k = k1
+        return self._integrate(f, t_end, event, True)
+
+    def _integrate(self, f: Rhs, t_end: float, event: Event | None, landing: bool) -> Vector:
+        """DOP853 steps from the node to ``t_end``: landing on it (``landing``) or, for a
+        right-hand side already in use, past it with the dense output kept."""
         attempts = 0
         while self.t < t_end and self.event_time is None:
             attempts += 1
@@ -313,7 +378,7 @@ class Dop853:
                     h = remaining
                 else:
                     h = min(self.h, self.h_max)
-                y_new, e, stages = _dop853.step(f, y, k1, h, self.atol, self.rtol)
+                y_new, e, stages = self._rk_step(f, y, k1, h, self.atol, self.rtol)
                 if e <= 1.0 and not math.isfinite(sum(y_new)):
                     e = math.nan  # an infinite state scales its own error to zero: refuse it
             except (ArithmeticError, ValueError) as error:
@@ -331,7 +396,7 @@ class Dop853:
             if tiny:
                 y_new, k_end = _flushed(y_new), _flushed(k_end)
             if not landing:
-                rows = _dop853.dense(f, y, y_new, stages, h)
+                rows = self._rk_dense(f, y, y_new, stages, h)
                 if tiny:
                     rows = tuple(_flushed(row) for row in rows)
                 self._segment = Segment(self.t, h, rows)
@@ -352,44 +417,6 @@ class Dop853:
             return self.y  # landed, or the event fired before t_end
         assert self._segment is not None
         return self._segment(t_end)
-
-    def _land_low_order(self, f: Rhs, t_end: float, event: Event | None) -> Vector | None:
-        """Try to cover ``[t, t_end]`` (the inputs just changed) with one RK4(3) step.
-
-        The interval is no longer than the proposed step, so one step lands on it; at the
-        short intervals a controller in the loop gives (1 ms), its five evaluations meet the
-        tolerance where DOP853 spends thirteen. Returns the state at ``t_end`` if the step is
-        accepted; else (error above tolerance, not finite, or the fall inside the step) the
-        solver is left at ``t`` with ``f(y)`` kept, for DOP853 to take over, and ``None``.
-
-        Only DOP853 sets the scale: the proposed step comes from its steps (the first step of a
-        run is DOP853's), and this step may shrink it but never grows it. The RK4(3) estimate
-        compares two evaluations at the end of the step, so it can be blind where DOP853's
-        thirteen stages are not: a state whose derivative depends only on components the step
-        integrates exactly (the position under a constant yaw rate far beyond 1 / h) would get
-        a zero estimate. Within a step DOP853 accepts, the solution is smooth and it is not.
-        """
-        y, h = self.y, t_end - self.t
-        try:
-            k1 = f(y)
-            y_new, e, k_end = _dop853.step4(f, y, k1, h, self.atol, self.rtol)
-        except (ArithmeticError, ValueError) as error:
-            raise IntegrationError(f"the derivatives overflowed ({error})", self.t, y) from None
-        self._k = k1
-        if not e <= 1.0 or not math.isfinite(sum(y_new)):  # NaN too: DOP853 names the cause
-            if math.isfinite(e):
-                self.rejected += 1
-                self.h = h * max(_FAC_MIN, _SAFETY * e**-_EXPONENT_LOW)
-            return None
-        if event is not None and event(y_new) >= 0.0:
-            return None  # DOP853 locates the fall within the step
-        self.steps += 1
-        if e < _SCAN_BELOW:
-            y_new, k_end = _flushed(y_new), _flushed(k_end)
-        self.t, self.y, self._k = t_end, y_new, k_end
-        if e > 0.5:  # close to the tolerance: the next interval may need a shorter step
-            self.h = min(self.h, h * _SAFETY * e**-_EXPONENT_LOW)
-        return y_new
 
     def _reject_step(self, h: float, e: float, k1: Vector, y: Vector) -> None:
         """Shrink the step after a rejection, or raise if no smaller step can succeed."""
@@ -426,7 +453,7 @@ class Dop853:
             mid = (lo * g_hi - hi * g_lo) / (g_hi - g_lo)
             if not lo < mid < hi:
                 mid = 0.5 * (lo + hi)
-            y_mid = _dop853.step(f, y, k1, mid, self.atol, self.rtol)[0]
+            y_mid = self._rk_step(f, y, k1, mid, self.atol, self.rtol)[0]
             g_mid = event(y_mid)
             if g_mid >= 0.0:
                 hi, y_hi, g_hi = mid, y_mid, g_mid
@@ -438,7 +465,7 @@ class Dop853:
                 if side == -1:
                     g_hi *= 0.5
                 side = -1
-        y_hi, _, stages = _dop853.step(f, y, k1, hi, self.atol, self.rtol)
+        y_hi, _, stages = self._rk_step(f, y, k1, hi, self.atol, self.rtol)
         return hi, y_hi, stages
 
 

@@ -41,6 +41,12 @@ STATE_NAMES = ("x", "psi", "phi", "x_dot", "psi_dot", "phi_dot", "X", "Y")
 
 State = tuple[float, float, float, float, float, float, float, float]
 
+#: The states the right-hand side does not read: ``x`` is an ignorable coordinate (the equations
+#: hold wherever the robot stands) and the planar position ``X, Y`` feeds nothing back. The
+#: solver's landing step skips their stage values (``_dop853.step4_ignoring``); a test checks that
+#: changing them changes no bit of the derivatives.
+IGNORED_BY_RHS = ("x", "X", "Y")
+
 
 @dataclass(frozen=True)
 class Parameters:
@@ -140,9 +146,11 @@ def derivative_binder(k: Coefficients) -> Callable[[float, float], Callable[[Sta
             s = sin(phi)
             c = cos(phi)
             ks = K * s
-            f_x = f_x_tau + m_d * s * (phi_dot * phi_dot + psi_dot * psi_dot)
-            f_psi = f_psi_tau - (2.0 * ks * c * phi_dot + m_d * s * x_dot) * psi_dot
-            f_phi = m_gd * s - tau + ks * c * psi_dot * psi_dot
+            kc = ks * c  # each product that recurs made once: 35 float operations in all
+            ms = m_d * s
+            f_x = f_x_tau + ms * (phi_dot * phi_dot + psi_dot * psi_dot)
+            f_psi = f_psi_tau - (2.0 * kc * phi_dot + ms * x_dot) * psi_dot
+            f_phi = m_gd * s - tau + kc * psi_dot * psi_dot
             m_c = m_d * c
             det = m_tJ_3 - m_c * m_c
             return (
