@@ -72,9 +72,9 @@ from ..model.physics import (
     Coefficients,
     Parameters,
     State,
-    derivative_binder,
     derivatives,
     energy,
+    torque_holder,
     wheel_angles,
 )
 from ..model.variables import (
@@ -130,12 +130,14 @@ def _state_of(y: Sequence[float]) -> State:
     return (x, psi, phi, x_dot, psi_dot, phi_dot, p_x, p_y)
 
 
-def _binder(k: Coefficients) -> Callable[[float, float], Rhs]:
-    """``(tau_L, tau_R) ->`` the right-hand side with the parameters and the held torques
-    bound: a new object per held input, which tells the solver that the inputs changed. Typed
-    as making the solver's ``Rhs``: the solver only passes back the 8-state tuples it was
-    started from."""
-    return cast(Callable[[float, float], Rhs], derivative_binder(k))
+def _holder(
+    k: Coefficients, inputs: tuple[float, float]
+) -> tuple[Rhs, Callable[[float, float], None]]:
+    """``physics.torque_holder(k)`` holding ``inputs``, typed as the solver's ``Rhs`` (the
+    solver only passes back the 8-state tuples it was started from)."""
+    rhs, hold = torque_holder(k)
+    hold(*inputs)
+    return cast(Rhs, rhs), hold
 
 
 #: A step's pending publication: the dense output's rows and the point, or no rows and the state.
@@ -220,8 +222,8 @@ class TWIP(PlantSlave):
     TABLE = VARIABLES
 
     __slots__ = (
-        "_binder",
         "_bound",
+        "_hold",
         "_inputs_changed",
         "_k",
         "_params",
@@ -239,9 +241,8 @@ class TWIP(PlantSlave):
         self._params = Parameters()
         self._k = Coefficients.of(self._params)
         self._solver = _new_solver(DEFAULT_TOLERANCE)
-        self._rhs_inputs = (math.nan, math.nan)  # never equal: the first step binds the inputs
-        self._binder = _binder(self._k)
-        self._rhs = self._binder(0.0, 0.0)
+        self._rhs_inputs = (math.nan, math.nan)  # never equal: the first step holds the inputs
+        self._rhs, self._hold = _holder(self._k, (0.0, 0.0))
         # Whether a torque may differ from ``_rhs_inputs``: set by every setReal (and when the
         # instance starts or takes an FMU state), so that a step with no setReal before it
         # (the tilt test) does not compare the torques.
@@ -327,7 +328,7 @@ class TWIP(PlantSlave):
         values = self._values
         self._params = _parameters_of(values)
         self._k = Coefficients.of(self._params)
-        self._binder = _binder(self._k)
+        self._rhs, self._hold = _holder(self._k, (0.0, 0.0))
         self._bound = _lazy_bound(self._params, self._k)
         self._rhs_inputs = (math.nan, math.nan)
         self._inputs_changed = True
@@ -354,17 +355,18 @@ class TWIP(PlantSlave):
         solver = self._solver
         t_end = current_time + step_size
         rhs = self._rhs
+        held = True
         if self._inputs_changed:
             self._inputs_changed = False
             inputs = (values[_TAU_L], values[_TAU_R])
             if inputs != self._rhs_inputs:  # NaN before the first step: never equal
-                # A new right-hand side object tells the solver that the inputs changed.
                 self._rhs_inputs = inputs
-                self._rhs = rhs = self._binder(*inputs)
+                self._hold(*inputs)  # the right-hand side changes in place: land below
+                held = False
         # ``PlantSlave._advance`` written out, with ``Dop853.advance``'s first tests made here
         # (the hot paths of the tilt test and of a plant under a controller: each call they
         # save is about 1 % of a step, callgrind).
-        if rhs is solver._key:
+        if held and rhs is solver._key:
             segment = solver._segment
             if t_end < solver.t and segment is not None:
                 # The step already taken covers t_end: publish when read.
@@ -433,8 +435,7 @@ class TWIP(PlantSlave):
         k = Coefficients.of(params)
         if not math.isfinite(sum(k)):
             raise ValueError(f"values: the parameter groups overflow, {_extreme(values, y)}")
-        binder = _binder(k)
-        rhs = binder(*rhs_inputs)
+        rhs, hold = _holder(k, rhs_inputs)
         solver = _new_solver(DEFAULT_TOLERANCE)
         solver.restore(state["solver"], rhs)
         if len(solver.y) != len(STATE_NAMES) or solver.h_max != _SOLVER_H_MAX:
@@ -447,7 +448,7 @@ class TWIP(PlantSlave):
 
         def apply() -> None:
             self._tolerance, self._params, self._k, self._solver = tolerance, params, k, solver
-            self._binder, self._rhs_inputs, self._rhs, self._y = binder, rhs_inputs, rhs, y
+            self._hold, self._rhs_inputs, self._rhs, self._y = hold, rhs_inputs, rhs, y
             self._bound = _lazy_bound(params, k)
             self._pending = self._vetted = None
             self._inputs_changed = True

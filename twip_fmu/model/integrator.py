@@ -270,8 +270,9 @@ class Dop853:
     ) -> Vector:
         """The state at ``t_end``, integrating ``y' = f(y)`` from the state at ``t_start``.
 
-        ``f`` is the same object for as long as the right-hand side is unchanged (the caller
-        makes a new one when its held inputs change). ``t_start`` must lie within the last step
+        ``f`` is the same object for as long as the right-hand side is unchanged: when its
+        held inputs change, the caller passes a new one, or changes it in place and calls
+        ``land``. ``t_start`` must lie within the last step
         taken (it is where the previous call ended). If ``event`` changes sign from negative to
         non-negative, integration stops at its root, located to ~1e-13 s; ``event_time`` then
         holds the time and, once ``t_end`` reaches it, the node state (at the root) is returned
@@ -289,8 +290,9 @@ class Dop853:
         return self._integrate(f, t_end, event, False)
 
     def land(self, f: Rhs, t_start: float, t_end: float, event: Event | None = None) -> Vector:
-        """``advance`` with a new right-hand side ``f`` (the held inputs changed): restart
-        from the state at ``t_start`` and land on ``t_end``.
+        """``advance`` with a new right-hand side ``f`` (the held inputs changed: a new
+        object, or the one in use changed in place): restart from the state at ``t_start``
+        and land on ``t_end``.
 
         An interval no longer than the proposed step is tried with one RK4(3) step first: one
         step lands on it, and at the short intervals a controller in the loop gives (1 ms) its

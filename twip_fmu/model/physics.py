@@ -115,58 +115,61 @@ class Coefficients(NamedTuple):
 
 
 def held_derivatives(k: Coefficients, tau_L: float, tau_R: float) -> Callable[[State], State]:
-    """``y -> dy/dt`` (order ``STATE_NAMES``) with the parameters and the torques held fixed:
-    ``derivative_binder(k)(tau_L, tau_R)``."""
-    return derivative_binder(k)(tau_L, tau_R)
+    """``y -> dy/dt`` (order ``STATE_NAMES``) with the parameters and the torques held fixed."""
+    rhs, hold = torque_holder(k)
+    hold(tau_L, tau_R)
+    return rhs
 
 
-def derivative_binder(k: Coefficients) -> Callable[[float, float], Callable[[State], State]]:
-    """``(tau_L, tau_R) -> (y -> dy/dt)``: the right-hand side for held torques, the
-    coefficients bound once.
+def torque_holder(
+    k: Coefficients,
+) -> tuple[Callable[[State], State], Callable[[float, float], None]]:
+    """``(rhs, hold)``: ``rhs(y)`` is ``dy/dt`` for the torques last given to ``hold(tau_L,
+    tau_R)`` (0 until then), the coefficients bound once.
 
     This is the solver's hot path: the 3x3 system ``M u_dot = f`` is solved in closed form (the
-    psi row decouples; the x/phi block is 2x2). The coefficients are closure variables of the
-    binder (cheaper to read in CPython than unpacking ``k`` at every evaluation), so binding
-    new torques, which a plant under a controller does every communication step, makes only
-    the torque terms' three cells and the function (callgrind: 2.5k instructions, against 7.6k
-    when each binding also bound the coefficients); the arithmetic is ``derivatives``' own, to
-    the last bit.
+    psi row decouples; the x/phi block is 2x2). The coefficients are closure variables
+    (cheaper to read in CPython than unpacking ``k`` at every evaluation), and new torques,
+    which a plant under a controller gets every communication step, change three of them in
+    place: ``hold`` costs 0.7k instructions (callgrind), where a new function per torque pair
+    cost 3.3k. A caller that holds new torques must tell its solver that the right-hand side
+    changed (``Dop853.land``).
     """
     m_t, m_d, J_3, K, J_0, m_gd, inv_R, L_R = k
     m_tJ_3 = m_t * J_3
     sin, cos = math.sin, math.cos
+    tau = f_x_tau = f_psi_tau = 0.0
 
-    def bind(tau_L: float, tau_R: float) -> Callable[[State], State]:
+    def hold(tau_L: float, tau_R: float) -> None:
+        nonlocal tau, f_x_tau, f_psi_tau
         tau = tau_L + tau_R
         f_x_tau = tau * inv_R
         f_psi_tau = L_R * (tau_R - tau_L)
 
-        def rhs(y: State) -> State:
-            _, psi, phi, x_dot, psi_dot, phi_dot, _, _ = y
-            s = sin(phi)
-            c = cos(phi)
-            ks = K * s
-            kc = ks * c  # each product that recurs made once: 35 float operations in all
-            ms = m_d * s
-            f_x = f_x_tau + ms * (phi_dot * phi_dot + psi_dot * psi_dot)
-            f_psi = f_psi_tau - (2.0 * kc * phi_dot + ms * x_dot) * psi_dot
-            f_phi = m_gd * s - tau + kc * psi_dot * psi_dot
-            m_c = m_d * c
-            det = m_tJ_3 - m_c * m_c
-            return (
-                x_dot,
-                psi_dot,
-                phi_dot,
-                (J_3 * f_x - m_c * f_phi) / det,
-                f_psi / (J_0 + ks * s),
-                (m_t * f_phi - m_c * f_x) / det,
-                x_dot * cos(psi),
-                x_dot * sin(psi),
-            )
+    def rhs(y: State) -> State:
+        _, psi, phi, x_dot, psi_dot, phi_dot, _, _ = y
+        s = sin(phi)
+        c = cos(phi)
+        ks = K * s
+        kc = ks * c  # each product that recurs made once: 35 float operations in all
+        ms = m_d * s
+        f_x = f_x_tau + ms * (phi_dot * phi_dot + psi_dot * psi_dot)
+        f_psi = f_psi_tau - (2.0 * kc * phi_dot + ms * x_dot) * psi_dot
+        f_phi = m_gd * s - tau + kc * psi_dot * psi_dot
+        m_c = m_d * c
+        det = m_tJ_3 - m_c * m_c
+        return (
+            x_dot,
+            psi_dot,
+            phi_dot,
+            (J_3 * f_x - m_c * f_phi) / det,
+            f_psi / (J_0 + ks * s),
+            (m_t * f_phi - m_c * f_x) / det,
+            x_dot * cos(psi),
+            x_dot * sin(psi),
+        )
 
-        return rhs
-
-    return bind
+    return rhs, hold
 
 
 def solve_motion(
