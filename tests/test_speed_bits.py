@@ -244,3 +244,46 @@ def test_a_state_within_the_lazy_bound_gives_finite_outputs(changes: dict[str, f
         p_x = rng.choice([xy, -xy, 0.0])
         y: State = (x, psi, phi, x_dot, psi_dot, phi_dot, p_x, rng.choice([0.0, -p_x]))
         assert plant._derived(p, k, y) is not None, (changes, y)
+
+
+def test_evaluate_some_refuses_an_index_outside_the_rows() -> None:
+    rows = tuple(tuple(float(i + j) for j in range(8)) for i in range(8))
+    for picks in ([19], [20, 28], [27, 100], [20, 19]):
+        with pytest.raises(IndexError):
+            _dop853.evaluate_some(rows, 0.5, picks, 20)
+    assert _dop853.evaluate_some(rows, 0.0, [27, 20], 20) == [7.0, 0.0]
+
+
+@pytest.mark.parametrize("driven", [False, True], ids=["held", "driven"])
+def test_a_read_mixing_states_and_other_variables_after_a_lazy_step(
+    unzipped: Path, driven: bool
+) -> None:
+    """A lazy step (from the dense output, or the state the step reached) read with other
+    variables among the states, or a value reference that is no variable: the same values as
+    separate reads, in the order asked, and an unknown reference logged as an error."""
+    names = ["phi", "E", "x", "theta_L", "psi_dot"]
+    results = []
+    for mixed in (True, False):
+        h = Harness(unzipped)
+        fmu = h.fmu
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.setReal([VR["phi"], VR["psi_dot"]], [0.05, 0.3])
+        fmu.exitInitializationMode()
+        got = []
+        for n in range(30):
+            if driven:
+                fmu.setReal([VR["tau_L"], VR["tau_R"]], [0.01 * n, -0.02])
+            fmu.doStep(n * STEP, STEP)
+            if mixed:
+                got.append(fmu.getReal([VR[name] for name in names]))
+            else:
+                got.append([fmu.getReal([VR[name]])[0] for name in names])
+        results.append(got)
+        if mixed:
+            fmu.doStep(30 * STEP, STEP)
+            values = fmu.getReal([VR["x"], 10_000])
+            assert values[1] == 0.0 and "10000" in h.messages[-1][1], h.messages[-1:]
+        fmu.terminate()
+        fmu.freeInstance()
+    assert results[0] == results[1]

@@ -92,7 +92,6 @@ _STATE_VR = tuple(VALUE_REFERENCE[n] for n in STATE_NAMES)
 #: The initial-state parameter of each state, in the order of _STATE_VR.
 _INITIAL_VR = tuple(VALUE_REFERENCE[v.name] for v in INITIAL_STATE_PARAMETERS)
 _PARAMETER_VR = tuple((v.name, VALUE_REFERENCE[v.name]) for v in PARAMETERS)
-_STATE_SET = frozenset(_STATE_VR)
 _FIRST_STATE, _LAST_STATE = _STATE_VR[0], _STATE_VR[-1]
 # The states are contiguous in the table, so publishing them is one slice assignment.
 assert _STATE_VR == tuple(range(_FIRST_STATE, _LAST_STATE + 1))
@@ -288,17 +287,22 @@ class TWIP(PlantSlave):
     def get_real(self, vrs: Iterable[int]) -> list[float]:
         pending = self._pending
         if pending is not None:
+            # Only states asked for: evaluate or read just those. A value reference that is
+            # not a state raises IndexError on the way (a test in the loop, where
+            # ``frozenset.issuperset`` before it cost 1k instructions: it builds a set).
+            rows, x = pending
             try:
-                if _STATE_SET.issuperset(vrs):  # only states: evaluate or read just those
-                    rows, x = pending
-                    if rows is not None:
-                        return _evaluate_some(rows, x, vrs, _FIRST_STATE)
-                    out = []
-                    for vr in vrs:  # no rows: x is the state (mypy does not pair the two)
-                        out.append(x[vr - _FIRST_STATE])  # type: ignore[index]
-                    return out
-            except TypeError:
-                pass  # not a list of ints: the table's get_real says why
+                if rows is not None:
+                    return _evaluate_some(rows, x, vrs, _FIRST_STATE)
+                out = []
+                for vr in vrs:  # no rows: x is the state (mypy does not pair the two)
+                    i = vr - _FIRST_STATE
+                    if i < 0:
+                        raise IndexError(vr)  # past the last state, x[i] raises
+                    out.append(x[i])  # type: ignore[index]
+                return out
+            except (IndexError, TypeError):
+                pass  # not all states, or not a list of ints: the table's get_real says why
             self._materialize()
         return TableSlave.get_real(self, vrs)  # not super(): its object costs 10 % of the call
 

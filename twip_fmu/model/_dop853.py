@@ -869,12 +869,16 @@ def evaluate(rows, x):
 def evaluate_some(rows, x, indices, offset):
     """Components ``i - offset`` for ``i`` in ``indices`` of ``evaluate(rows, x)``, to
     the last bit, as a list (``offset`` maps a caller's numbering, e.g. value
-    references, to the rows). A loop, not a comprehension: in CPython 3.11 each
-    comprehension is a frame of its own, which costs more than two appends."""
+    references, to the rows); ``IndexError`` if one is not a row. A loop, not a
+    comprehension: in CPython 3.11 each comprehension is a frame of its own, which costs
+    more than two appends."""
     z = 1.0 - x
     values = []
     for i in indices:
-        a, f0, f1, f2, f3, f4, f5, f6 = rows[i - offset]
+        j = i - offset
+        if j < 0:
+            raise IndexError("not a row")  # past the end, rows[j] raises
+        a, f0, f1, f2, f3, f4, f5, f6 = rows[j]
         values.append(a + x * (f0 + z * (f1 + x * (f2 + z * (f3 + x * (f4 + z * (f5 + x * f6)))))))
     return values
 
