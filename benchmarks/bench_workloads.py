@@ -23,7 +23,9 @@
    process.
 
 Per-step figures remove fixed costs (instantiation, initialization): the difference between a
-long and a short run over the steps between them. Every figure is the best of interleaved
+long and a short run over the steps between them; the fmpy runs reuse one instance per FMU
+(``fmi2Reset`` between runs, untimed) and its model description, so that the swings of those
+fixed costs stay out of the difference (``FmpyWorkload``). Every figure is the best of interleaved
 rounds (noise on a shared machine only adds time); the spread says how single rounds varied
 (worst round / best round of the ratio). ``--quick`` runs in under a minute. It prints figures
 and asserts nothing; `make bench` runs it.
@@ -132,28 +134,54 @@ def driven_input(stop: float) -> np.ndarray:
     return table
 
 
-def fmpy_run(unzipped: str, stop: float, driven: bool, starts: dict[str, float]) -> float:
-    kwargs: dict[str, Any] = {"input": driven_input(stop)} if driven else {}
-    start = time.perf_counter()
-    simulate_fmu(
-        unzipped,
-        start_values=starts,
-        stop_time=stop,
-        output_interval=STEP,
-        output=RECORDED,
-        **kwargs,
-    )
-    return time.perf_counter() - start
+class FmpyWorkload:
+    """``fmpy.simulate_fmu`` runs of one FMU on one instance (``fmi2Reset`` between runs, not
+    timed), with its model description read once and the driven input tables made once: a
+    timed run is fmpy's from ``setupExperiment`` to ``terminate``. Instantiating (for a
+    pythonfmu FMU: starting its slave, a few ms) and reading the XML are fixed costs that the
+    long-minus-short difference removes anyway, but their swings do not cancel, and at a few
+    us a step over 2000 steps they made the tilt figure swing by a third between runs."""
 
+    def __init__(self, unzipped: str, driven: bool, starts: dict[str, float]) -> None:
+        self.unzipped, self.driven, self.starts = unzipped, driven, starts
+        self.md = read_model_description(unzipped)
+        self.fmu = instance(unzipped, self.md)
+        self.inputs: dict[float, np.ndarray] = {}
+        self.used = False
 
-def fmpy_per_step(
-    unzipped: str, driven: bool, starts: dict[str, float], long: float, repeats: int
-) -> float:
-    """Seconds per communication step: (long run - short run) / steps between them."""
-    short = 0.05
-    t_long = min(fmpy_run(unzipped, long, driven, starts) for _ in range(repeats))
-    t_short = min(fmpy_run(unzipped, short, driven, starts) for _ in range(repeats))
-    return (t_long - t_short) / round((long - short) / STEP)
+    def run(self, stop: float) -> float:
+        """Wall time of one run to ``stop``."""
+        kwargs: dict[str, Any] = {}
+        if self.driven:
+            kwargs["input"] = self.inputs.setdefault(stop, driven_input(stop))
+        if self.used:
+            self.fmu.reset()
+        self.used = True
+        start = time.perf_counter()
+        simulate_fmu(
+            self.unzipped,
+            start_values=self.starts,
+            stop_time=stop,
+            output_interval=STEP,
+            output=RECORDED,
+            model_description=self.md,
+            fmu_instance=self.fmu,
+            **kwargs,
+        )
+        return time.perf_counter() - start
+
+    def per_step(self, long: float, repeats: int) -> float:
+        """Seconds per communication step: (long run - short run) / steps between them, each
+        the best of ``repeats``, long and short runs alternating."""
+        short = 0.05
+        t_long = t_short = math.inf
+        for _ in range(repeats):
+            t_long = min(t_long, self.run(long))
+            t_short = min(t_short, self.run(short))
+        return (t_long - t_short) / round((long - short) / STEP)
+
+    def close(self) -> None:
+        self.fmu.freeInstance()
 
 
 def instance(unzipped: str, md: Any) -> Any:
@@ -318,10 +346,10 @@ def count_child(spec: dict[str, Any]) -> None:
 
     kind = spec["kind"]
     if kind == "fmpy":
-        u, driven, starts = spec["unzipped"], spec["driven"], spec["starts"]
-        fmpy_run(u, COUNT_SHORT, driven, starts)
-        counted(lambda: fmpy_run(u, COUNT_LONG, driven, starts))
-        counted(lambda: fmpy_run(u, COUNT_SHORT, driven, starts))
+        workload = FmpyWorkload(spec["unzipped"], spec["driven"], spec["starts"])
+        workload.run(COUNT_SHORT)
+        counted(lambda: workload.run(COUNT_LONG))
+        counted(lambda: workload.run(COUNT_SHORT))
     elif kind == "loop":
         first, second = spec["pair"]
         pair: Pair = (
@@ -519,16 +547,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         def pair_of(units: tuple[str, str]) -> Pair:
             return ((units[0], mds[units[0]]), (units[1], mds[units[1]]))
 
-        for u in (plant, native, minimal, same_slave):  # warm up imports and caches
-            fmpy_run(u, 0.05, True, {})
+        workloads = {key: FmpyWorkload(*spec) for key, spec in fmpy_runs.items()}
+        for workload in workloads.values():  # warm up imports and caches
+            workload.run(0.05)
         for _ in range(rounds):  # interleaved: machine noise hits every figure alike
-            for key, (u, driven, starts) in fmpy_runs.items():
-                per.setdefault(key, []).append(fmpy_per_step(u, driven, starts, long, repeats))
+            for key, workload in workloads.items():
+                per.setdefault(key, []).append(workload.per_step(long, repeats))
             for key, (units, master) in loops.items():
                 per.setdefault(key, []).append(
                     loop_per_step(pair_of(units), loop_starts, long, repeats, master)
                 )
 
+        for workload in workloads.values():
+            workload.close()
         counted: dict[str, float] = {}
         sweep_counts: dict[str, float] = {}
         if args.callgrind:
