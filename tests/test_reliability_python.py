@@ -192,6 +192,24 @@ def test_overflowing_values_fail_the_step_naming_the_variable(
     fmu.call("freeInstance")
 
 
+def test_a_division_by_zero_where_the_fall_is_located_fails_the_step(
+    remote: Remote, unzipped: Path
+) -> None:
+    """With I_2 far above I_1 + m_B d^2, the yaw inertia J_0 + K sin^2(phi) rounds to 0 near
+    the ground: locating the fall divides by zero there. The step fails naming the cause (it
+    escaped as ZeroDivisionError, which pythonfmu turns into fmi2Fatal, until the solver
+    caught it there too)."""
+    fmu = _fresh(remote, unzipped)
+    fmu.start(I_2=1e17, phi=0.3)
+    before = fmu.real(PLANT_OUT)
+    status, _ = fmu.call("doStep", 0.0, 10.0)
+    assert status == DISCARD
+    message = fmu.errors()[-1]
+    assert "division by zero" in message and "I_2 = 1e+17" in message, message
+    assert fmu.real(PLANT_OUT) == before
+    fmu.call("freeInstance")
+
+
 @pytest.mark.parametrize("tolerance", [1e-30, 1e-200, 5e-324])
 def test_a_tiny_tolerance_is_raised_to_the_minimum(
     remote: Remote, unzipped: Path, tolerance: float

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import random
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -224,7 +225,7 @@ EXTREME_PARAMETERS = [
 
 @pytest.mark.parametrize("changes", EXTREME_PARAMETERS, ids=str)
 def test_a_state_within_the_lazy_bound_gives_finite_outputs(changes: dict[str, float]) -> None:
-    """A step publishes lazily only within ``plant._lazy_bound`` (and ``X + Y`` within
+    """A step publishes lazily only within ``plant._lazy_bound`` (and ``X``, ``Y`` within
     ``_XY_BOUND``): every state there, corners of the box included, must pass the check the
     eager publication makes (``plant._derived``), whatever the parameters."""
     p = Parameters().replace(**changes)
@@ -241,8 +242,8 @@ def test_a_state_within_the_lazy_bound_gives_finite_outputs(changes: dict[str, f
     for _ in range(300):
         x, psi, x_dot, psi_dot, phi_dot = (rng.choice([edge, -edge, 0.5 * edge]) for _ in range(5))
         phi = rng.choice([0.0, 0.3, -1.2, 0.5 * math.pi])
-        p_x = rng.choice([xy, -xy, 0.0])
-        y: State = (x, psi, phi, x_dot, psi_dot, phi_dot, p_x, rng.choice([0.0, -p_x]))
+        p_x, p_y = (rng.choice([xy, -xy, 0.0]) for _ in range(2))
+        y: State = (x, psi, phi, x_dot, psi_dot, phi_dot, p_x, p_y)
         assert plant._derived(p, k, y) is not None, (changes, y)
 
 
@@ -287,3 +288,21 @@ def test_a_read_mixing_states_and_other_variables_after_a_lazy_step(
         fmu.terminate()
         fmu.freeInstance()
     assert results[0] == results[1]
+
+
+def test_a_step_whose_outputs_overflow_is_refused_at_once_not_at_the_next_read() -> None:
+    """X and Y at opposite ends of the doubles sum to 0, but the wheel angles added to X first
+    overflow: the step must fail when it is taken, as a step published at once does, and leave
+    the last step's outputs (found by an adversarial review: a bound on X + Y let it publish
+    lazily, and the first read of a derived output failed later, with stale values)."""
+    big = sys.float_info.max
+    s = plant.TWIP(instance_name="overflow", resources=None, visible=False)
+    s.setup_experiment(0.0, None, None)
+    s.enter_initialization_mode()
+    s.set_real([VR["R"], VR["x_dot"], VR["X"], VR["Y"]], [1e-148, 8e143, big, -big])
+    s.exit_initialization_mode()
+    taken = [s.do_step(0.25 * i, 0.25) for i in range(3)]
+    assert taken == [True, True, False]
+    assert s._failure is not None and "the outputs overflow at t = 0.75" in s._failure
+    x = s.get_real([VR["x"]])[0]
+    assert x == s.get_real([VR["x"], VR["E"]])[0] == pytest.approx(4e143)

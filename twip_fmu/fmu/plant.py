@@ -143,13 +143,14 @@ def _holder(
 _Pending = tuple[tuple[tuple[float, ...], ...], float] | tuple[None, State]
 
 
-#: The bound on ``X + Y`` of a state published lazily (``_lazy_bound`` bounds the rest).
+#: The bound on ``X`` and on ``Y`` of a state published lazily (``_lazy_bound`` bounds the rest):
+#: each, not their sum, since ``_derived`` adds the wheel angles and the energy to ``X`` first.
 _XY_BOUND = 1e307
 
 
 def _lazy_bound(p: Parameters, k: Coefficients) -> float:
     """A magnitude ``B`` such that a finite state whose ``x``, ``psi`` and speeds lie within
-    ``(-B, B)``, and whose ``X + Y`` lies within ``_XY_BOUND``, passes ``_derived``: every
+    ``(-B, B)``, and whose ``X`` and ``Y`` lie within ``_XY_BOUND``, passes ``_derived``: every
     product on the way is below 1e292 (a margin of 1e8 for rounding, as ``_vet``), as
     ``B (1 + L) <= 1e292 min(1, R)`` bounds ``x +- L psi`` and the wheel angles, and ``B^2 S
     <= 1e292`` the energy, with ``S`` the sum of the inertia groups' magnitudes. 0 (every step
@@ -401,7 +402,8 @@ class TWIP(PlantSlave):
                 and -b < x_dot < b
                 and -b < psi_dot < b
                 and -b < phi_dot < b
-                and -_XY_BOUND < p_x + p_y < _XY_BOUND
+                and -_XY_BOUND < p_x < _XY_BOUND
+                and -_XY_BOUND < p_y < _XY_BOUND
             ):
                 self._pending = (None, y)
                 return True

@@ -391,14 +391,20 @@ class Dop853:
                 continue
             self.steps += 1
             fired = event is not None and event(y_new) >= 0.0
-            if fired:
-                # fired implies an event function (mypy does not follow the bool).
-                h, y_new, stages = self._locate(f, y, k1, h, y_new, event)  # type: ignore[arg-type]
             k_end, tiny = stages[12], e < _SCAN_BELOW
+            try:
+                # Both evaluate f where the accepted step did not: at the fall's instant (a
+                # division by zero in the equations there, say) and at the dense output's stages.
+                if fired:
+                    # fired implies an event function (mypy does not follow the bool).
+                    h, y_new, stages = self._locate(f, y, k1, h, y_new, event)  # type: ignore[arg-type]
+                    k_end = stages[12]
+                rows = None if landing else self._rk_dense(f, y, y_new, stages, h)
+            except (ArithmeticError, ValueError) as error:
+                raise IntegrationError(f"the derivatives overflowed ({error})", self.t, y) from None
             if tiny:
                 y_new, k_end = _flushed(y_new), _flushed(k_end)
-            if not landing:
-                rows = self._rk_dense(f, y, y_new, stages, h)
+            if rows is not None:
                 if tiny:
                     rows = tuple(_flushed(row) for row in rows)
                 self._segment = Segment(self.t, h, rows)
