@@ -48,6 +48,24 @@ def _scaled(terms: list[tuple[float, int]], scale: str) -> list[str]:
 _HORNER = "a + x * (f0 + z * (f1 + x * (f2 + z * (f3 + x * (f4 + z * (f5 + x * f6))))))"
 
 
+def _names(prefix: str, n: int) -> str:
+    """``prefix0, prefix1, ...``: ``n`` unrolled names."""
+    return ", ".join(f"{prefix}{i}" for i in range(n))
+
+
+def _unrolled_terms(terms: list[tuple[float, int]], i: int) -> str:
+    """``c_j * k{j}_i + ...``: a combination of the stages' component ``i``."""
+    return " + ".join(f"c{j} * k{j}_{i}" for _, j in terms)
+
+
+def _stage_args(base: str, increment: Any, n: int, ignored: frozenset[int]) -> str:
+    """The unrolled arguments of one stage: ``base_i + increment(i)``, or ``base_i`` alone for
+    a component in ``ignored`` (one the right-hand side does not read)."""
+    return ", ".join(
+        f"{base}{i}" if i in ignored else f"{base}{i} + {increment(i)}" for i in range(n)
+    )
+
+
 def _dense_used(tab: Any, n_stages: int, nonzero: Any) -> list[int]:
     """The step's stages that the extra stages and D read (the rest are computed by ``dense``)."""
     return sorted(
@@ -67,27 +85,18 @@ def _unrolled_dense(
     """The body of ``dense`` over ``n`` named components, in the arithmetic of ``_dense_any``
     (the same order, so the same floats); a component in ``ignored`` enters the extra stages
     as ``y0_i``."""
-
-    def names(prefix: str) -> str:
-        return ", ".join(f"{prefix}{i}" for i in range(n))
-
-    def combination(terms: list[tuple[float, int]], i: int) -> str:
-        return " + ".join(f"c{j} * k{j}_{i}" for _, j in terms)
-
     used = _dense_used(tab, n_stages, nonzero)
-    out = [f"    {names('a')} = y0", f"    {names('b')} = y1"]
-    out += [f"    {names(f'k{j}_')} = stages[{j}]" for j in used]
+    out = [f"    {_names('a', n)} = y0", f"    {_names('b', n)} = y1"]
+    out += [f"    {_names(f'k{j}_', n)} = stages[{j}]" for j in used]
     for s in range(n_stages + 1, tab.N_STAGES_EXTENDED):
         terms = nonzero(tab.A[s], s)
         out += _scaled(terms, "h")
-        args = ", ".join(
-            f"a{i}" if i in ignored else f"a{i} + {combination(terms, i)}" for i in range(n)
-        )
-        out.append(f"    {names(f'k{s}_')} = f(({args}))")
+        args = _stage_args("a", lambda i, t=terms: _unrolled_terms(t, i), n, ignored)
+        out.append(f"    {_names(f'k{s}_', n)} = f(({args}))")
     for r, row in enumerate(tab.D):
         terms = nonzero(row, tab.N_STAGES_EXTENDED)
         out += _scaled(terms, "h")
-        out += [f"    d{r}_{i} = {combination(terms, i)}" for i in range(n)]
+        out += [f"    d{r}_{i} = {_unrolled_terms(terms, i)}" for i in range(n)]
     d_rows = range(len(tab.D))
     for i in range(n):
         out.append(f"    dy = b{i} - a{i}")
@@ -96,7 +105,7 @@ def _unrolled_dense(
             + ", ".join(f"d{r}_{i}" for r in d_rows)
             + ")"
         )
-    out.append(f"    return ({names('r')})")
+    out.append(f"    return ({_names('r', n)})")
     return out
 
 
@@ -105,8 +114,8 @@ def _rk4_stage(
 ) -> None:
     """``dst0, ..., = f((y0 + scale * src0, ...))``: one stage, unrolled; a component ``f``
     does not read (in ``ignored``) is passed as ``y_i``, unchanged."""
-    args = ", ".join(f"y{i}" if i in ignored else f"y{i} + {scale} * {src}{i}" for i in range(n))
-    out.append(f"    {', '.join(f'{dst}{i}' for i in range(n))} = f(({args}))")
+    args = _stage_args("y", lambda i: f"{scale} * {src}{i}", n, ignored)
+    out.append(f"    {_names(dst, n)} = f(({args}))")
 
 
 def _unrolled_step(
@@ -114,33 +123,24 @@ def _unrolled_step(
 ) -> list[str]:
     """The body of ``step`` over ``n`` named components: no list, no ``zip`` per stage; a
     component in ``ignored`` enters every stage as ``y_i``."""
-
-    def names(prefix: str) -> str:
-        return ", ".join(f"{prefix}{i}" for i in range(n))
-
-    def combination(terms: list[tuple[float, int]], i: int) -> str:
-        return " + ".join(f"c{j} * k{j}_{i}" for _, j in terms)
-
-    out = [f"    {names('y')} = y", f"    {names('k0_')} = k0"]
+    out = [f"    {_names('y', n)} = y", f"    {_names('k0_', n)} = k0"]
     for s in range(1, n_stages):
         terms = nonzero(tab.A[s], s)
         out += _scaled(terms, "h")
-        args = ", ".join(
-            f"y{i}" if i in ignored else f"y{i} + {combination(terms, i)}" for i in range(n)
-        )
+        args = _stage_args("y", lambda i, t=terms: _unrolled_terms(t, i), n, ignored)
         out.append(f"    k{s} = f(({args}))")
-        out.append(f"    {names(f'k{s}_')} = k{s}")
+        out.append(f"    {_names(f'k{s}_', n)} = k{s}")
     b_terms = nonzero(tab.B, n_stages)
     out += _scaled(b_terms, "h")
     for i in range(n):
-        out.append(f"    u{i} = y{i} + {combination(b_terms, i)}")
-    out.append(f"    y_new = ({names('u')})")
+        out.append(f"    u{i} = y{i} + {_unrolled_terms(b_terms, i)}")
+    out.append(f"    y_new = ({_names('u', n)})")
     out.append(f"    k{n_stages} = f(y_new)")
     for name, row in (("e5_", tab.E5), ("e3_", tab.E3)):
         terms = nonzero(row, n_stages + 1)
         out += _scaled(terms, "1.0")
         for i in range(n):
-            out.append(f"    {name}{i} = {combination(terms, i)}")
+            out.append(f"    {name}{i} = {_unrolled_terms(terms, i)}")
     out.append("    n5 = n3 = 0.0")
     for i in range(n):
         out += [
@@ -218,6 +218,8 @@ def generate() -> str:
     from twip_fmu.model.physics import IGNORED_BY_RHS, STATE_NAMES
 
     n_stages = tab.N_STAGES  # 12 stages per step; stage 12 is f(y_new), reused by the next step
+    n = len(STATE_NAMES)
+    ignored = frozenset(STATE_NAMES.index(name) for name in IGNORED_BY_RHS)
 
     def nonzero(row: Sequence[float], upto: int) -> list[tuple[float, int]]:
         return [(float(row[j]), j) for j in range(upto) if row[j] != 0.0]
@@ -233,9 +235,9 @@ def generate() -> str:
         "import math",
         "",
         "#: The number of states ``step4`` and the unrolled ``evaluate`` are written for.",
-        f"STATES = {len(STATE_NAMES)}",
+        f"STATES = {n}",
         "#: The components whose stage values the ``_ignoring`` variants do not compute.",
-        f"IGNORED = {tuple(STATE_NAMES.index(name) for name in IGNORED_BY_RHS)!r}",
+        f"IGNORED = {tuple(sorted(ignored))!r}",
         "",
         "",
         "def step(f, y, k0, h, atol, rtol):",
@@ -249,8 +251,6 @@ def generate() -> str:
         "    if len(y) != STATES:",
         "        return _step_any(f, y, k0, h, atol, rtol)",
     ]
-    n = len(STATE_NAMES)
-    ignored = frozenset(STATE_NAMES.index(name) for name in IGNORED_BY_RHS)
     out += _unrolled_step(tab, n_stages, n, nonzero, frozenset())
     out += [
         "",
@@ -382,7 +382,7 @@ def generate() -> str:
     out += _generate_step4(
         "step4_ignoring",
         n,
-        frozenset(STATE_NAMES.index(name) for name in IGNORED_BY_RHS),
+        ignored,
         _step4_ignoring_doc([f"``{name}``" for name in IGNORED_BY_RHS]),
     )
     out.append("")

@@ -474,8 +474,8 @@ class TWIP(PlantSlave):
         """A healthy instance in step mode: its outputs are its states' and its solver is at
         the state's time with the state's tolerance."""
         state_checks.check_published(values[_FIRST_STATE : _LAST_STATE + 1], y)
-        theta = wheel_angles(params, y[0], y[1])
-        if [values[_THETA_L], values[_THETA_R], values[_E]] != [*theta, energy(k, y)]:
+        derived = _derived(params, k, y)
+        if derived is None or (values[_THETA_L], values[_THETA_R], values[_E]) != derived:
             raise ValueError("values: theta_L, theta_R or E is not what the states give")
         state_checks.check_solver_tolerance(solver, tolerance)
         slack = 1e-9 * max(1.0, abs(time))
